@@ -1,0 +1,30 @@
+# covcli developer tasks. `make setup` once, then `make test`.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+
+.PHONY: setup test test-slow lint schemas bench clean
+
+setup:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+
+test:
+	$(BIN)/python -m pytest -q -m "not slow"
+
+test-slow:
+	$(BIN)/python -m pytest -q -m slow
+
+lint:
+	$(BIN)/ruff check covcli tests benchmarks
+	$(BIN)/ruff format --check covcli tests benchmarks
+
+schemas:
+	$(BIN)/covcli schemas schemas
+
+bench:
+	$(BIN)/python benchmarks/bench_movemap.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache

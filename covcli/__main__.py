@@ -1,0 +1,3 @@
+from covcli.cli import main
+
+main()

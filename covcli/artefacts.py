@@ -1,0 +1,264 @@
+"""The artefact envelope: versioned pydantic models, canonical JSON, content hashes, load and save.
+
+Every file a stage writes is one artefact::
+
+    {"kind": "covcli.movemap", "version": 1, "producer": "covcli 0.1.0",
+     "inputs": {"map": "<sha256>"}, "params": {...}, ...payload...}
+
+``inputs`` holds the sha256 of each input (a map file's bytes, or an upstream artefact's content
+hash), ``params`` the parameters that, with the inputs, determine the payload. Files are written
+with :func:`covcli.canonical.dumps_pretty` (grids one row per line) and hashed with RFC 8785 text
+(:func:`content_hash`), so the hash of an artefact does not depend on its file layout.
+
+Readers accept only kinds and versions in :data:`REGISTRY`; anything else is a clear error.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from covcli import CovcliError, __version__
+from covcli.canonical import dumps_pretty, sha256_of_data
+
+PRODUCER = f"covcli {__version__}"
+
+Point = tuple[float, float]
+Pose = tuple[float, float, float]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=False)
+
+
+class Envelope(_Strict):
+    """Fields every artefact has."""
+
+    kind: str
+    version: int
+    producer: str = Field(description="covcli version that wrote the file, e.g. 'covcli 0.1.0'")
+    inputs: dict[str, str] = Field(description="role -> sha256 of each input (file bytes or artefact content hash)")
+    params: dict[str, Any] = Field(description="parameters that, with the inputs, determine the payload")
+
+
+# --------------------------------------------------------------------------------------- movemap
+
+
+class GridSpec(_Strict):
+    """Grid geometry; see covcli.grid for the frame."""
+
+    xmin: float
+    ymin: float
+    cell_size: float = Field(gt=0)
+    nx: int = Field(ge=1)
+    ny: int = Field(ge=1)
+
+
+class PolygonSpec(_Strict):
+    exterior: list[Point] = Field(min_length=3)
+    holes: list[list[Point]] = Field(default_factory=list)
+
+
+class RasterSpec(_Strict):
+    """Blocked pixels of a raster map: ``rows[j][i]`` is '#' (blocked) or '.' (free).
+
+    Row ``j = 0`` is the bottom row (at ``origin[1]``), as in the grid frame.
+    """
+
+    origin: Point
+    resolution: float = Field(gt=0)
+    width: int = Field(ge=1)
+    height: int = Field(ge=1)
+    rows: list[str]
+
+    @model_validator(mode="after")
+    def _rows_match(self) -> RasterSpec:
+        if len(self.rows) != self.height or any(len(r) != self.width for r in self.rows):
+            raise ValueError(f"raster rows must be {self.height} strings of {self.width} characters")
+        if any(set(r) - {"#", "."} for r in self.rows):
+            raise ValueError("raster rows may hold only '#' and '.'")
+        return self
+
+
+class ObstacleSpec(_Strict):
+    """The obstacle geometry the movement map was built from (later stages check clearance with it)."""
+
+    polygons: list[PolygonSpec] = Field(default_factory=list)
+    raster: RasterSpec | None = None
+    boundary: list[Point] | None = Field(default=None, description="outer boundary polygon, if the map has one")
+    boundary_is_wall: bool = Field(description="True when the robot's disk must stay inside the bounds/boundary")
+
+
+class MapInfo(_Strict):
+    name: str
+    format: Literal["covcli-yaml", "ros", "movingai"]
+    bounds: tuple[float, float, float, float] = Field(description="xmin, ymin, xmax, ymax in metres")
+
+
+class MovemapCounts(_Strict):
+    cells: int
+    free_cells: int
+    legal_moves: int = Field(description="directed legal moves (a <-> b counts twice)")
+    components: int = Field(description="connected components of the free cells under the legal moves")
+
+
+class MovemapV1(Envelope):
+    """Stage 1 output: grid, free mask and 8-bit legal-move mask per cell."""
+
+    kind: Literal["covcli.movemap"] = "covcli.movemap"
+    version: Literal[1] = 1
+    map: MapInfo
+    grid: GridSpec
+    robot_radius: float = Field(ge=0)
+    move_order: list[str] = Field(description="name of the move of bit 0, 1, ..., 7")
+    start_sets: dict[str, list[Pose]] = Field(default_factory=dict)
+    obstacles: ObstacleSpec
+    counts: MovemapCounts
+    free: list[list[int]] = Field(description="rows iy = 0 (ymin) first; 1 = free")
+    moves: list[list[int]] = Field(description="rows iy = 0 first; bit k set = move k legal")
+
+    @model_validator(mode="after")
+    def _shapes_match(self) -> MovemapV1:
+        ny, nx = self.grid.ny, self.grid.nx
+        for name, rows, top in (("free", self.free, 1), ("moves", self.moves, 255)):
+            if len(rows) != ny or any(len(r) != nx for r in rows):
+                raise ValueError(f"'{name}' must have {ny} rows of {nx} values (grid ny x nx)")
+            if any(v < 0 or v > top for r in rows for v in r):
+                raise ValueError(f"'{name}' values must be in 0..{top}")
+        return self
+
+
+# --------------------------------------------------------------------------------------- registry
+
+#: kind -> version -> model. Readers accept exactly these.
+REGISTRY: dict[str, dict[int, type[Envelope]]] = {
+    "covcli.movemap": {1: MovemapV1},
+}
+
+
+def content_hash(artefact: Envelope | dict) -> str:
+    """sha256 of an artefact's RFC 8785 canonical JSON."""
+    data = artefact if isinstance(artefact, dict) else artefact.model_dump(mode="json")
+    return sha256_of_data(data)
+
+
+def to_text(artefact: Envelope) -> str:
+    """The artefact's file text (deterministic)."""
+    return dumps_pretty(artefact.model_dump(mode="json"))
+
+
+def _describe(source: str) -> str:
+    return "standard input" if source == "-" else source
+
+
+def parse_artefact(text: str | bytes, source: str = "<artefact>", expect: str | None = None) -> Envelope:
+    """Validate artefact text; raise CovcliError naming what is wrong."""
+    where = _describe(source)
+    try:
+        data = json.loads(text)
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        detail = f" at line {exc.lineno} column {exc.colno}" if isinstance(exc, json.JSONDecodeError) else ""
+        raise CovcliError(f"{where} is damaged: not valid JSON{detail}") from None
+    if not isinstance(data, dict) or not isinstance(data.get("kind"), str):
+        raise CovcliError(f"{where} is not a covcli artefact (no 'kind' field)")
+    kind, version = data["kind"], data.get("version")
+    if kind not in REGISTRY:
+        raise CovcliError(f"{where} has unknown artefact kind {kind!r}")
+    if expect is not None and kind != expect:
+        raise CovcliError(f"{where} is a {kind} artefact, but a {expect} artefact is needed here")
+    versions = REGISTRY[kind]
+    if version not in versions:
+        known = ", ".join(str(v) for v in sorted(versions))
+        raise CovcliError(f"{where}: {kind} version {version!r} is not supported by {PRODUCER} (reads version {known})")
+    try:
+        return versions[version].model_validate(data)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = ".".join(str(p) for p in err["loc"]) or "(top level)"
+        raise CovcliError(f"{where} is damaged: {loc}: {err['msg']}") from None
+
+
+def load_artefact(path: str | Path, expect: str | None = None) -> Envelope:
+    """Read an artefact from a file, or from standard input when path is '-'."""
+    source = str(path)
+    if source == "-":
+        return parse_artefact(sys.stdin.buffer.read(), "-", expect)
+    try:
+        blob = Path(source).read_bytes()
+    except FileNotFoundError:
+        raise CovcliError(f"{source}: no such file") from None
+    except IsADirectoryError:
+        raise CovcliError(f"{source} is a directory, not an artefact file") from None
+    except OSError as exc:
+        raise CovcliError(f"cannot read {source}: {exc.strerror}") from None
+    return parse_artefact(blob, source, expect)
+
+
+def write_text_atomic(path: str | Path, text: str | bytes) -> None:
+    """Write a file so that readers (and make) never see a half-written one; '-' means stdout."""
+    if str(path) == "-":
+        if isinstance(text, bytes):
+            sys.stdout.buffer.write(text)
+        else:
+            sys.stdout.write(text)
+        sys.stdout.flush()
+        return
+    target = Path(path)
+    if target.is_dir():
+        raise CovcliError(f"{target} is a directory; give a file name for the output")
+    parent = target.parent if str(target.parent) else Path(".")
+    if not parent.is_dir():
+        raise CovcliError(f"cannot write {target}: folder {parent} does not exist")
+    blob = text.encode("utf-8") if isinstance(text, str) else text
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(blob)
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def save_artefact(artefact: Envelope, path: str | Path) -> None:
+    """Write an artefact atomically (or to stdout for '-')."""
+    write_text_atomic(path, to_text(artefact))
+
+
+# --------------------------------------------------------------------------------------- schemas
+
+
+def json_schema(kind: str, version: int) -> dict:
+    """JSON Schema (draft 2020-12) of one artefact kind and version."""
+    model = REGISTRY[kind][version]
+    schema = model.model_json_schema(mode="validation")
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "$id": f"https://covcli.invalid/schemas/{kind}.v{version}.json",
+        **schema,
+    }
+
+
+def schema_files() -> dict[str, str]:
+    """File name -> text of every schema, as ``make schemas`` writes them."""
+    files = {}
+    for kind, versions in REGISTRY.items():
+        for version in versions:
+            files[f"{kind}.v{version}.json"] = dumps_pretty(json_schema(kind, version))
+    return files
+
+
+def write_schemas(folder: str | Path) -> list[Path]:
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, text in schema_files().items():
+        write_text_atomic(folder / name, text)
+        written.append(folder / name)
+    return written

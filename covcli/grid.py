@@ -1,0 +1,121 @@
+"""Grid geometry (cell <-> metres) and the one table of the eight moves.
+
+Frame: metres, x to the right, y up. Arrays are indexed ``[iy, ix]`` with shape ``(ny, nx)``; row
+``iy = 0`` lies at ``ymin`` and column ``ix = 0`` at ``xmin``. Cell ``(ix, iy)`` has its centre at
+``(xmin + (ix + 0.5) * cell_size, ymin + (iy + 0.5) * cell_size)``.
+
+Moves are stored as an 8-bit mask per cell, bit ``k`` for ``MOVES[k]``, in the report's order
+(section 2.3): left, right, up, down, down-left, up-left, down-right, up-right.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from covcli import CovcliError
+
+#: (name, dx, dy) of each move; the index is the bit in the move mask. Nothing else repeats this.
+MOVES: tuple[tuple[str, int, int], ...] = (
+    ("left", -1, 0),
+    ("right", 1, 0),
+    ("up", 0, 1),
+    ("down", 0, -1),
+    ("down-left", -1, -1),
+    ("up-left", -1, 1),
+    ("down-right", 1, -1),
+    ("up-right", 1, 1),
+)
+MOVE_NAMES: tuple[str, ...] = tuple(name for name, _, _ in MOVES)
+MOVE_DX = np.array([dx for _, dx, _ in MOVES], dtype=np.int64)
+MOVE_DY = np.array([dy for _, _, dy in MOVES], dtype=np.int64)
+#: Length of each move in cells (1 or sqrt 2).
+MOVE_LENGTH = np.hypot(MOVE_DX, MOVE_DY)
+#: OPPOSITE[k] is the move that undoes move k.
+OPPOSITE = np.array(
+    [next(j for j in range(8) if MOVE_DX[j] == -MOVE_DX[k] and MOVE_DY[j] == -MOVE_DY[k]) for k in range(8)],
+    dtype=np.int64,
+)
+#: One move of each opposite pair (the one with the smaller bit is dropped): right, up, down-right,
+#: up-right. Checking these four per cell and mirroring them gives all eight, symmetric by construction.
+FORWARD_MOVES: tuple[int, ...] = tuple(k for k in range(8) if OPPOSITE[k] < k)
+DIAGONAL = (MOVE_DX != 0) & (MOVE_DY != 0)
+
+# Numerical slack for "exactly on the boundary" cases, relative to the cell size: coordinates of
+# cell centres are computed in floating point, so a centre that lies exactly at the robot radius
+# from an obstacle must not flip between free and blocked with the last bit of a product.
+REL_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class GridGeometry:
+    """A regular grid of square cells laid over a map's bounds."""
+
+    xmin: float
+    ymin: float
+    cell_size: float
+    nx: int
+    ny: int
+
+    @classmethod
+    def covering(cls, xmin: float, ymin: float, xmax: float, ymax: float, cell_size: float) -> GridGeometry:
+        """The grid anchored at ``(xmin, ymin)`` whose cells cover the bounds.
+
+        A last column or row that only partly fits is kept (its cells stick out past ``xmax`` or
+        ``ymax``); whether such a cell is usable is decided by the geometry, as for any other cell.
+        This reproduces the report's cell counts (e.g. 85 free cells on the arena at 0.4 m).
+        """
+        if not (cell_size > 0 and math.isfinite(cell_size)):
+            raise CovcliError(f"cell size must be a positive number, got {cell_size}")
+        width, height = xmax - xmin, ymax - ymin
+        if cell_size > width + 1e-12 or cell_size > height + 1e-12:
+            raise CovcliError(
+                f"cell size {cell_size:g} is larger than the map ({width:g} x {height:g}); choose a smaller --cell-size"
+            )
+        nx = max(1, math.ceil(width / cell_size - REL_TOL))
+        ny = max(1, math.ceil(height / cell_size - REL_TOL))
+        return cls(float(xmin), float(ymin), float(cell_size), int(nx), int(ny))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.ny, self.nx)
+
+    @property
+    def n_cells(self) -> int:
+        return self.nx * self.ny
+
+    def centres(self) -> tuple[np.ndarray, np.ndarray]:
+        """Centre coordinates ``(x, y)`` of every cell, each of shape ``(ny, nx)``."""
+        xs = self.xmin + (np.arange(self.nx) + 0.5) * self.cell_size
+        ys = self.ymin + (np.arange(self.ny) + 0.5) * self.cell_size
+        return np.meshgrid(xs, ys)
+
+    def centre(self, ix: int, iy: int) -> tuple[float, float]:
+        return (self.xmin + (ix + 0.5) * self.cell_size, self.ymin + (iy + 0.5) * self.cell_size)
+
+    def cell_of(self, x: float, y: float) -> tuple[int, int] | None:
+        """The cell ``(ix, iy)`` containing point ``(x, y)``, or None when it lies outside the grid."""
+        ix = math.floor((x - self.xmin) / self.cell_size)
+        iy = math.floor((y - self.ymin) / self.cell_size)
+        if 0 <= ix < self.nx and 0 <= iy < self.ny:
+            return ix, iy
+        return None
+
+    @property
+    def xmax(self) -> float:
+        return self.xmin + self.nx * self.cell_size
+
+    @property
+    def ymax(self) -> float:
+        return self.ymin + self.ny * self.cell_size
+
+
+def neighbour_valid(shape: tuple[int, int]) -> np.ndarray:
+    """Boolean ``(ny, nx, 8)``: True where move k from a cell stays inside the grid."""
+    ny, nx = shape
+    iy, ix = np.meshgrid(np.arange(ny), np.arange(nx), indexing="ij")
+    tx = ix[..., None] + MOVE_DX
+    ty = iy[..., None] + MOVE_DY
+    return (tx >= 0) & (tx < nx) & (ty >= 0) & (ty < ny)

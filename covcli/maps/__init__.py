@@ -1,0 +1,68 @@
+"""Map readers. :func:`load_map` picks the reader from the file's extension and content.
+
+Formats:
+
+- covcli's native YAML (``.yaml``/``.yml`` without an ``image`` key): bounds or a boundary polygon,
+  polygon obstacles, walls as widened segments, named start sets (see ``native.py``);
+- ROS map_server YAML + PGM/PNG (``.yaml`` with an ``image`` key; see ``ros.py``);
+- Moving AI ``.map`` (see ``movingai.py``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from covcli import CovcliError
+from covcli.maps.model import MapModel, RasterObstacles
+
+__all__ = ["MapModel", "RasterObstacles", "load_map", "detect_format"]
+
+
+def _read_bytes(path: Path) -> bytes:
+    try:
+        return path.read_bytes()
+    except FileNotFoundError:
+        raise CovcliError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise CovcliError(f"{path} is a directory, not a map file") from None
+    except OSError as exc:
+        raise CovcliError(f"cannot read {path}: {exc.strerror}") from None
+
+
+def detect_format(path: Path, blob: bytes) -> str:
+    """'movingai', 'ros' or 'covcli-yaml', from the extension, confirmed by the content."""
+    ext = path.suffix.lower()
+    head = blob[:256].lstrip().lower()
+    if ext == ".map" or (ext not in (".yaml", ".yml") and head.startswith(b"type ")):
+        return "movingai"
+    if ext in (".yaml", ".yml"):
+        from covcli.maps.native import parse_yaml
+
+        data = parse_yaml(blob, path)
+        return "ros" if "image" in data else "covcli-yaml"
+    if ext in (".pgm", ".png"):
+        raise CovcliError(
+            f"{path}: an occupancy image needs its ROS map_server YAML (resolution, origin, thresholds); "
+            "give the .yaml file"
+        )
+    raise CovcliError(
+        f"{path}: unknown map format '{ext or '(no extension)'}' (expected covcli .yaml, ROS map_server .yaml or Moving AI .map)"
+    )
+
+
+def load_map(path: str | Path) -> MapModel:
+    """Read any supported map file into a :class:`MapModel`."""
+    path = Path(path)
+    blob = _read_bytes(path)
+    fmt = detect_format(path, blob)
+    if fmt == "movingai":
+        from covcli.maps.movingai import read_movingai
+
+        return read_movingai(path, blob)
+    if fmt == "ros":
+        from covcli.maps.ros import read_ros
+
+        return read_ros(path, blob)
+    from covcli.maps.native import read_native
+
+    return read_native(path, blob)
