@@ -30,8 +30,19 @@ def _scalar(value: Any) -> str:
     return json.dumps(value, ensure_ascii=False, allow_nan=False)
 
 
+#: Top-level keys written first, in this order, so a file opens with what it is.
+LEADING_KEYS = ("kind", "version", "producer", "inputs", "params")
+
+
+def _ordered(items: dict, top: bool) -> list:
+    if not top:
+        return sorted(items.items())
+    lead = [(k, items[k]) for k in LEADING_KEYS if k in items]
+    return lead + sorted((k, v) for k, v in items.items() if k not in LEADING_KEYS)
+
+
 def dumps_pretty(data: Any) -> str:
-    """The file layout: sorted keys, scalar lists on one line, newline at the end."""
+    """The file layout: envelope keys first, other keys sorted, scalar lists on one line."""
     out: list[str] = []
 
     def emit(value: Any, indent: str) -> None:
@@ -41,7 +52,7 @@ def dumps_pretty(data: Any) -> str:
                 return
             inner = indent + "  "
             out.append("{\n")
-            items = sorted(value.items())
+            items = _ordered(value, top=indent == "")
             for n, (key, item) in enumerate(items):
                 if not isinstance(key, str):
                     raise CovcliError(f"JSON keys must be strings, got {key!r}")

@@ -1,0 +1,287 @@
+"""Pictures of artefacts, as PNG (Pillow) or SVG (plain text).
+
+A picture is drawn once on an abstract :class:`Canvas` in map coordinates; the PNG and SVG
+canvases only differ in how they put shapes on the page. Each artefact kind adds its layers; the
+movement map draws blocked and free cells, the obstacles, and each legal move as a short arrow from
+the cell centre towards the neighbour it leads to (the report's Figures 2.3 to 2.6).
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import math
+from pathlib import Path
+
+import numpy as np
+
+from covcli import CovcliError
+from covcli.artefacts import Envelope, MovemapV1, write_text_atomic
+from covcli.grid import MOVE_DX, MOVE_DY
+
+BLOCKED_CELL = (217, 217, 217)
+FREE_CELL = (255, 255, 255)
+OBSTACLE = (40, 40, 40)
+GRID_LINE = (200, 200, 200)
+MOVE_ARROW = (31, 119, 180)
+ROBOT_COLOURS = [(214, 39, 40), (44, 160, 44), (148, 103, 189), (255, 127, 14), (23, 190, 207), (227, 119, 194),
+                 (140, 86, 75), (188, 189, 34), (127, 127, 127), (31, 119, 180)]  # fmt: skip
+TITLE_HEIGHT = 28
+MARGIN = 10
+
+
+def _hex(rgb) -> str:
+    return "#%02x%02x%02x" % tuple(rgb)
+
+
+class Canvas:
+    """Map coordinates (x right, y up) -> page pixels, with a title band above the map."""
+
+    def __init__(self, bounds: tuple[float, float, float, float], longest_side: int):
+        x0, y0, x1, y1 = bounds
+        self.bounds = bounds
+        span = max(x1 - x0, y1 - y0)
+        self.scale = (longest_side - 2 * MARGIN) / span  # pixels per map unit
+        self.width = int(math.ceil((x1 - x0) * self.scale)) + 2 * MARGIN
+        self.height = int(math.ceil((y1 - y0) * self.scale)) + 2 * MARGIN + TITLE_HEIGHT
+
+    def px(self, x: float, y: float) -> tuple[float, float]:
+        x0, y0, x1, y1 = self.bounds
+        return (MARGIN + (x - x0) * self.scale, self.height - MARGIN - (y - y0) * self.scale)
+
+    # Subclasses implement these.
+    def image(self, rgba: np.ndarray, bounds) -> None: ...
+    def polygon(self, points, fill, outline=None) -> None: ...
+    def lines(self, segments: np.ndarray, colour, width: float) -> None: ...
+    def circle(self, x, y, radius, fill, outline) -> None: ...
+    def text(self, x_px, y_px, text, size) -> None: ...
+    def save(self, path: str) -> None: ...
+
+
+class PngCanvas(Canvas):
+    SUPERSAMPLE = 2  # draw at twice the size and shrink: cheap anti-aliasing for Pillow's lines
+
+    def __init__(self, bounds, longest_side):
+        super().__init__(bounds, longest_side)
+        from PIL import Image, ImageDraw
+
+        s = self.SUPERSAMPLE
+        self._img = Image.new("RGB", (self.width * s, self.height * s), (255, 255, 255))
+        self._draw = ImageDraw.Draw(self._img)
+
+    def _p(self, x, y):
+        px, py = self.px(x, y)
+        return (px * self.SUPERSAMPLE, py * self.SUPERSAMPLE)
+
+    def image(self, rgba, bounds):
+        from PIL import Image
+
+        x0, y0, x1, y1 = bounds
+        left, top = self._p(x0, y1)
+        right, bottom = self._p(x1, y0)
+        size = (max(1, round(right - left)), max(1, round(bottom - top)))
+        tile = Image.fromarray(np.ascontiguousarray(rgba[::-1]), "RGBA").resize(size, Image.NEAREST)
+        self._img.paste(tile, (round(left), round(top)), tile)
+
+    def polygon(self, points, fill, outline=None):
+        self._draw.polygon([self._p(x, y) for x, y in points], fill=tuple(fill), outline=outline and tuple(outline))
+
+    def lines(self, segments, colour, width):
+        w = max(1, round(width * self.SUPERSAMPLE))
+        for (ax, ay), (bx, by) in segments:
+            self._draw.line([self._p(ax, ay), self._p(bx, by)], fill=tuple(colour), width=w)
+
+    def circle(self, x, y, radius, fill, outline):
+        cx, cy = self._p(x, y)
+        r = max(2.0, radius * self.scale * self.SUPERSAMPLE)
+        self._draw.ellipse([cx - r, cy - r, cx + r, cy + r], fill=tuple(fill), outline=tuple(outline), width=2)
+
+    def text(self, x_px, y_px, text, size):
+        from PIL import ImageFont
+
+        s = self.SUPERSAMPLE
+        try:
+            font = ImageFont.load_default(size=size * s)
+        except TypeError:  # Pillow < 10.1 has only the fixed bitmap font
+            font = ImageFont.load_default()
+        self._draw.text((x_px * s, y_px * s), text, fill=(0, 0, 0), font=font)
+
+    def save(self, path):
+        from PIL import Image
+
+        small = self._img.resize((self.width, self.height), Image.LANCZOS)
+        buf = io.BytesIO()
+        small.save(buf, format="PNG", optimize=True)
+        write_text_atomic(path, buf.getvalue())
+
+
+class SvgCanvas(Canvas):
+    def __init__(self, bounds, longest_side):
+        super().__init__(bounds, longest_side)
+        self._parts: list[str] = []
+
+    def image(self, rgba, bounds):
+        from PIL import Image
+
+        x0, y0, x1, y1 = bounds
+        left, top = self.px(x0, y1)
+        right, bottom = self.px(x1, y0)
+        buf = io.BytesIO()
+        Image.fromarray(np.ascontiguousarray(rgba[::-1]), "RGBA").save(buf, format="PNG")
+        data = base64.b64encode(buf.getvalue()).decode("ascii")
+        self._parts.append(
+            f'<image x="{left:.2f}" y="{top:.2f}" width="{right - left:.2f}" height="{bottom - top:.2f}" '
+            f'preserveAspectRatio="none" style="image-rendering:pixelated" href="data:image/png;base64,{data}"/>'
+        )
+
+    def polygon(self, points, fill, outline=None):
+        pts = " ".join("%.2f,%.2f" % self.px(x, y) for x, y in points)
+        stroke = f' stroke="{_hex(outline)}"' if outline else ""
+        self._parts.append(f'<polygon points="{pts}" fill="{_hex(fill)}"{stroke}/>')
+
+    def lines(self, segments, colour, width):
+        if len(segments) == 0:
+            return
+        d = " ".join("M%.2f %.2fL%.2f %.2f" % (*self.px(ax, ay), *self.px(bx, by)) for (ax, ay), (bx, by) in segments)
+        self._parts.append(f'<path d="{d}" stroke="{_hex(colour)}" stroke-width="{width:.2f}" fill="none"/>')
+
+    def circle(self, x, y, radius, fill, outline):
+        cx, cy = self.px(x, y)
+        r = max(2.0, radius * self.scale)
+        self._parts.append(
+            f'<circle cx="{cx:.2f}" cy="{cy:.2f}" r="{r:.2f}" fill="{_hex(fill)}" stroke="{_hex(outline)}" stroke-width="2"/>'
+        )
+
+    def text(self, x_px, y_px, text, size):
+        from xml.sax.saxutils import escape
+
+        self._parts.append(
+            f'<text x="{x_px}" y="{y_px + size}" font-family="sans-serif" font-size="{size}">{escape(text)}</text>'
+        )
+
+    def save(self, path):
+        body = "\n".join(self._parts)
+        svg = (
+            f'<svg xmlns="http://www.w3.org/2000/svg" width="{self.width}" height="{self.height}" '
+            f'viewBox="0 0 {self.width} {self.height}">\n<rect width="100%" height="100%" fill="white"/>\n{body}\n</svg>\n'
+        )
+        write_text_atomic(path, svg)
+
+
+def _canvas_for(path: str, bounds, longest_side: int) -> Canvas:
+    suffix = Path(path).suffix.lower()
+    if suffix == ".png":
+        return PngCanvas(bounds, longest_side)
+    if suffix == ".svg":
+        return SvgCanvas(bounds, longest_side)
+    raise CovcliError(f"{path}: picture format must be .png or .svg")
+
+
+# ------------------------------------------------------------------------------------ layers
+
+
+def draw_cells(canvas: Canvas, mm: MovemapV1) -> None:
+    free = np.array(mm.free, dtype=bool)
+    rgba = np.empty(free.shape + (4,), dtype=np.uint8)
+    rgba[...] = (*BLOCKED_CELL, 255)
+    rgba[free] = (*FREE_CELL, 255)
+    g = mm.grid
+    canvas.image(rgba, (g.xmin, g.ymin, g.xmin + g.nx * g.cell_size, g.ymin + g.ny * g.cell_size))
+    if g.cell_size * canvas.scale >= 6:  # grid lines only where they do not blacken the picture
+        xs = g.xmin + np.arange(g.nx + 1) * g.cell_size
+        ys = g.ymin + np.arange(g.ny + 1) * g.cell_size
+        x1, y1 = xs[-1], ys[-1]
+        segs = [((x, g.ymin), (x, y1)) for x in xs] + [((g.xmin, y), (x1, y)) for y in ys]
+        canvas.lines(segs, GRID_LINE, 1.0)
+
+
+def draw_obstacles(canvas: Canvas, mm: MovemapV1) -> None:
+    obs = mm.obstacles
+    if obs.raster is not None:
+        r = obs.raster
+        blocked = np.array([[ch == "#" for ch in row] for row in r.rows], dtype=bool)
+        rgba = np.zeros(blocked.shape + (4,), dtype=np.uint8)
+        rgba[blocked] = (*OBSTACLE, 200)
+        x0, y0 = r.origin
+        canvas.image(rgba, (x0, y0, x0 + r.width * r.resolution, y0 + r.height * r.resolution))
+    for poly in obs.polygons:
+        canvas.polygon(poly.exterior, OBSTACLE)
+        for hole in poly.holes:
+            canvas.polygon(hole, FREE_CELL)
+    if obs.boundary is not None:
+        pts = list(obs.boundary) + [obs.boundary[0]]
+        canvas.lines(list(zip(pts[:-1], pts[1:])), OBSTACLE, 2.0)
+
+
+def draw_moves(canvas: Canvas, mm: MovemapV1) -> None:
+    moves = np.array(mm.moves, dtype=np.uint8)
+    g = mm.grid
+    segs = []
+    for k in range(8):
+        iy, ix = np.nonzero(moves & np.uint8(1 << k))
+        cx = g.xmin + (ix + 0.5) * g.cell_size
+        cy = g.ymin + (iy + 0.5) * g.cell_size
+        # an arrow to 40 % of the way: the two arrows of a legal pair do not touch
+        tx = cx + 0.4 * MOVE_DX[k] * g.cell_size
+        ty = cy + 0.4 * MOVE_DY[k] * g.cell_size
+        segs.append(np.stack([np.stack([cx, cy], -1), np.stack([tx, ty], -1)], axis=1))
+    segs = np.concatenate(segs) if segs else np.zeros((0, 2, 2))
+    width = max(1.0, min(2.5, g.cell_size * canvas.scale / 25))
+    if len(segs):
+        # two short barbs at each tip make the arrow head
+        tips = segs[:, 1, :]
+        u = segs[:, 1, :] - segs[:, 0, :]
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        perp = np.stack([-u[:, 1], u[:, 0]], axis=1)
+        size = 0.12 * g.cell_size
+        barbs = [np.stack([tips, tips - size * u + sign * 0.6 * size * perp], axis=1) for sign in (1, -1)]
+        segs = np.concatenate([segs, *barbs])
+    canvas.lines(segs, MOVE_ARROW, width)
+
+
+def draw_starts(canvas: Canvas, poses, radius: float) -> None:
+    for n, (x, y, heading) in enumerate(poses):
+        colour = ROBOT_COLOURS[n % len(ROBOT_COLOURS)]
+        canvas.circle(x, y, max(radius, 0.0), colour, (0, 0, 0))
+        h = math.radians(heading)
+        length = max(radius * 1.6, 12 / canvas.scale)
+        canvas.lines([((x, y), (x + length * math.cos(h), y + length * math.sin(h)))], (0, 0, 0), 2.0)
+
+
+def render_movemap(mm: MovemapV1, path: str, start_set: str | None, moves: bool | None, longest_side: int) -> None:
+    g = mm.grid
+    bounds = (min(g.xmin, mm.map.bounds[0]), min(g.ymin, mm.map.bounds[1]),
+              max(g.xmin + g.nx * g.cell_size, mm.map.bounds[2]), max(g.ymin + g.ny * g.cell_size, mm.map.bounds[3]))  # fmt: skip
+    canvas = _canvas_for(path, bounds, longest_side)
+    draw_cells(canvas, mm)
+    draw_obstacles(canvas, mm)
+    legible = g.cell_size * canvas.scale >= 12
+    if moves is None:
+        moves = legible
+    if moves:
+        draw_moves(canvas, mm)
+    if start_set is not None:
+        if start_set not in mm.start_sets:
+            known = ", ".join(sorted(mm.start_sets)) or "none"
+            raise CovcliError(f"no start set {start_set!r} in this movemap (known: {known})")
+        draw_starts(canvas, mm.start_sets[start_set], mm.robot_radius)
+    c = mm.counts
+    canvas.text(
+        MARGIN,
+        6,
+        f"{mm.map.name}: {g.nx}x{g.ny} cells of {g.cell_size:g}, radius {mm.robot_radius:g}, "
+        f"{c.free_cells} free, {c.legal_moves} moves, {c.components} component(s)",
+        14,
+    )
+    canvas.save(path)
+
+
+def render_file(artefact: Envelope, path: str, start_set: str | None = None, moves: bool | None = None,
+                longest_side: int = 1600) -> None:  # fmt: skip
+    """Draw an artefact to ``path`` (.png or .svg)."""
+    if str(path) == "-":
+        raise CovcliError("render needs a file name ending in .png or .svg, not '-'")
+    if isinstance(artefact, MovemapV1):
+        render_movemap(artefact, path, start_set, moves, longest_side)
+        return
+    raise CovcliError(f"cannot draw a {artefact.kind} artefact yet")
