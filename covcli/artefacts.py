@@ -43,7 +43,9 @@ class Envelope(_Strict):
     kind: str
     version: int
     producer: str = Field(description="covcli version that wrote the file, e.g. 'covcli 0.1.0'")
-    inputs: dict[str, str] = Field(description="role -> sha256 of each input (file bytes or artefact content hash)")
+    inputs: dict[str, str] = Field(
+        description="role -> sha256 of each input (file bytes or artefact content hash)"
+    )
     params: dict[str, Any] = Field(description="parameters that, with the inputs, determine the payload")
 
 
@@ -91,8 +93,12 @@ class ObstacleSpec(_Strict):
 
     polygons: list[PolygonSpec] = Field(default_factory=list)
     raster: RasterSpec | None = None
-    boundary: list[Point] | None = Field(default=None, description="outer boundary polygon, if the map has one")
-    boundary_is_wall: bool = Field(description="True when the robot's disk must stay inside the bounds/boundary")
+    boundary: list[Point] | None = Field(
+        default=None, description="outer boundary polygon, if the map has one"
+    )
+    boundary_is_wall: bool = Field(
+        description="True when the robot's disk must stay inside the bounds/boundary"
+    )
 
 
 class MapInfo(_Strict):
@@ -175,7 +181,9 @@ def parse_artefact(text: str | bytes, source: str = "<artefact>", expect: str | 
     versions = REGISTRY[kind]
     if version not in versions:
         known = ", ".join(str(v) for v in sorted(versions))
-        raise CovcliError(f"{where}: {kind} version {version!r} is not supported by {PRODUCER} (reads version {known})")
+        raise CovcliError(
+            f"{where}: {kind} version {version!r} is not supported by {PRODUCER} (reads version {known})"
+        )
     try:
         return versions[version].model_validate(data)
     except ValidationError as exc:
@@ -200,6 +208,12 @@ def load_artefact(path: str | Path, expect: str | None = None) -> Envelope:
     return parse_artefact(blob, source, expect)
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def write_text_atomic(path: str | Path, text: str | bytes) -> None:
     """Write a file so that readers (and make) never see a half-written one; '-' means stdout."""
     if str(path) == "-":
@@ -220,6 +234,7 @@ def write_text_atomic(path: str | Path, text: str | bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(blob)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; outputs get the usual mode
         os.replace(tmp, target)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -61,6 +61,9 @@ def dumps_pretty(data: Any) -> str:
                 out.append(",\n" if n < len(items) - 1 else "\n")
             out.append(indent + "}")
         elif isinstance(value, (list, tuple)):
+            if all(type(v) is int for v in value):  # grid rows: the hot case, str(int) is JSON
+                out.append("[" + ", ".join(map(str, value)) + "]")
+                return
             if all(isinstance(v, _SCALARS) for v in value):
                 out.append("[" + ", ".join(_scalar(v) for v in value) + "]")
                 return
@@ -136,7 +139,9 @@ def dumps_jcs(data: Any) -> str:
     """RFC 8785 canonical JSON text of plain JSON data."""
     if isinstance(data, dict):
         keys = sorted(data, key=lambda k: k.encode("utf-16-be"))
-        return "{" + ",".join(json.dumps(k, ensure_ascii=False) + ":" + dumps_jcs(data[k]) for k in keys) + "}"
+        return (
+            "{" + ",".join(json.dumps(k, ensure_ascii=False) + ":" + dumps_jcs(data[k]) for k in keys) + "}"
+        )
     if isinstance(data, (list, tuple)):
         return "[" + ",".join(dumps_jcs(v) for v in data) + "]"
     if isinstance(data, bool) or data is None:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 import sys
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -54,14 +54,18 @@ QuietOpt = Annotated[bool, typer.Option("-q", "--quiet", help="Print nothing but
 
 @app.command("movemap")
 def movemap_command(
-    map_file: Annotated[Path, typer.Argument(help="Map: covcli .yaml, ROS map_server .yaml, or Moving AI .map.")],
+    map_file: Annotated[
+        Path, typer.Argument(help="Map: covcli .yaml, ROS map_server .yaml, or Moving AI .map.")
+    ],
     output: OutputOpt,
     cell_size: Annotated[
-        Optional[float],
-        typer.Option(help="Cell side in map units (metres; pixels for Moving AI). Default: the map's, else the robot diameter."),
+        float | None,
+        typer.Option(
+            help="Cell side in map units (metres; pixels for Moving AI). Default: the map's, else the robot diameter."
+        ),
     ] = None,
     robot_radius: Annotated[
-        Optional[float], typer.Option(help="Robot radius in map units. Default: the map's (Moving AI: 0.25).")
+        float | None, typer.Option(help="Robot radius in map units. Default: the map's (Moving AI: 0.25).")
     ] = None,
     quiet: QuietOpt = False,
 ) -> None:
@@ -82,13 +86,18 @@ def movemap_command(
 
 @app.command("render")
 def render_command(
-    artefact_file: Annotated[str, typer.Argument(help="Artefact to draw (movemap.json, ...); '-' reads stdin.")],
+    artefact_file: Annotated[
+        str, typer.Argument(help="Artefact to draw (movemap.json, ...); '-' reads stdin.")
+    ],
     output: Annotated[str, typer.Option("-o", "--output", help="Picture file: .png or .svg.")],
-    start_set: Annotated[Optional[str], typer.Option(help="Mark the poses of this named start set.")] = None,
+    start_set: Annotated[str | None, typer.Option(help="Mark the poses of this named start set.")] = None,
     moves: Annotated[
-        Optional[bool], typer.Option("--moves/--no-moves", help="Draw legal moves as arrows (default: when legible).")
+        bool | None,
+        typer.Option("--moves/--no-moves", help="Draw legal moves as arrows (default: when legible)."),
     ] = None,
-    width: Annotated[int, typer.Option(help="Longest side of the picture in pixels.", min=64, max=20000)] = 1600,
+    width: Annotated[
+        int, typer.Option(help="Longest side of the picture in pixels.", min=64, max=20000)
+    ] = 1600,
     quiet: QuietOpt = False,
 ) -> None:
     """Draw an artefact: obstacles, free and blocked cells, legal moves (movemap)."""
@@ -102,16 +111,24 @@ def render_command(
 
 @app.command("schemas")
 def schemas_command(
-    folder: Annotated[Path, typer.Argument(help="Folder to write schemas/<kind>.v<N>.json into.")] = Path("schemas"),
+    folder: Annotated[Path, typer.Argument(help="Folder to write schemas/<kind>.v<N>.json into.")] = Path(
+        "schemas"
+    ),
     check: Annotated[bool, typer.Option(help="Do not write; exit 1 if a file is missing or stale.")] = False,
 ) -> None:
     """Write (or check) the JSON Schema of every artefact kind and version."""
     from covcli.artefacts import schema_files, write_schemas
 
     if check:
-        stale = [n for n, text in schema_files().items() if not (folder / n).is_file() or (folder / n).read_text() != text]
+        stale = [
+            n
+            for n, text in schema_files().items()
+            if not (folder / n).is_file() or (folder / n).read_text() != text
+        ]
         if stale:
-            raise CovcliError(f"stale or missing schemas in {folder}: {', '.join(stale)} (run 'make schemas')")
+            raise CovcliError(
+                f"stale or missing schemas in {folder}: {', '.join(stale)} (run 'make schemas')"
+            )
         return
     for path in write_schemas(folder):
         typer.echo(str(path), err=True)
@@ -135,10 +152,14 @@ def main(argv: list[str] | None = None) -> None:
         if callable(usage) and hasattr(exc, "exit_code"):  # typer/click usage errors
             ctx = getattr(exc, "ctx", None)
             cmd = f" {ctx.info_name}" if ctx is not None and ctx.info_name != "covcli" else ""
-            typer.echo(f"covcli{cmd}: error: {usage()} (see --help)", err=True)
+            if usage().strip():  # empty for "no arguments": the help was printed already
+                typer.echo(f"covcli{cmd}: error: {usage()} (see --help)", err=True)
             sys.exit(exc.exit_code if isinstance(exc.exit_code, int) and exc.exit_code else EXIT_USAGE)
         if os.environ.get("COVCLI_DEBUG"):
             raise
-        typer.echo(f"covcli: internal error: {type(exc).__name__}: {exc} (set COVCLI_DEBUG=1 for a traceback)", err=True)
+        typer.echo(
+            f"covcli: internal error: {type(exc).__name__}: {exc} (set COVCLI_DEBUG=1 for a traceback)",
+            err=True,
+        )
         sys.exit(70)
     sys.exit(rc if isinstance(rc, int) else 0)

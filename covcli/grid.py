@@ -47,6 +47,8 @@ DIAGONAL = (MOVE_DX != 0) & (MOVE_DY != 0)
 # cell centres are computed in floating point, so a centre that lies exactly at the robot radius
 # from an obstacle must not flip between free and blocked with the last bit of a product.
 REL_TOL = 1e-9
+#: Largest grid covcli builds: 20 million cells (the JSON artefact alone is about 100 MB then).
+MAX_CELLS = 20_000_000
 
 
 @dataclass(frozen=True)
@@ -76,6 +78,11 @@ class GridGeometry:
             )
         nx = max(1, math.ceil(width / cell_size - REL_TOL))
         ny = max(1, math.ceil(height / cell_size - REL_TOL))
+        if nx * ny > MAX_CELLS:
+            raise CovcliError(
+                f"cell size {cell_size:g} gives {nx} x {ny} cells, more than covcli handles ({MAX_CELLS:,}); "
+                "choose a larger --cell-size"
+            )
         return cls(float(xmin), float(ymin), float(cell_size), int(nx), int(ny))
 
     @property

@@ -29,7 +29,16 @@ import math
 import numpy as np
 
 from covcli import CovcliError
-from covcli.artefacts import PRODUCER, GridSpec, MapInfo, MovemapCounts, MovemapV1, ObstacleSpec, PolygonSpec, RasterSpec
+from covcli.artefacts import (
+    PRODUCER,
+    GridSpec,
+    MapInfo,
+    MovemapCounts,
+    MovemapV1,
+    ObstacleSpec,
+    PolygonSpec,
+    RasterSpec,
+)
 from covcli.grid import FORWARD_MOVES, MOVE_DX, MOVE_DY, MOVE_NAMES, OPPOSITE, GridGeometry, neighbour_valid
 from covcli.maps.model import MapModel
 
@@ -37,7 +46,9 @@ from covcli.maps.model import MapModel
 STAGE_VERSION = 1
 
 
-def resolve_params(map_model: MapModel, cell_size: float | None, robot_radius: float | None) -> tuple[float, float]:
+def resolve_params(
+    map_model: MapModel, cell_size: float | None, robot_radius: float | None
+) -> tuple[float, float]:
     """The (cell size, robot radius) to use: explicit values, then the map's defaults, then the
     report's choice of a cell as wide as the robot."""
     if robot_radius is None:
@@ -57,7 +68,9 @@ def resolve_params(map_model: MapModel, cell_size: float | None, robot_radius: f
     return float(cell_size), float(robot_radius)
 
 
-def movement_map(map_model: MapModel, cell_size: float | None = None, robot_radius: float | None = None) -> MovemapV1:
+def movement_map(
+    map_model: MapModel, cell_size: float | None = None, robot_radius: float | None = None
+) -> MovemapV1:
     """Build the movement map artefact of a map.
 
     ``cell_size`` and ``robot_radius`` are in the map's units (metres; pixels for Moving AI maps);
@@ -140,7 +153,6 @@ def _candidate_moves(free: np.ndarray, shape: tuple[int, int]) -> list[np.ndarra
 
 def _edges(polygons) -> np.ndarray:
     """All ring edges of the polygons as an (m, 2, 2) array of segment end points."""
-    import shapely
 
     chunks = []
     for poly in polygons:

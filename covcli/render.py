@@ -31,7 +31,8 @@ MARGIN = 10
 
 
 def _hex(rgb) -> str:
-    return "#%02x%02x%02x" % tuple(rgb)
+    r, g, b = rgb
+    return f"#{r:02x}{g:02x}{b:02x}"
 
 
 class Canvas:
@@ -84,7 +85,9 @@ class PngCanvas(Canvas):
         self._img.paste(tile, (round(left), round(top)), tile)
 
     def polygon(self, points, fill, outline=None):
-        self._draw.polygon([self._p(x, y) for x, y in points], fill=tuple(fill), outline=outline and tuple(outline))
+        self._draw.polygon(
+            [self._p(x, y) for x, y in points], fill=tuple(fill), outline=outline and tuple(outline)
+        )
 
     def lines(self, segments, colour, width):
         w = max(1, round(width * self.SUPERSAMPLE))
@@ -94,7 +97,9 @@ class PngCanvas(Canvas):
     def circle(self, x, y, radius, fill, outline):
         cx, cy = self._p(x, y)
         r = max(2.0, radius * self.scale * self.SUPERSAMPLE)
-        self._draw.ellipse([cx - r, cy - r, cx + r, cy + r], fill=tuple(fill), outline=tuple(outline), width=2)
+        self._draw.ellipse(
+            [cx - r, cy - r, cx + r, cy + r], fill=tuple(fill), outline=tuple(outline), width=2
+        )
 
     def text(self, x_px, y_px, text, size):
         from PIL import ImageFont
@@ -135,14 +140,17 @@ class SvgCanvas(Canvas):
         )
 
     def polygon(self, points, fill, outline=None):
-        pts = " ".join("%.2f,%.2f" % self.px(x, y) for x, y in points)
+        pts = " ".join("{:.2f},{:.2f}".format(*self.px(x, y)) for x, y in points)
         stroke = f' stroke="{_hex(outline)}"' if outline else ""
         self._parts.append(f'<polygon points="{pts}" fill="{_hex(fill)}"{stroke}/>')
 
     def lines(self, segments, colour, width):
         if len(segments) == 0:
             return
-        d = " ".join("M%.2f %.2fL%.2f %.2f" % (*self.px(ax, ay), *self.px(bx, by)) for (ax, ay), (bx, by) in segments)
+        d = " ".join(
+            "M{:.2f} {:.2f}L{:.2f} {:.2f}".format(*self.px(ax, ay), *self.px(bx, by))
+            for (ax, ay), (bx, by) in segments
+        )
         self._parts.append(f'<path d="{d}" stroke="{_hex(colour)}" stroke-width="{width:.2f}" fill="none"/>')
 
     def circle(self, x, y, radius, fill, outline):
@@ -248,7 +256,9 @@ def draw_starts(canvas: Canvas, poses, radius: float) -> None:
         canvas.lines([((x, y), (x + length * math.cos(h), y + length * math.sin(h)))], (0, 0, 0), 2.0)
 
 
-def render_movemap(mm: MovemapV1, path: str, start_set: str | None, moves: bool | None, longest_side: int) -> None:
+def render_movemap(
+    mm: MovemapV1, path: str, start_set: str | None, moves: bool | None, longest_side: int
+) -> None:
     g = mm.grid
     bounds = (min(g.xmin, mm.map.bounds[0]), min(g.ymin, mm.map.bounds[1]),
               max(g.xmin + g.nx * g.cell_size, mm.map.bounds[2]), max(g.ymin + g.ny * g.cell_size, mm.map.bounds[3]))  # fmt: skip

@@ -37,7 +37,9 @@ def reference_movemap(map_model: MapModel, grid: GridGeometry, radius: float):
         area = shapely.box(*r.bounds)
         wall = True
     else:
-        obstacles = shapely.union_all(map_model.polygons) if map_model.polygons else shapely.GeometryCollection()
+        obstacles = (
+            shapely.union_all(map_model.polygons) if map_model.polygons else shapely.GeometryCollection()
+        )
         area = map_model.boundary if map_model.boundary is not None else shapely.box(*map_model.bounds)
         wall = map_model.boundary_is_wall
     band = 1e-3 * radius + 1e-7
@@ -139,7 +141,9 @@ def vector_maps(draw):
         assume(poly.is_valid and poly.area > 1e-4)
         polygons.append(poly)
     for _ in range(draw(st.integers(0, 2))):  # round pillars
-        polygons.append(shapely.Point(draw(coord) * width, draw(coord) * height).buffer(draw(st.floats(0.05, 0.5))))
+        polygons.append(
+            shapely.Point(draw(coord) * width, draw(coord) * height).buffer(draw(st.floats(0.05, 0.5)))
+        )
     for _ in range(draw(st.integers(0, 12))):  # small clutter between cell centres: near-misses for moves
         x, y, size = draw(coord) * width, draw(coord) * height, draw(st.floats(0.005, 0.08))
         if draw(st.booleans()):
@@ -184,7 +188,9 @@ def raster_maps(draw):
     return model, cell, radius
 
 
-@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@settings(
+    max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much]
+)
 @given(vector_maps())
 def test_vector_movemap_matches_shapely_reference(case):
     model, cell, radius = case
@@ -194,7 +200,9 @@ def test_vector_movemap_matches_shapely_reference(case):
     assert decided >= 0.25  # the comparison is not vacuous
 
 
-@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@settings(
+    max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much]
+)
 @given(raster_maps())
 def test_raster_movemap_matches_shapely_reference(case):
     model, cell, radius = case
@@ -203,7 +211,11 @@ def test_raster_movemap_matches_shapely_reference(case):
 
 
 @pytest.mark.slow
-@settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@settings(
+    max_examples=1500,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
+)
 @given(st.one_of(vector_maps(), raster_maps()))
 def test_movemap_matches_reference_many_maps(case):
     model, cell, radius = case
@@ -336,7 +348,9 @@ def test_boundary_wall_blocks_cells_sticking_out():
     model.boundary_is_wall = False  # then only the centres must lie in the closed bounds
     assert movement_map(model, cell_size=0.4, robot_radius=0.1).counts.free_cells == 9  # centres at 1.0: kept
     model.bounds = (0.0, 0.0, 0.9, 0.9)
-    assert movement_map(model, cell_size=0.4, robot_radius=0.1).counts.free_cells == 4  # centres at 1.0: outside
+    assert (
+        movement_map(model, cell_size=0.4, robot_radius=0.1).counts.free_cells == 4
+    )  # centres at 1.0: outside
 
 
 def test_octile_semantics_on_a_moving_ai_style_map():

@@ -41,7 +41,9 @@ def read_movingai(path: Path, blob: bytes) -> MapModel:
             raise CovcliError(f"{path}: not a Moving AI map (unexpected header line {n}: {line[:40]!r})")
         header[key.lower()] = value.strip()
     if n >= len(lines) or "height" not in header or "width" not in header:
-        raise CovcliError(f"{path}: not a Moving AI map (needs 'type', 'height', 'width' and 'map' header lines)")
+        raise CovcliError(
+            f"{path}: not a Moving AI map (needs 'type', 'height', 'width' and 'map' header lines)"
+        )
     try:
         height, width = int(header["height"]), int(header["width"])
     except ValueError:
@@ -56,7 +58,9 @@ def read_movingai(path: Path, blob: bytes) -> MapModel:
     blocked = np.zeros((height, width), dtype=bool)
     for j, row in enumerate(rows):
         if len(row) != width:
-            raise CovcliError(f"{path}: map line {j + 1} has {len(row)} characters, header says width {width}")
+            raise CovcliError(
+                f"{path}: map line {j + 1} has {len(row)} characters, header says width {width}"
+            )
         bad = set(row) - PASSABLE - BLOCKED
         if bad:
             raise CovcliError(f"{path}: map line {j + 1}: unknown terrain character {sorted(bad)[0]!r}")

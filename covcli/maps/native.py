@@ -75,9 +75,15 @@ class _Reader:
         return CovcliError(f"{self.path}: {where}: {what}")
 
     def number(self, value: Any, where: str) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise self.fail(where, f"expected a finite number, got {value!r}")
-        return float(value)
+        try:
+            number = (
+                float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else math.nan
+            )
+        except OverflowError:  # an integer too large for a float
+            number = math.inf
+        if not math.isfinite(number):
+            raise self.fail(where, f"expected a finite number, got {repr(value)[:40]}")
+        return number
 
     def point(self, value: Any, where: str, size: int = 2) -> tuple[float, ...]:
         if not isinstance(value, (list, tuple)) or len(value) != size:
@@ -93,6 +99,8 @@ class _Reader:
 def _valid_polygon(reader: _Reader, shell, holes, where: str):
     import shapely
 
+    if shapely.MultiPoint(shell).convex_hull.area <= 0:  # collinear points: no polygon at all
+        raise reader.fail(where, "polygon has zero area")
     poly = shapely.Polygon(shell, holes or None)
     if not poly.is_valid:
         reason = shapely.is_valid_reason(poly)
@@ -108,16 +116,23 @@ def _obstacle(reader: _Reader, item: Any, where: str):
     if isinstance(item, list):
         return _valid_polygon(reader, reader.points(item, where, 3), None, where)
     if not isinstance(item, dict):
-        raise reader.fail(where, "expected a polygon (list of points) or a mapping with polygon/rectangle/circle")
+        raise reader.fail(
+            where, "expected a polygon (list of points) or a mapping with polygon/rectangle/circle"
+        )
     keys = set(item)
     if "polygon" in keys and keys <= {"polygon", "holes"}:
         shell = reader.points(item["polygon"], f"{where}.polygon", 3)
-        holes = [reader.points(h, f"{where}.holes[{i}]", 3) for i, h in enumerate(item.get("holes") or [])]
+        raw_holes = item.get("holes") or []
+        if not isinstance(raw_holes, list):
+            raise reader.fail(f"{where}.holes", "expected a list of rings (lists of [x, y] points)")
+        holes = [reader.points(h, f"{where}.holes[{i}]", 3) for i, h in enumerate(raw_holes)]
         return _valid_polygon(reader, shell, holes, where)
     if keys == {"rectangle"}:
         x0, y0, x1, y1 = reader.point(item["rectangle"], f"{where}.rectangle", 4)
         if not (x1 > x0 and y1 > y0):
-            raise reader.fail(where, "rectangle must be [xmin, ymin, xmax, ymax] with xmax > xmin and ymax > ymin")
+            raise reader.fail(
+                where, "rectangle must be [xmin, ymin, xmax, ymax] with xmax > xmin and ymax > ymin"
+            )
         return shapely.box(x0, y0, x1, y1)
     if keys == {"circle", "radius"}:
         cx, cy = reader.point(item["circle"], f"{where}.circle")
@@ -126,7 +141,9 @@ def _obstacle(reader: _Reader, item: Any, where: str):
             raise reader.fail(where, "circle radius must be > 0")
         # 64 segments per quarter: the polygon is within 0.03 % of the radius of the true circle.
         return shapely.Point(cx, cy).buffer(radius, quad_segs=64)
-    raise reader.fail(where, f"unknown obstacle keys {sorted(keys)} (use polygon/holes, rectangle or circle/radius)")
+    raise reader.fail(
+        where, f"unknown obstacle keys {sorted(keys)} (use polygon/holes, rectangle or circle/radius)"
+    )
 
 
 def _wall(reader: _Reader, item: Any, where: str, default_width: float | None):
@@ -160,7 +177,9 @@ def read_native(path: Path, blob: bytes) -> MapModel:
     if unknown:
         raise CovcliError(f"{path}: unknown keys {sorted(unknown)} in a covcli map")
     if "covcli_map" in data and data["covcli_map"] != 1:
-        raise CovcliError(f"{path}: covcli_map format {data['covcli_map']!r} is not supported (this covcli reads 1)")
+        raise CovcliError(
+            f"{path}: covcli_map format {data['covcli_map']!r} is not supported (this covcli reads 1)"
+        )
 
     boundary = None
     if "boundary" in data:

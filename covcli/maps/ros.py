@@ -30,9 +30,13 @@ def _number(path: Path, data: dict, key: str, default: float | None = None) -> f
             raise CovcliError(f"{path}: ROS map YAML needs '{key}'")
         return default
     value = data[key]
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise CovcliError(f"{path}: '{key}' must be a number, got {value!r}")
-    return float(value)
+    try:
+        number = float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else math.nan
+    except OverflowError:
+        number = math.inf
+    if not math.isfinite(number):
+        raise CovcliError(f"{path}: '{key}' must be a number, got {repr(value)[:40]}")
+    return number
 
 
 def read_pgm(path: Path, blob: bytes) -> np.ndarray:
@@ -101,9 +105,14 @@ def _read_image(path: Path) -> tuple[np.ndarray, np.ndarray | None, bytes]:
     try:
         with Image.open(io.BytesIO(blob)) as img:
             img.load()
+            if img.mode.startswith("I;16") or img.mode in ("I", "F"):
+                # 16-bit and wider grey images: converting to RGBA would clip every value above 255
+                top = 65535.0 if img.mode.startswith("I;16") or img.mode == "I" else 1.0
+                grey = np.asarray(img, dtype=np.float64) / top
+                return np.clip(grey, 0.0, 1.0), None, blob
             has_alpha = "A" in img.getbands()
             rgba = np.asarray(img.convert("RGBA"), dtype=np.float64) / 255.0
-    except (UnidentifiedImageError, OSError, SyntaxError) as exc:
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
         raise CovcliError(f"{path}: unreadable or truncated image ({exc})") from None
     grey = rgba[..., :3].mean(axis=2)  # map_server averages the colour channels
     return grey, (rgba[..., 3] if has_alpha else None), blob
@@ -122,7 +131,9 @@ def read_ros(path: Path, blob: bytes) -> MapModel:
         raise CovcliError(f"{path}: 'origin' must be [x, y, yaw]")
     ox, oy, *rest = (_number(path, {"origin": v}, "origin") for v in origin)
     if rest and abs(rest[0]) > 1e-12:
-        raise CovcliError(f"{path}: origin yaw {rest[0]:g} is not supported (covcli needs an axis-aligned map)")
+        raise CovcliError(
+            f"{path}: origin yaw {rest[0]:g} is not supported (covcli needs an axis-aligned map)"
+        )
     negate = int(_number(path, data, "negate", 0.0))
     occupied = _number(path, data, "occupied_thresh", 0.65)
     free = _number(path, data, "free_thresh", 0.196)
