@@ -67,6 +67,9 @@ def movemap_command(
     robot_radius: Annotated[
         float | None, typer.Option(help="Robot radius in map units. Default: the map's (Moving AI: 0.25).")
     ] = None,
+    render: Annotated[
+        str | None, typer.Option(help="Also draw the movement map to this .png or .svg file.")
+    ] = None,
     quiet: QuietOpt = False,
 ) -> None:
     """Build the movement map: grid cells, free cells and the legal moves of each cell."""
@@ -74,8 +77,14 @@ def movemap_command(
     from covcli.maps import load_map
     from covcli.movemap import movement_map
 
+    if render is not None and Path(render).suffix.lower() not in (".png", ".svg"):
+        raise CovcliError(f"{render}: picture format must be .png or .svg")
     artefact = movement_map(load_map(map_file), cell_size=cell_size, robot_radius=robot_radius)
     save_artefact(artefact, output)
+    if render is not None:
+        from covcli.render import render_file
+
+        render_file(artefact, render)
     g, c = artefact.grid, artefact.counts
     _info(
         f"{output}: {g.nx} x {g.ny} cells of {g.cell_size:g}, {c.free_cells} free, "

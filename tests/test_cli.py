@@ -111,3 +111,30 @@ def test_schemas_check(run_cli, tmp_path):
     (tmp_path / "s" / "covcli.movemap.v1.json").write_text("{}")
     result = run_cli("schemas", tmp_path / "s", "--check")
     assert result.exit_code == 1 and "stale" in result.stderr
+
+
+def test_readme_quick_start_command_works(run_cli, tmp_path, monkeypatch):
+    """The README's second quick-start command, run as written (from the repository root)."""
+    import re
+    import shlex
+
+    readme = (ARENA.parent.parent / "README.md").read_text()
+    block = re.search(r"## Quick start\s+```sh\n(.*?)```", readme, re.S).group(1).strip().splitlines()
+    assert block[0] == "make setup"
+    args = shlex.split(block[1])
+    assert args[0] == ".venv/bin/covcli"
+    monkeypatch.chdir(ARENA.parent.parent)
+    # write into tmp_path instead of the checkout
+    args = [str(tmp_path / a) if a.endswith((".json", ".png")) else a for a in args[1:]]
+    result = run_cli(*args)
+    assert result.exit_code == 0, result.stderr
+    summary = re.search(r"It prints `(.*?)`", readme.replace("\n", " ")).group(1)
+    assert result.stderr.strip() == summary.replace("movemap.json", str(tmp_path / "movemap.json"))
+    with Image.open(tmp_path / "movemap.png") as img:
+        assert img.format == "PNG"
+
+
+def test_movemap_render_option_checks_the_suffix_first(run_cli, tmp_path):
+    result = run_cli("movemap", ARENA, "-o", tmp_path / "mm.json", "--render", tmp_path / "mm.gif")
+    assert result.exit_code == 1 and "must be .png or .svg" in result.stderr
+    assert not (tmp_path / "mm.json").exists()
