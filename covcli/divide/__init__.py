@@ -1,0 +1,1 @@
+"""Stage 2: area division (report chapter 3). See darp.py for the algorithm."""

@@ -1,0 +1,292 @@
+"""Numba kernels of the area division (private; covcli.divide.darp validates and calls them).
+
+Cells are flat indices ``iy * nx + ix``. ``moves`` is the flat uint8 move mask of the movement map
+(bit k = move k of covcli.grid.MOVES is legal); ``dx``/``dy`` are the move table's offsets.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+INF = np.inf
+
+
+@njit(cache=True)
+def _heap_push(heap_d, heap_v, size, d, v):
+    i = size
+    heap_d[i] = d
+    heap_v[i] = v
+    while i > 0:
+        parent = (i - 1) >> 1
+        if heap_d[parent] <= heap_d[i]:
+            break
+        heap_d[i], heap_d[parent] = heap_d[parent], heap_d[i]
+        heap_v[i], heap_v[parent] = heap_v[parent], heap_v[i]
+        i = parent
+    return size + 1
+
+
+@njit(cache=True)
+def _heap_pop(heap_d, heap_v, size):
+    d = heap_d[0]
+    v = heap_v[0]
+    size -= 1
+    heap_d[0] = heap_d[size]
+    heap_v[0] = heap_v[size]
+    i = 0
+    while True:
+        left = 2 * i + 1
+        if left >= size:
+            break
+        child = left
+        if left + 1 < size and heap_d[left + 1] < heap_d[left]:
+            child = left + 1
+        if heap_d[i] <= heap_d[child]:
+            break
+        heap_d[i], heap_d[child] = heap_d[child], heap_d[i]
+        heap_v[i], heap_v[child] = heap_v[child], heap_v[i]
+        i = child
+    return d, v, size
+
+
+@njit(cache=True)
+def geodesic_distances(moves, nx, dx, dy, weights, sources, passable):
+    """Shortest path lengths from a set of source cells over the legal moves (Dijkstra).
+
+    ``weights[cell, k]`` is the length of move k from ``cell``; ``passable[cell]`` False keeps a
+    cell out of every path (it is neither reached nor crossed). Unreached cells get inf.
+    """
+    n = moves.shape[0]
+    dist = np.full(n, INF)
+    done = np.zeros(n, dtype=np.bool_)
+    cap = 8 * n + sources.shape[0] + 1
+    heap_d = np.empty(cap)
+    heap_v = np.empty(cap, dtype=np.int64)
+    size = 0
+    for s in sources:
+        if passable[s] and dist[s] > 0.0:
+            dist[s] = 0.0
+            size = _heap_push(heap_d, heap_v, size, 0.0, s)
+    while size > 0:
+        d, v, size = _heap_pop(heap_d, heap_v, size)
+        if done[v]:
+            continue
+        done[v] = True
+        m = moves[v]
+        if m == 0:
+            continue
+        x = v % nx
+        y = v // nx
+        for k in range(8):
+            if (m >> k) & 1:
+                t = (y + dy[k]) * nx + (x + dx[k])
+                if passable[t] and not done[t]:
+                    nd = d + weights[v, k]
+                    if nd < dist[t]:
+                        dist[t] = nd
+                        size = _heap_push(heap_d, heap_v, size, nd, t)
+    return dist
+
+
+@njit(cache=True)
+def crossing_blocked(assign, moves, nx, dx, dy, a, k):
+    """True when diagonal move k from cell a must not count as a connection (report 3.2.2).
+
+    The two other cells of the 2 x 2 square belong to one other region and are joined by the
+    opposite diagonal: two robots could cross at the square's centre.
+    """
+    x = a % nx
+    y = a // nx
+    b = y * nx + (x + dx[k])  # beside a, below or above d
+    c = (y + dy[k]) * nx + x
+    rb = assign[b]
+    if rb < 0 or rb != assign[c] or rb == assign[a]:
+        return False
+    # is the diagonal b -> c legal? its offset is (-dx, dy)
+    for j in range(8):
+        if dx[j] == -dx[k] and dy[j] == dy[k]:
+            return (moves[b] >> j) & 1 == 1
+    return False
+
+
+@njit(cache=True)
+def region_reached(assign, moves, nx, dx, dy, diagonal, robot, start):
+    """Cells of ``robot``'s region connected to ``start`` by legal moves inside the region,
+    not counting crossing diagonals. Returns a boolean mask (all False if start is not the robot's)."""
+    n = moves.shape[0]
+    seen = np.zeros(n, dtype=np.bool_)
+    if assign[start] != robot:
+        return seen
+    queue = np.empty(n, dtype=np.int64)
+    head = 0
+    tail = 0
+    queue[tail] = start
+    tail += 1
+    seen[start] = True
+    while head < tail:
+        v = queue[head]
+        head += 1
+        m = moves[v]
+        x = v % nx
+        y = v // nx
+        for k in range(8):
+            if (m >> k) & 1:
+                t = (y + dy[k]) * nx + (x + dx[k])
+                if seen[t] or assign[t] != robot:
+                    continue
+                if diagonal[k] and crossing_blocked(assign, moves, nx, dx, dy, v, k):
+                    continue
+                seen[t] = True
+                queue[tail] = t
+                tail += 1
+    return seen
+
+
+@njit(cache=True)
+def assign_argmin(values, candidates):
+    """Index of the smallest value per cell (first index wins ties); -1 where ``candidates`` is False."""
+    n_robots, n = values.shape
+    out = np.full(n, -1, dtype=np.int64)
+    for v in range(n):
+        if not candidates[v]:
+            continue
+        best = INF
+        arg = -1
+        for r in range(n_robots):
+            if values[r, v] < best:
+                best = values[r, v]
+                arg = r
+        out[v] = arg
+    return out
+
+
+@njit(cache=True)
+def squared_edt_1d(f):
+    """Felzenszwalb-Huttenlocher 1-D squared distance transform of a sampled function."""
+    n = f.shape[0]
+    d = np.empty(n)
+    v = np.zeros(n, dtype=np.int64)
+    z = np.empty(n + 1)
+    k = 0
+    # skip leading infinities: the lower envelope starts at the first finite sample
+    first = -1
+    for q in range(n):
+        if f[q] < INF:
+            first = q
+            break
+    if first < 0:
+        d[:] = INF
+        return d
+    v[0] = first
+    z[0] = -INF
+    z[1] = INF
+    for q in range(first + 1, n):
+        if f[q] == INF:
+            continue
+        s = ((f[q] + q * q) - (f[v[k]] + v[k] * v[k])) / (2.0 * q - 2.0 * v[k])
+        while s <= z[k]:
+            k -= 1
+            s = ((f[q] + q * q) - (f[v[k]] + v[k] * v[k])) / (2.0 * q - 2.0 * v[k])
+        k += 1
+        v[k] = q
+        z[k] = s
+        z[k + 1] = INF
+    k = 0
+    for q in range(n):
+        while z[k + 1] < q:
+            k += 1
+        d[q] = (q - v[k]) * (q - v[k]) + f[v[k]]
+    return d
+
+
+@njit(cache=True)
+def euclidean_distance_to_set(mask2d):
+    """Exact Euclidean distance (in cells) from every cell to the nearest True cell of mask2d."""
+    ny, nx = mask2d.shape
+    g = np.empty((ny, nx))
+    for y in range(ny):
+        for x in range(nx):
+            g[y, x] = 0.0 if mask2d[y, x] else INF
+    for x in range(nx):
+        g[:, x] = squared_edt_1d(g[:, x].copy())
+    for y in range(ny):
+        g[y, :] = squared_edt_1d(g[y, :].copy())
+    return np.sqrt(g)
+
+
+@njit(cache=True)
+def assign_offsets(e0, offsets, product, use_product, candidates):
+    """Per cell, the robot with the smallest ``product * (e0 + offset)`` (first index wins ties);
+    -1 where ``candidates`` is False. Fuses the evaluation of covcli's offset update with eq. 3.7."""
+    n_robots, n = e0.shape
+    out = np.full(n, -1, dtype=np.int64)
+    for v in range(n):
+        if not candidates[v]:
+            continue
+        best = INF
+        arg = -1
+        for r in range(n_robots):
+            value = e0[r, v] + offsets[r]
+            if use_product:
+                value *= product[r, v]
+            if value < best:
+                best = value
+                arg = r
+        out[v] = arg
+    return out
+
+
+@njit(cache=True)
+def reached_from_starts(assign, moves, nx, dx, dy, diagonal, starts):
+    """Cells joined to their own robot's start inside their region (all robots in one pass),
+    with the crossing-diagonal rule. A cell whose robot's start is not its own is never reached."""
+    n = moves.shape[0]
+    seen = np.zeros(n, dtype=np.bool_)
+    queue = np.empty(n, dtype=np.int64)
+    tail = 0
+    for r in range(starts.shape[0]):
+        s = starts[r]
+        if assign[s] == r and not seen[s]:
+            seen[s] = True
+            queue[tail] = s
+            tail += 1
+    head = 0
+    while head < tail:
+        v = queue[head]
+        head += 1
+        robot = assign[v]
+        m = moves[v]
+        x = v % nx
+        y = v // nx
+        for k in range(8):
+            if (m >> k) & 1:
+                t = (y + dy[k]) * nx + (x + dx[k])
+                if seen[t] or assign[t] != robot:
+                    continue
+                if diagonal[k] and crossing_blocked(assign, moves, nx, dx, dy, v, k):
+                    continue
+                seen[t] = True
+                queue[tail] = t
+                tail += 1
+    return seen
+
+
+@njit(cache=True)
+def boundary_counts(assign, moves, nx, dx, dy, n_robots):
+    """Number of cells of each region with a legal move into another region."""
+    counts = np.zeros(n_robots)
+    for v in range(moves.shape[0]):
+        r = assign[v]
+        if r < 0:
+            continue
+        m = moves[v]
+        x = v % nx
+        y = v // nx
+        for k in range(8):
+            if (m >> k) & 1:
+                o = assign[(y + dy[k]) * nx + (x + dx[k])]
+                if o >= 0 and o != r:
+                    counts[r] += 1.0
+                    break
+    return counts

@@ -1,0 +1,135 @@
+"""Size repair: move boundary cells from regions that are too large to regions that are too small.
+
+DARP-style iterations get the regions connected and nearly fair, but the last few cells can take
+thousands of iterations, or never come, because one step of the update moves several cells at once.
+This repair finishes the job directly: it finds a chain of adjacent regions from one with too many
+cells to one with too few (breadth-first over the region adjacency graph) and shifts one cell
+across each link of the chain, each time a boundary cell whose move keeps both regions connected
+(under the same crossing-diagonal rule as the division) and that is nobody's start cell.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+from covcli.divide import kernels
+
+
+def repair_sizes(assignment, problem, allowed: float, max_transfers: int) -> tuple[np.ndarray, int, bool]:
+    """Move cells until the size spread is at most ``allowed`` (or no chain is left, or
+    ``max_transfers`` cells have moved). Returns (assignment, cells moved, spread reached?).
+
+    Each completed chain lowers the largest surplus or the largest deficit by one cell, so the
+    result is never less fair than the input; regions stay connected throughout."""
+    a = assignment.copy()
+    n_robots = problem.n_robots
+    targets = problem.targets
+    sizes = np.bincount(a[a >= 0], minlength=n_robots).astype(float)
+    is_start = np.zeros(problem.n, dtype=bool)
+    is_start[problem.starts] = True
+    moved = 0
+    while True:
+        dev = sizes - targets
+        if dev.max() - dev.min() <= allowed + 1e-9:
+            return a, moved, True
+        if moved >= max_transfers:
+            return a, moved, False
+        # Try (donor, taker) pairs, the most unequal first; any transfer between two regions whose
+        # deviations differ by more than one cell lowers the sum of squared deviations, so this ends.
+        pairs = sorted(
+            ((dev[d] - dev[t], d, t) for d in range(n_robots) for t in range(n_robots) if dev[d] - dev[t] > 1 + 1e-9),
+            key=lambda p: (-p[0], p[1], p[2]),
+        )
+        for _, donor, taker in pairs:
+            trial = _shift_along_chain(a, problem, int(donor), int(taker), is_start)
+            if trial is not None:
+                a, steps = trial
+                moved += steps
+                sizes[donor] -= 1
+                sizes[taker] += 1
+                break
+        else:
+            return a, moved, False
+
+
+def _shift_along_chain(a, problem, donor: int, taker: int, is_start) -> tuple[np.ndarray, int] | None:
+    """Move one cell's worth of area from donor to taker through a chain of adjacent regions:
+    the middle regions give one cell and take one, so only the donor shrinks and the taker grows."""
+    trial = a.copy()
+    chain = _chain(trial, problem, donor, taker)
+    if chain is None:
+        return None
+    steps = 0
+    for src, dst in reversed(list(zip(chain[:-1], chain[1:]))):
+        cell = _transferable_cell(trial, problem, src, dst, is_start)
+        if cell is None:
+            return None
+        trial[cell] = dst
+        steps += 1
+    return trial, steps
+
+
+def _adjacency(a, problem) -> dict[int, set[int]]:
+    """Region adjacency over the legal moves."""
+    adj: dict[int, set[int]] = {r: set() for r in range(problem.n_robots)}
+    moves = problem.moves
+    for k in range(8):
+        has = np.nonzero(((moves >> k) & 1).astype(bool) & (a >= 0))[0]
+        x = has % problem.nx + problem.dx[k]
+        y = has // problem.nx + problem.dy[k]
+        t = y * problem.nx + x
+        ra, rb = a[has], a[t]
+        sel = (rb >= 0) & (ra != rb)
+        for u, v in set(zip(ra[sel].tolist(), rb[sel].tolist())):
+            adj[u].add(v)
+    return adj
+
+
+def _chain(a, problem, donor: int, taker: int) -> list[int] | None:
+    """Shortest chain of adjacent regions from donor to taker."""
+    adj = _adjacency(a, problem)
+    prev = {donor: -1}
+    queue = deque([donor])
+    while queue:
+        r = queue.popleft()
+        if r == taker:
+            chain = [r]
+            while prev[chain[-1]] != -1:
+                chain.append(prev[chain[-1]])
+            return chain[::-1]
+        for s in sorted(adj[r]):
+            if s not in prev:
+                prev[s] = r
+                queue.append(s)
+    return None
+
+
+def _transferable_cell(a, problem, src: int, dst: int, is_start) -> int | None:
+    """A cell of region src, next to region dst, whose move to dst keeps both regions connected.
+    Cells far from src's start go first, since they are the least likely to cut src in two."""
+    moves = problem.moves
+    cand = set()
+    for k in range(8):
+        has = np.nonzero(((moves >> k) & 1).astype(bool) & (a == src) & ~is_start)[0]
+        t = (has // problem.nx + problem.dy[k]) * problem.nx + (has % problem.nx + problem.dx[k])
+        cand.update(has[a[t] == dst].tolist())
+    if not cand:
+        return None
+    start_src = int(problem.starts[src])
+    sy, sx = divmod(start_src, problem.nx)
+    ordered = sorted(cand, key=lambda c: (-((c // problem.nx - sy) ** 2 + (c % problem.nx - sx) ** 2), c))
+    for cell in ordered:
+        a[cell] = dst
+        if _connected(a, problem, src) and _connected(a, problem, dst):
+            a[cell] = src
+            return cell
+        a[cell] = src
+    return None
+
+
+def _connected(a, problem, r: int) -> bool:
+    mask = kernels.region_reached(a, problem.moves, problem.nx, problem.dx, problem.dy, problem.diagonal, r,
+                                  int(problem.starts[r]))  # fmt: skip
+    return int(mask.sum()) == int(np.count_nonzero(a == r))
