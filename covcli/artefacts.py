@@ -140,11 +140,78 @@ class MovemapV1(Envelope):
         return self
 
 
+# --------------------------------------------------------------------------------------- division
+
+
+class RobotRegion(_Strict):
+    index: int = Field(ge=0)
+    pose: Pose = Field(description="start pose [x, y, heading_deg] in the map frame")
+    cell: tuple[int, int] = Field(description="start cell [ix, iy]")
+    share: float = Field(gt=0, le=1, description="wanted share of the cells")
+    target: float = Field(description="wanted number of cells (share x assignable cells)")
+    cells: int = Field(ge=1, description="cells assigned")
+
+
+class DivisionEnding(_Strict):
+    """Where the run ended in the report's Table 3.2."""
+
+    row: int = Field(ge=1, description="row of Table 3.2 (1-3: first run, eq. 3.10; 4-6: second run, eq. 3.12)")
+    run: int = Field(ge=1, le=2)
+    allowed_cell_difference: float | None = Field(description="the ending condition; null = lowest Gini kept")
+    description: str
+
+
+class DivisionMetrics(_Strict):
+    iterations: int = Field(ge=0)
+    average: float = Field(description="mean cells per robot")
+    std: float = Field(description="population standard deviation of the cells per robot")
+    gini: float = Field(ge=0, description="Gini coefficient of the sizes relative to the shares (eq. 3.13)")
+    connected: bool
+    cell_difference: float = Field(description="max minus min of (cells - target) over the robots")
+    repaired_cells: int = Field(ge=0, description="cells moved by the size repair after the iterations")
+    ending: DivisionEnding
+
+
+class DivisionV1(Envelope):
+    """Stage 2 output: one region per robot."""
+
+    kind: Literal["covcli.division"] = "covcli.division"
+    version: Literal[1] = 1
+    map: MapInfo
+    grid: GridSpec
+    robot_radius: float = Field(ge=0)
+    move_order: list[str]
+    obstacles: ObstacleSpec
+    robots: list[RobotRegion] = Field(min_length=1)
+    unreachable_cells: int = Field(ge=0, description="free cells no robot can reach, left out (--ignore-unreachable)")
+    metrics: DivisionMetrics
+    assignment: list[list[int]] = Field(description="rows iy = 0 first; robot index, -1 = not to cover")
+    moves: list[list[int]] = Field(
+        description="rows iy = 0 first; the legal moves that stay in the cell's own region and cross no "
+        "other region's diagonal (report 3.2.2): what a coverage planner may use"
+    )
+
+    @model_validator(mode="after")
+    def _shapes_match(self) -> DivisionV1:
+        ny, nx, n = self.grid.ny, self.grid.nx, len(self.robots)
+        for name, rows in (("assignment", self.assignment), ("moves", self.moves)):
+            if len(rows) != ny or any(len(r) != nx for r in rows):
+                raise ValueError(f"'{name}' must have {ny} rows of {nx} values (grid ny x nx)")
+        if any(v < -1 or v >= n for r in self.assignment for v in r):
+            raise ValueError(f"'assignment' values must be -1 or a robot index below {n}")
+        if any(v < 0 or v > 255 for r in self.moves for v in r):
+            raise ValueError("'moves' values must be in 0..255")
+        if [r.index for r in self.robots] != list(range(n)):
+            raise ValueError("robots must be listed in index order 0, 1, ...")
+        return self
+
+
 # --------------------------------------------------------------------------------------- registry
 
 #: kind -> version -> model. Readers accept exactly these.
 REGISTRY: dict[str, dict[int, type[Envelope]]] = {
     "covcli.movemap": {1: MovemapV1},
+    "covcli.division": {1: DivisionV1},
 }
 
 

@@ -93,6 +93,124 @@ def movemap_command(
     )
 
 
+class _Progress:
+    """One self-overwriting status line on stderr, only when stderr is a terminal."""
+
+    def __init__(self, enabled: bool):
+        import time
+
+        self._time = time.monotonic
+        self.enabled = enabled and sys.stderr.isatty()
+        self._last = 0.0
+        self._shown = False
+
+    def __call__(self, iteration, spread, connected, stage) -> None:
+        now = self._time()
+        if not self.enabled or now - self._last < 0.1:
+            return
+        self._last = now
+        allowed = "lowest Gini" if stage.allowed == float("inf") else f"<= {stage.allowed:g}"
+        sys.stderr.write(
+            f"\r  iteration {iteration:6d}  cell difference {spread:6g} ({allowed}, row {stage.row})  "
+            f"{'connected' if connected else 'not connected'}   "
+        )
+        sys.stderr.flush()
+        self._shown = True
+
+    def close(self) -> None:
+        if self._shown:
+            sys.stderr.write("\r" + " " * 100 + "\r")
+            sys.stderr.flush()
+
+
+def _load_starts(starts: str | None, start_set: str | None, starts_file: Path | None, known: dict) -> list:
+    from covcli.divide import parse_starts
+
+    given = [x is not None for x in (starts, start_set, starts_file)]
+    if sum(given) != 1:
+        raise CovcliError("give exactly one of --starts, --start-set and --starts-file")
+    if starts is not None:
+        return parse_starts(starts)
+    if start_set is not None:
+        if start_set not in known:
+            names = ", ".join(sorted(known)) or "none"
+            raise CovcliError(f"no start set {start_set!r} in this movemap (known: {names})")
+        return [tuple(p) for p in known[start_set]]
+    import yaml
+
+    try:
+        data = yaml.safe_load(starts_file.read_text())
+    except FileNotFoundError:
+        raise CovcliError(f"{starts_file}: no such file") from None
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        raise CovcliError(f"{starts_file}: not a readable YAML/JSON list of [x, y, heading]") from None
+    if isinstance(data, dict) and "starts" in data:
+        data = data["starts"]
+    if not isinstance(data, list):
+        raise CovcliError(f"{starts_file}: expected a list of [x, y, heading_deg]")
+    text = ";".join(",".join(str(v) for v in p) if isinstance(p, (list, tuple)) else str(p) for p in data)
+    return parse_starts(text)
+
+
+@app.command("divide")
+def divide_command(
+    movemap_file: Annotated[str, typer.Argument(help="movemap.json ('-' reads stdin).")],
+    output: OutputOpt,
+    starts: Annotated[str | None, typer.Option(help="Start poses 'x,y,heading;x,y,heading;...' (metres, degrees).")] = None,
+    start_set: Annotated[str | None, typer.Option(help="A named start set of the map file.")] = None,
+    starts_file: Annotated[Path | None, typer.Option(help="YAML/JSON file with a list of [x, y, heading].")] = None,
+    shares: Annotated[str | None, typer.Option(help="Share of the cells per robot, e.g. 0.5,0.3,0.2 (default equal).")] = None,
+    distance: Annotated[str, typer.Option(help="Evaluation distances: geodesic (A*-DARP, eq. 3.9) or euclidean (DARP).")] = "geodesic",
+    connectivity: Annotated[str, typer.Option(help="Connectivity matrices: bfs (eq. 3.10) or euclidean (DARP).")] = "bfs",
+    update: Annotated[str, typer.Option(help="Fairness update: offset (covcli) or darp (the report's eq. 3.4/3.6).")] = "offset",
+    repair: Annotated[bool, typer.Option("--repair/--no-repair", help="Finish nearly fair divisions by moving boundary cells.")] = True,
+    max_iter: Annotated[int, typer.Option(help="Iterations of each first-run stage of Table 3.2.", min=1)] = 2000,
+    second_run_iter: Annotated[int, typer.Option(help="Iterations of the first second-run stages.", min=1)] = 1000,
+    final_iter: Annotated[int, typer.Option(help="Iterations of the last (lowest Gini) stage.", min=1)] = 12000,
+    dcells: Annotated[int, typer.Option(help="d_cells of eq. 3.11.", min=0)] = 2,
+    c: Annotated[float, typer.Option("--c", help="c of eq. 3.4 (darp update).")] = 0.1,
+    cc_variation: Annotated[float, typer.Option(help="Range of the scaled connectivity matrices.")] = 0.01,
+    random_level: Annotated[float, typer.Option(help="Relative size of the random tie-breaking.")] = 0.0001,
+    seed: Annotated[int, typer.Option(help="Random seed (same seed, same file).")] = 0,
+    ignore_unreachable: Annotated[bool, typer.Option(help="Leave out free cells no robot can reach.")] = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Divide the free cells among the robots: connected, fair regions (A*-DARP with BFS connectivity)."""
+    from covcli.artefacts import load_artefact, save_artefact
+    from covcli.divide import divide, parse_shares
+    from covcli.divide.darp import DarpParams
+
+    for name, value, allowed in (("distance", distance, ("geodesic", "euclidean")),
+                                 ("connectivity", connectivity, ("bfs", "euclidean")),
+                                 ("update", update, ("offset", "darp"))):  # fmt: skip
+        if value not in allowed:
+            raise CovcliError(f"--{name} must be {' or '.join(allowed)}, not {value!r}")
+    movemap = load_artefact(movemap_file, expect="covcli.movemap")
+    poses = _load_starts(starts, start_set, starts_file, movemap.start_sets)
+    params = DarpParams(
+        distance=distance, connectivity=connectivity, update=update, repair=repair, max_iter=max_iter,
+        second_run_iter=second_run_iter, final_iter=final_iter, dcells=dcells, c=c, cc_variation=cc_variation,
+        random_level=random_level, seed=seed,
+    )  # fmt: skip
+    progress = _Progress(enabled=not quiet)
+    try:
+        division = divide(
+            movemap, poses, shares=parse_shares(shares) if shares else None, params=params,
+            ignore_unreachable=ignore_unreachable, progress=progress,
+            warn=lambda msg: typer.echo(f"covcli: warning: {msg}", err=True),
+        )  # fmt: skip
+    finally:
+        progress.close()
+    save_artefact(division, output)
+    m = division.metrics
+    sizes = ", ".join(str(r.cells) for r in division.robots)
+    _info(
+        f"{output}: {len(division.robots)} regions of {sizes} cells, {m.iterations} iterations, "
+        f"Gini {m.gini:.4f}, ended on row {m.ending.row} of Table 3.2 ({m.ending.description})",
+        quiet,
+    )
+
+
 @app.command("render")
 def render_command(
     artefact_file: Annotated[

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from covcli import CovcliError
-from covcli.artefacts import Envelope, MovemapV1, write_text_atomic
+from covcli.artefacts import DivisionV1, Envelope, MovemapV1, write_text_atomic
 from covcli.grid import MOVE_DX, MOVE_DY
 
 BLOCKED_CELL = (217, 217, 217)
@@ -286,6 +286,46 @@ def render_movemap(
     canvas.save(path)
 
 
+def _tint(rgb, amount: float = 0.55):
+    """A light version of a colour, for region fills under darker marks."""
+    return tuple(int(c + (255 - c) * amount) for c in rgb)
+
+
+def draw_regions(canvas: Canvas, division: DivisionV1) -> None:
+    a = np.array(division.assignment)
+    rgba = np.empty(a.shape + (4,), dtype=np.uint8)
+    rgba[...] = (*BLOCKED_CELL, 255)
+    for r in range(len(division.robots)):
+        rgba[a == r] = (*_tint(ROBOT_COLOURS[r % len(ROBOT_COLOURS)]), 255)
+    g = division.grid
+    canvas.image(rgba, (g.xmin, g.ymin, g.xmin + g.nx * g.cell_size, g.ymin + g.ny * g.cell_size))
+    if g.cell_size * canvas.scale >= 6:
+        xs = g.xmin + np.arange(g.nx + 1) * g.cell_size
+        ys = g.ymin + np.arange(g.ny + 1) * g.cell_size
+        segs = [((x, g.ymin), (x, ys[-1])) for x in xs] + [((g.xmin, y), (xs[-1], y)) for y in ys]
+        canvas.lines(segs, GRID_LINE, 1.0)
+
+
+def render_division(division: DivisionV1, path: str, longest_side: int) -> None:
+    g = division.grid
+    b = division.map.bounds
+    bounds = (min(g.xmin, b[0]), min(g.ymin, b[1]),
+              max(g.xmin + g.nx * g.cell_size, b[2]), max(g.ymin + g.ny * g.cell_size, b[3]))  # fmt: skip
+    canvas = _canvas_for(path, bounds, longest_side)
+    draw_regions(canvas, division)
+    draw_obstacles(canvas, division)
+    draw_starts(canvas, [r.pose for r in division.robots], division.robot_radius)
+    m = division.metrics
+    sizes = "/".join(str(r.cells) for r in division.robots)
+    canvas.text(
+        MARGIN, 6,
+        f"{division.map.name}: {len(division.robots)} robots, cells {sizes}, {m.iterations} iterations, "
+        f"Gini {m.gini:.4f}, Table 3.2 row {m.ending.row}",
+        14,
+    )  # fmt: skip
+    canvas.save(path)
+
+
 def render_file(artefact: Envelope, path: str, start_set: str | None = None, moves: bool | None = None,
                 longest_side: int = 1600) -> None:  # fmt: skip
     """Draw an artefact to ``path`` (.png or .svg)."""
@@ -293,5 +333,8 @@ def render_file(artefact: Envelope, path: str, start_set: str | None = None, mov
         raise CovcliError("render needs a file name ending in .png or .svg, not '-'")
     if isinstance(artefact, MovemapV1):
         render_movemap(artefact, path, start_set, moves, longest_side)
+        return
+    if isinstance(artefact, DivisionV1):
+        render_division(artefact, path, longest_side)
         return
     raise CovcliError(f"cannot draw a {artefact.kind} artefact yet")

@@ -9,7 +9,6 @@ import pytest
 
 from covcli import CovcliError
 from covcli.artefacts import (
-    REGISTRY,
     MovemapV1,
     content_hash,
     json_schema,
@@ -64,7 +63,7 @@ def test_inputs_record_the_map_hash(arena_movemap):
 @pytest.mark.parametrize(
     ("mutate", "message"),
     [
-        (lambda d: d.update(kind="covcli.division"), "unknown artefact kind"),
+        (lambda d: d.update(kind="covcli.nonsense"), "unknown artefact kind"),
         (lambda d: d.update(version=99), "version 99 is not supported"),
         (lambda d: d.pop("kind"), "not a covcli artefact"),
         (lambda d: d["free"].pop(), "free"),
@@ -91,14 +90,8 @@ def test_damaged_json_names_the_position(arena_movemap):
 def test_wrong_kind_for_a_stage_is_refused(tmp_path, arena_movemap):
     path = tmp_path / "mm.json"
     save_artefact(arena_movemap, path)
-    with pytest.raises(
-        CovcliError, match="is a covcli.movemap artefact, but a covcli.plan artefact is needed"
-    ):
-        REGISTRY["covcli.plan"] = {1: MovemapV1}  # pretend a later stage's kind exists
-        try:
-            load_artefact(path, expect="covcli.plan")
-        finally:
-            del REGISTRY["covcli.plan"]
+    with pytest.raises(CovcliError, match="is a covcli.movemap artefact, but a covcli.division artefact is needed"):
+        load_artefact(path, expect="covcli.division")
 
 
 def test_missing_artefact_file(tmp_path):

@@ -1,1 +1,229 @@
-"""Stage 2: area division (report chapter 3). See darp.py for the algorithm."""
+"""Stage 2: area division (report chapter 3): one connected, fair region per robot.
+
+:func:`divide` validates the robots' starts and shares against a movement map, runs the loop of
+``darp.py`` and returns a ``covcli.division`` artefact. ``metrics.py`` holds the fairness measures,
+``repair.py`` the size repair, ``kernels.py`` the numba searches.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from covcli import CovcliError
+from covcli.artefacts import (
+    PRODUCER,
+    DivisionEnding,
+    DivisionMetrics,
+    DivisionV1,
+    MovemapV1,
+    RobotRegion,
+    content_hash,
+)
+from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, GridGeometry
+
+#: Bumped whenever the division of the same inputs changes (part of the `run` cache key).
+STAGE_VERSION = 1
+
+__all__ = ["divide", "parse_starts", "parse_shares", "STAGE_VERSION"]
+
+
+def parse_starts(text: str) -> list[tuple[float, float, float]]:
+    """``"x,y,heading;x,y,heading;..."`` (heading in degrees, optional: 0) -> poses."""
+    poses = []
+    for n, part in enumerate(p for p in text.replace("\n", ";").split(";") if p.strip()):
+        fields = [f.strip() for f in part.split(",")]
+        if len(fields) not in (2, 3):
+            raise CovcliError(f"start {n}: expected 'x,y' or 'x,y,heading', got {part.strip()!r}")
+        try:
+            values = [float(f) for f in fields]
+        except ValueError:
+            raise CovcliError(f"start {n}: not a number in {part.strip()!r}") from None
+        if not all(math.isfinite(v) for v in values):
+            raise CovcliError(f"start {n}: numbers must be finite, got {part.strip()!r}")
+        poses.append((values[0], values[1], values[2] if len(values) == 3 else 0.0))
+    return poses
+
+
+def parse_shares(text: str) -> list[float]:
+    try:
+        shares = [float(s) for s in text.split(",") if s.strip()]
+    except ValueError:
+        raise CovcliError(f"--shares must be numbers separated by commas, got {text!r}") from None
+    return shares
+
+
+def _grid(mm: MovemapV1) -> GridGeometry:
+    g = mm.grid
+    return GridGeometry(g.xmin, g.ymin, g.cell_size, g.nx, g.ny)
+
+
+def _reachable(free: np.ndarray, moves: np.ndarray, start_cells: list[int]) -> np.ndarray:
+    """Free cells joined to some start by legal moves (flat mask)."""
+    from covcli.divide import kernels
+    from covcli.grid import MOVE_LENGTH
+
+    ny, nx = free.shape
+    weights = np.ascontiguousarray(np.broadcast_to(MOVE_LENGTH, (free.size, 8)))
+    dist = kernels.geodesic_distances(
+        np.ascontiguousarray(moves.ravel()), nx, MOVE_DX.astype(np.int64), MOVE_DY.astype(np.int64), weights,
+        np.asarray(start_cells, dtype=np.int64), np.ascontiguousarray(free.ravel()),
+    )  # fmt: skip
+    return np.isfinite(dist)
+
+
+def region_moves(assignment: np.ndarray, moves: np.ndarray) -> np.ndarray:
+    """The legal moves that stay inside the cell's region and do not cross another region's diagonal."""
+    from covcli.divide import kernels
+
+    ny, nx = assignment.shape
+    a = np.ascontiguousarray(assignment.ravel().astype(np.int64))
+    m = np.ascontiguousarray(moves.ravel().astype(np.uint8))
+    dx, dy = MOVE_DX.astype(np.int64), MOVE_DY.astype(np.int64)
+    out = np.zeros(a.size, dtype=np.uint8)
+    for k in range(8):
+        cells = np.nonzero(((m >> k) & 1).astype(bool) & (a >= 0))[0]
+        targets = (cells // nx + dy[k]) * nx + (cells % nx + dx[k])
+        keep = a[targets] == a[cells]
+        if DIAGONAL[k]:
+            keep &= np.array([not kernels.crossing_blocked(a, m, nx, dx, dy, int(c), k) for c in cells], dtype=bool)
+        out[cells[keep]] |= np.uint8(1 << k)
+    return out.reshape(ny, nx)
+
+
+_ROW_TEXT = {
+    (1, False): "first run (eq. 3.10), cell difference within the initial limit",
+    (1, True): "first run (eq. 3.10), relaxed cell difference",
+    (2, False): "second run (eq. 3.12), cell difference within the initial limit",
+    (2, True): "second run (eq. 3.12), relaxed cell difference",
+}
+
+
+def divide(
+    movemap: MovemapV1,
+    starts: Sequence[tuple[float, float, float]],
+    shares: Sequence[float] | None = None,
+    params=None,
+    ignore_unreachable: bool = False,
+    progress: Callable | None = None,
+    warn: Callable[[str], None] | None = None,
+) -> DivisionV1:
+    """Split the free cells of a movement map among robots starting at ``starts`` ([x, y, heading]).
+
+    ``shares`` (default equal) are the wanted fractions of the cells, summing to 1; ``params`` a
+    :class:`covcli.divide.darp.DarpParams`. Free cells that no robot can reach are an error unless
+    ``ignore_unreachable``, which leaves them out (and reports how many through ``warn``).
+    """
+    from covcli.divide.darp import DarpParams, run_darp
+    from covcli.divide.metrics import summary
+
+    params = params or DarpParams()
+    grid = _grid(movemap)
+    free = np.array(movemap.free, dtype=bool)
+    moves = np.array(movemap.moves, dtype=np.uint8)
+    n = len(starts)
+    if n == 0:
+        raise CovcliError("no robots: give at least one start pose")
+    cells = []
+    for i, (x, y, _h) in enumerate(starts):
+        cell = grid.cell_of(x, y)
+        if cell is None:
+            raise CovcliError(f"start {i} ({x:g}, {y:g}) lies outside the map's grid")
+        ix, iy = cell
+        if not free[iy, ix]:
+            raise CovcliError(f"start {i} ({x:g}, {y:g}) is on a blocked cell ({ix}, {iy}): the robot does not fit there")
+        if cell in cells:
+            j = cells.index(cell)
+            raise CovcliError(f"starts {j} and {i} are in the same cell ({ix}, {iy}): one robot per cell")
+        cells.append(cell)
+    if shares is None:
+        shares = [1.0 / n] * n
+    shares = [float(s) for s in shares]
+    if len(shares) != n:
+        raise CovcliError(f"{len(shares)} shares for {n} robots")
+    if any(not (s > 0 and math.isfinite(s)) for s in shares):
+        raise CovcliError("shares must be positive numbers")
+    if abs(sum(shares) - 1.0) > 1e-6:
+        raise CovcliError(f"shares must sum to 1, they sum to {sum(shares):g}")
+
+    start_flat = [iy * grid.nx + ix for ix, iy in cells]
+    reachable = _reachable(free, moves, start_flat).reshape(free.shape)
+    unreachable = int(np.count_nonzero(free & ~reachable))
+    if unreachable:
+        if not ignore_unreachable:
+            raise CovcliError(
+                f"{unreachable} free cell{'s' if unreachable != 1 else ''} cannot be reached by any robot "
+                "(the free space is split); add starts there or use --ignore-unreachable"
+            )
+        if warn is not None:
+            warn(f"leaving out {unreachable} free cells that no robot can reach")
+    usable = free & reachable
+    usable_moves = moves.copy()
+    usable_moves[~usable] = 0
+    n_cells = int(usable.sum())
+    targets = np.array(shares) * n_cells
+
+    result = run_darp(usable, usable_moves, start_flat, targets, params, progress=progress)
+    if not result.connected:
+        raise CovcliError(
+            f"no division with connected regions found in {result.iterations} iterations; try another --seed or starts"
+        )
+    assignment = result.assignment.reshape(free.shape)
+    stats = summary(result.sizes)
+    relaxed = not math.isinf(result.stage.allowed) and result.stage.allowed > (
+        0 if np.allclose(targets, np.round(targets)) else 1
+    )
+    if math.isinf(result.stage.allowed):
+        text = f"{'first' if result.stage.run == 1 else 'second'} run, lowest Gini coefficient kept"
+    else:
+        text = _ROW_TEXT[(result.stage.run, relaxed)]
+    ending = DivisionEnding(
+        row=result.stage.row,
+        run=result.stage.run,
+        allowed_cell_difference=None if math.isinf(result.stage.allowed) else result.stage.allowed,
+        description=text,
+    )
+    metrics = DivisionMetrics(
+        iterations=result.iterations,
+        average=stats["average"],
+        std=stats["std"],
+        gini=float(np.round(_relative_gini(result.sizes, targets), 12)),
+        connected=True,
+        cell_difference=float(np.round(result.spread, 9)),
+        repaired_cells=result.repaired_cells,
+        ending=ending,
+    )
+    robots = [
+        RobotRegion(index=i, pose=tuple(float(v) for v in starts[i]), cell=cells[i], share=shares[i],
+                    target=float(targets[i]), cells=int(result.sizes[i]))  # fmt: skip
+        for i in range(n)
+    ]
+    param_record = {
+        "starts": [list(map(float, p)) for p in starts],
+        "shares": shares,
+        "ignore_unreachable": bool(ignore_unreachable),
+        **{k: getattr(params, k) for k in params.__dataclass_fields__},
+    }
+    return DivisionV1(
+        producer=PRODUCER,
+        inputs={"movemap": content_hash(movemap)},
+        params=param_record,
+        map=movemap.map,
+        grid=movemap.grid,
+        robot_radius=movemap.robot_radius,
+        move_order=movemap.move_order,
+        obstacles=movemap.obstacles,
+        robots=robots,
+        unreachable_cells=unreachable,
+        metrics=metrics,
+        assignment=assignment.astype(int).tolist(),
+        moves=region_moves(assignment, moves).astype(int).tolist(),
+    )
+
+
+def _relative_gini(sizes, targets) -> float:
+    from covcli.divide.metrics import gini
+
+    return gini(np.asarray(sizes, float) / np.asarray(targets, float))

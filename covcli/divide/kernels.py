@@ -9,7 +9,16 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from covcli.grid import MOVE_DX, MOVE_DY
+
 INF = np.inf
+# For each diagonal move k, the move (-dx_k, dy_k): the other diagonal of the same 2 x 2 square,
+# taken from the cell beside the start. Filled from the move table in covcli.grid.
+_CROSS = np.zeros(8, dtype=np.int64)
+for _k in range(8):
+    for _j in range(8):
+        if MOVE_DX[_j] == -MOVE_DX[_k] and MOVE_DY[_j] == MOVE_DY[_k]:
+            _CROSS[_k] = _j
 
 
 @njit(cache=True)
@@ -103,11 +112,7 @@ def crossing_blocked(assign, moves, nx, dx, dy, a, k):
     rb = assign[b]
     if rb < 0 or rb != assign[c] or rb == assign[a]:
         return False
-    # is the diagonal b -> c legal? its offset is (-dx, dy)
-    for j in range(8):
-        if dx[j] == -dx[k] and dy[j] == dy[k]:
-            return (moves[b] >> j) & 1 == 1
-    return False
+    return (moves[b] >> _CROSS[k]) & 1 == 1
 
 
 @njit(cache=True)
@@ -221,19 +226,19 @@ def assign_offsets(e0, offsets, product, use_product, candidates):
     -1 where ``candidates`` is False. Fuses the evaluation of covcli's offset update with eq. 3.7."""
     n_robots, n = e0.shape
     out = np.full(n, -1, dtype=np.int64)
-    for v in range(n):
-        if not candidates[v]:
-            continue
-        best = INF
-        arg = -1
-        for r in range(n_robots):
-            value = e0[r, v] + offsets[r]
+    best = np.full(n, INF)
+    for r in range(n_robots):  # robot-major: walks each row of e0 in memory order
+        w = offsets[r]
+        for v in range(n):
+            value = e0[r, v] + w
             if use_product:
                 value *= product[r, v]
-            if value < best:
-                best = value
-                arg = r
-        out[v] = arg
+            if value < best[v]:
+                best[v] = value
+                out[v] = r
+    for v in range(n):
+        if not candidates[v]:
+            out[v] = -1
     return out
 
 
