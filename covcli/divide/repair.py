@@ -122,14 +122,16 @@ def _transferable_cell(a, problem, src: int, dst: int, is_start) -> int | None:
     ordered = sorted(cand, key=lambda c: (-((c // problem.nx - sy) ** 2 + (c % problem.nx - sx) ** 2), c))
     for cell in ordered:
         a[cell] = dst
-        if _connected(a, problem, src) and _connected(a, problem, dst):
-            a[cell] = src
-            return cell
+        ok = _all_connected(a, problem)
         a[cell] = src
+        if ok:
+            return cell
     return None
 
 
-def _connected(a, problem, r: int) -> bool:
-    mask = kernels.region_reached(a, problem.moves, problem.nx, problem.dx, problem.dy, problem.diagonal, r,
-                                  int(problem.starts[r]))  # fmt: skip
-    return int(mask.sum()) == int(np.count_nonzero(a == r))
+def _all_connected(a, problem) -> bool:
+    """Every region joined to its start. All of them, not only the two that trade: a cell that
+    changes hands can turn a third region's diagonal into a crossing one."""
+    reached = kernels.reached_from_starts(a, problem.moves, problem.nx, problem.dx, problem.dy, problem.diagonal,
+                                          problem.starts)  # fmt: skip
+    return int(np.count_nonzero(reached)) == int(np.count_nonzero(a >= 0))
