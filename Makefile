@@ -25,6 +25,7 @@ schemas:
 
 bench:
 	$(BIN)/python benchmarks/bench_movemap.py
+	$(BIN)/python benchmarks/bench_divide.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

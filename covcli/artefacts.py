@@ -155,7 +155,9 @@ class RobotRegion(_Strict):
 class DivisionEnding(_Strict):
     """Where the run ended in the report's Table 3.2."""
 
-    row: int = Field(ge=1, description="row of Table 3.2 (1-3: first run, eq. 3.10; 4-6: second run, eq. 3.12)")
+    row: int = Field(
+        ge=1, description="row of Table 3.2 (1-3: first run, eq. 3.10; 4-6: second run, eq. 3.12)"
+    )
     run: int = Field(ge=1, le=2)
     allowed_cell_difference: float | None = Field(description="the ending condition; null = lowest Gini kept")
     description: str
@@ -183,7 +185,9 @@ class DivisionV1(Envelope):
     move_order: list[str]
     obstacles: ObstacleSpec
     robots: list[RobotRegion] = Field(min_length=1)
-    unreachable_cells: int = Field(ge=0, description="free cells no robot can reach, left out (--ignore-unreachable)")
+    unreachable_cells: int = Field(
+        ge=0, description="free cells no robot can reach, left out (--ignore-unreachable)"
+    )
     metrics: DivisionMetrics
     assignment: list[list[int]] = Field(description="rows iy = 0 first; robot index, -1 = not to cover")
     moves: list[list[int]] = Field(

@@ -48,6 +48,10 @@ def _info(message: str, quiet: bool) -> None:
         typer.echo(message, err=True)
 
 
+def _shown(output: str) -> str:
+    return "standard output" if output == "-" else output
+
+
 OutputOpt = Annotated[str, typer.Option("-o", "--output", help="Output file ('-' for standard output).")]
 QuietOpt = Annotated[bool, typer.Option("-q", "--quiet", help="Print nothing but errors.")]
 
@@ -87,7 +91,7 @@ def movemap_command(
         render_file(artefact, render)
     g, c = artefact.grid, artefact.counts
     _info(
-        f"{output}: {g.nx} x {g.ny} cells of {g.cell_size:g}, {c.free_cells} free, "
+        f"{_shown(output)}: {g.nx} x {g.ny} cells of {g.cell_size:g}, {c.free_cells} free, "
         f"{c.legal_moves} legal moves, {c.components} connected component{'s' if c.components != 1 else ''}",
         quiet,
     )
@@ -156,23 +160,46 @@ def _load_starts(starts: str | None, start_set: str | None, starts_file: Path | 
 def divide_command(
     movemap_file: Annotated[str, typer.Argument(help="movemap.json ('-' reads stdin).")],
     output: OutputOpt,
-    starts: Annotated[str | None, typer.Option(help="Start poses 'x,y,heading;x,y,heading;...' (metres, degrees).")] = None,
+    starts: Annotated[
+        str | None, typer.Option(help="Start poses 'x,y,heading;x,y,heading;...' (metres, degrees).")
+    ] = None,
     start_set: Annotated[str | None, typer.Option(help="A named start set of the map file.")] = None,
-    starts_file: Annotated[Path | None, typer.Option(help="YAML/JSON file with a list of [x, y, heading].")] = None,
-    shares: Annotated[str | None, typer.Option(help="Share of the cells per robot, e.g. 0.5,0.3,0.2 (default equal).")] = None,
-    distance: Annotated[str, typer.Option(help="Evaluation distances: geodesic (A*-DARP, eq. 3.9) or euclidean (DARP).")] = "geodesic",
-    connectivity: Annotated[str, typer.Option(help="Connectivity matrices: bfs (eq. 3.10) or euclidean (DARP).")] = "bfs",
-    update: Annotated[str, typer.Option(help="Fairness update: offset (covcli) or darp (the report's eq. 3.4/3.6).")] = "offset",
-    repair: Annotated[bool, typer.Option("--repair/--no-repair", help="Finish nearly fair divisions by moving boundary cells.")] = True,
-    max_iter: Annotated[int, typer.Option(help="Iterations of each first-run stage of Table 3.2.", min=1)] = 2000,
-    second_run_iter: Annotated[int, typer.Option(help="Iterations of the first second-run stages.", min=1)] = 1000,
-    final_iter: Annotated[int, typer.Option(help="Iterations of the last (lowest Gini) stage.", min=1)] = 12000,
+    starts_file: Annotated[
+        Path | None, typer.Option(help="YAML/JSON file with a list of [x, y, heading].")
+    ] = None,
+    shares: Annotated[
+        str | None, typer.Option(help="Share of the cells per robot, e.g. 0.5,0.3,0.2 (default equal).")
+    ] = None,
+    distance: Annotated[
+        str, typer.Option(help="Evaluation distances: geodesic (A*-DARP, eq. 3.9) or euclidean (DARP).")
+    ] = "geodesic",
+    connectivity: Annotated[
+        str, typer.Option(help="Connectivity matrices: bfs (eq. 3.10) or euclidean (DARP).")
+    ] = "bfs",
+    update: Annotated[
+        str, typer.Option(help="Fairness update: offset (covcli) or darp (the report's eq. 3.4/3.6).")
+    ] = "offset",
+    repair: Annotated[
+        bool,
+        typer.Option("--repair/--no-repair", help="Finish nearly fair divisions by moving boundary cells."),
+    ] = True,
+    max_iter: Annotated[
+        int, typer.Option(help="Iterations of each first-run stage of Table 3.2.", min=1)
+    ] = 2000,
+    second_run_iter: Annotated[
+        int, typer.Option(help="Iterations of the first second-run stages.", min=1)
+    ] = 1000,
+    final_iter: Annotated[
+        int, typer.Option(help="Iterations of the last (lowest Gini) stage.", min=1)
+    ] = 12000,
     dcells: Annotated[int, typer.Option(help="d_cells of eq. 3.11.", min=0)] = 2,
     c: Annotated[float, typer.Option("--c", help="c of eq. 3.4 (darp update).")] = 0.1,
     cc_variation: Annotated[float, typer.Option(help="Range of the scaled connectivity matrices.")] = 0.01,
     random_level: Annotated[float, typer.Option(help="Relative size of the random tie-breaking.")] = 0.0001,
     seed: Annotated[int, typer.Option(help="Random seed (same seed, same file).")] = 0,
-    ignore_unreachable: Annotated[bool, typer.Option(help="Leave out free cells no robot can reach.")] = False,
+    ignore_unreachable: Annotated[
+        bool, typer.Option(help="Leave out free cells no robot can reach.")
+    ] = False,
     quiet: QuietOpt = False,
 ) -> None:
     """Divide the free cells among the robots: connected, fair regions (A*-DARP with BFS connectivity)."""
@@ -205,7 +232,7 @@ def divide_command(
     m = division.metrics
     sizes = ", ".join(str(r.cells) for r in division.robots)
     _info(
-        f"{output}: {len(division.robots)} regions of {sizes} cells, {m.iterations} iterations, "
+        f"{_shown(output)}: {len(division.robots)} regions of {sizes} cells, {m.iterations} iterations, "
         f"Gini {m.gini:.4f}, ended on row {m.ending.row} of Table 3.2 ({m.ending.description})",
         quiet,
     )

@@ -103,9 +103,13 @@ class GridGeometry:
         return (self.xmin + (ix + 0.5) * self.cell_size, self.ymin + (iy + 0.5) * self.cell_size)
 
     def cell_of(self, x: float, y: float) -> tuple[int, int] | None:
-        """The cell ``(ix, iy)`` containing point ``(x, y)``, or None when it lies outside the grid."""
-        ix = math.floor((x - self.xmin) / self.cell_size)
-        iy = math.floor((y - self.ymin) / self.cell_size)
+        """The cell ``(ix, iy)`` containing point ``(x, y)``, or None when it lies outside the grid.
+
+        Cells are half-open, ``[x0, x0 + cell)``: a point on a shared edge belongs to the cell above
+        or to the right. The slack makes that hold for points such as x = -0.2 on a grid from -3 in
+        steps of 0.2, where (-0.2 + 3) / 0.2 computes as 13.999999999999998."""
+        ix = math.floor((x - self.xmin) / self.cell_size + REL_TOL)
+        iy = math.floor((y - self.ymin) / self.cell_size + REL_TOL)
         if 0 <= ix < self.nx and 0 <= iy < self.ny:
             return ix, iy
         return None

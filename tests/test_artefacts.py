@@ -90,7 +90,9 @@ def test_damaged_json_names_the_position(arena_movemap):
 def test_wrong_kind_for_a_stage_is_refused(tmp_path, arena_movemap):
     path = tmp_path / "mm.json"
     save_artefact(arena_movemap, path)
-    with pytest.raises(CovcliError, match="is a covcli.movemap artefact, but a covcli.division artefact is needed"):
+    with pytest.raises(
+        CovcliError, match="is a covcli.movemap artefact, but a covcli.division artefact is needed"
+    ):
         load_artefact(path, expect="covcli.division")
 
 

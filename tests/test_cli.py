@@ -16,7 +16,8 @@ HEAVY = ("numpy", "shapely", "numba", "PIL", "yaml")
 
 
 @pytest.mark.parametrize(
-    "args", [["--help"], ["movemap", "--help"], ["render", "--help"], ["schemas", "--help"]]
+    "args",
+    [["--help"], ["movemap", "--help"], ["divide", "--help"], ["render", "--help"], ["schemas", "--help"]],
 )
 def test_help_imports_no_heavy_module(args):
     code = (

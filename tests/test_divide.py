@@ -114,7 +114,9 @@ def test_geodesic_distances_match_plain_dijkstra(case, n_sources, closed):
         return
     sources = rng.choice(cells, min(n_sources, cells.size), replace=False).astype(np.int64)
     weights = move_weights(moves2d, 0.01, case[0])
-    got = kernels.geodesic_distances(moves2d.ravel().copy(), moves2d.shape[1], DX, DY, weights, sources, passable)
+    got = kernels.geodesic_distances(
+        moves2d.ravel().copy(), moves2d.shape[1], DX, DY, weights, sources, passable
+    )
     want = ref_dijkstra(moves2d, weights, sources.tolist(), passable)
     assert np.array_equal(np.isinf(got), np.isinf(want))
     assert np.allclose(got[np.isfinite(got)], want[np.isfinite(want)], rtol=0, atol=1e-9)
@@ -278,8 +280,13 @@ def division_cases(draw):
     keep = labels == comps.index(big)
     mm.free = np.where(keep, mm.free, 0).tolist()
     mm.moves = np.where(keep, mm.moves, 0).tolist()
-    update = draw(st.sampled_from(["offset", "offset", "darp"]))
-    return mm, poses, update
+    variant = {
+        "update": draw(st.sampled_from(["offset", "offset", "darp"])),
+        "distance": draw(st.sampled_from(["geodesic", "geodesic", "euclidean"])),
+        "connectivity": draw(st.sampled_from(["bfs", "bfs", "euclidean"])),
+        "repair": draw(st.booleans()),
+    }
+    return mm, poses, variant
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -287,8 +294,8 @@ def division_cases(draw):
 def test_division_invariants_on_generated_maps(case):
     if case is None:
         return
-    mm, poses, update = case
-    params = DarpParams(update=update, max_iter=100, second_run_iter=100, final_iter=100, patience=50)
+    mm, poses, variant = case
+    params = DarpParams(**variant, max_iter=100, second_run_iter=100, final_iter=100, patience=50)
     division = divide(mm, poses, params=params)
     check_division(division, mm)
 
@@ -299,8 +306,10 @@ def test_division_invariants_on_generated_maps(case):
 def test_division_invariants_many_maps(case):
     if case is None:
         return
-    mm, poses, update = case
-    division = divide(mm, poses, params=DarpParams(update=update, max_iter=500, second_run_iter=300, final_iter=500))
+    mm, poses, variant = case
+    division = divide(
+        mm, poses, params=DarpParams(**variant, max_iter=500, second_run_iter=300, final_iter=500)
+    )
     check_division(division, mm)
 
 
@@ -469,4 +478,7 @@ def test_divide_refuses_a_division_as_input(run_cli, tmp_path):
     run_cli("movemap", ARENA, "-o", mm, "--cell-size", "0.5", "-q")
     run_cli("divide", mm, "--start-set", "good", "-o", d, "-q")
     result = run_cli("divide", d, "--start-set", "good", "-o", tmp_path / "x.json")
-    assert result.exit_code == 1 and "is a covcli.division artefact, but a covcli.movemap artefact is needed" in result.stderr
+    assert (
+        result.exit_code == 1
+        and "is a covcli.division artefact, but a covcli.movemap artefact is needed" in result.stderr
+    )

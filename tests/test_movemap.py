@@ -389,3 +389,12 @@ def test_bad_parameters_are_clear_errors(arena):
     ]:
         with pytest.raises(CovcliError, match=message):
             movement_map(arena, **kwargs)
+
+
+def test_a_point_on_a_cell_edge_belongs_to_the_cell_above_and_right():
+    grid = GridGeometry.covering(-3.0, -1.5, 3.0, 1.5, 0.2)
+    # (-0.2 + 3) / 0.2 is 13.999999999999998 in floating point; the pose still lies in column 14
+    assert grid.cell_of(-0.2, -1.3) == (14, 1)
+    assert grid.cell_of(-3.0, -1.5) == (0, 0)
+    assert grid.cell_of(2.9999, 1.4999) == (29, 14)
+    assert grid.cell_of(3.0, 0.0) is None

@@ -88,7 +88,9 @@ def region_moves(assignment: np.ndarray, moves: np.ndarray) -> np.ndarray:
         targets = (cells // nx + dy[k]) * nx + (cells % nx + dx[k])
         keep = a[targets] == a[cells]
         if DIAGONAL[k]:
-            keep &= np.array([not kernels.crossing_blocked(a, m, nx, dx, dy, int(c), k) for c in cells], dtype=bool)
+            keep &= np.array(
+                [not kernels.crossing_blocked(a, m, nx, dx, dy, int(c), k) for c in cells], dtype=bool
+            )
         out[cells[keep]] |= np.uint8(1 << k)
     return out.reshape(ny, nx)
 
@@ -133,7 +135,9 @@ def divide(
             raise CovcliError(f"start {i} ({x:g}, {y:g}) lies outside the map's grid")
         ix, iy = cell
         if not free[iy, ix]:
-            raise CovcliError(f"start {i} ({x:g}, {y:g}) is on a blocked cell ({ix}, {iy}): the robot does not fit there")
+            raise CovcliError(
+                f"start {i} ({x:g}, {y:g}) is on a blocked cell ({ix}, {iy}): the robot does not fit there"
+            )
         if cell in cells:
             j = cells.index(cell)
             raise CovcliError(f"starts {j} and {i} are in the same cell ({ix}, {iy}): one robot per cell")
@@ -196,8 +200,14 @@ def divide(
         ending=ending,
     )
     robots = [
-        RobotRegion(index=i, pose=tuple(float(v) for v in starts[i]), cell=cells[i], share=shares[i],
-                    target=float(targets[i]), cells=int(result.sizes[i]))  # fmt: skip
+        RobotRegion(
+            index=i,
+            pose=tuple(float(v) for v in starts[i]),
+            cell=cells[i],
+            share=shares[i],
+            target=float(targets[i]),
+            cells=int(result.sizes[i]),
+        )  # fmt: skip
         for i in range(n)
     ]
     param_record = {

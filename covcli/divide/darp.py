@@ -181,7 +181,9 @@ class _Problem:
     def set_distance(self, mask: np.ndarray) -> np.ndarray:
         if self.params.connectivity == "bfs":
             sources = np.nonzero(mask)[0]
-            return kernels.geodesic_distances(self.moves, self.nx, self.dx, self.dy, self.weights, sources, self.free)
+            return kernels.geodesic_distances(
+                self.moves, self.nx, self.dx, self.dy, self.weights, sources, self.free
+            )
         return kernels.euclidean_distance_to_set(mask.reshape(self.ny, self.nx)).ravel()
 
     def connectivity_matrices(self, assignment, reached, connected, run) -> list[np.ndarray | None]:
@@ -280,7 +282,9 @@ class _OffsetUpdate:
 
     def assign(self) -> np.ndarray:
         p = self.p
-        a = kernels.assign_offsets(self.e0, self.offset - self.offset.min(), self.product, self.corrected, p.candidates)
+        a = kernels.assign_offsets(
+            self.e0, self.offset - self.offset.min(), self.product, self.corrected, p.candidates
+        )
         a[p.starts] = np.arange(p.n_robots)
         return a
 
@@ -290,7 +294,9 @@ class _OffsetUpdate:
         boundary = kernels.boundary_counts(self.assignment, p.moves, p.nx, p.dx, p.dy, p.n_robots)
         sign = np.sign(np.round(err, 9))
         flipped = (sign != 0) & (sign == -self.last_sign)
-        self.gain = np.where(flipped, self.gain * self.GAIN_DOWN, np.minimum(self.gain * self.GAIN_UP, self.GAIN_MAX))
+        self.gain = np.where(
+            flipped, self.gain * self.GAIN_DOWN, np.minimum(self.gain * self.GAIN_UP, self.GAIN_MAX)
+        )
         self.last_sign = np.where(sign != 0, sign, self.last_sign)
         self.offset += self.gain * err / np.maximum(boundary, 1.0)
         for r in range(p.n_robots):
@@ -331,7 +337,11 @@ def run_darp(
         if stage.run != run:  # a new run starts from scratch (section 3.2.5)
             run = stage.run
             rng = np.random.default_rng([params.seed, run])
-            updater = _DarpUpdate(problem, e0.copy(), rng) if params.update == "darp" else _OffsetUpdate(problem, e0)
+            updater = (
+                _DarpUpdate(problem, e0.copy(), rng)
+                if params.update == "darp"
+                else _OffsetUpdate(problem, e0)
+            )
         stage_best: tuple[float, np.ndarray] | None = None  # most nearly fair connected division of the stage
         previous, unchanged, since_better, tried = None, 0, 0, False
         for _ in range(stage.iterations):
@@ -354,7 +364,10 @@ def run_darp(
                         best = (g, assignment.copy(), spread)
                 elif spread <= stage.allowed + 1e-9:
                     return DarpResult(assignment, sizes, total, True, spread, stage, True)
-                elif params.repair and (spread <= stage.allowed + params.repair_from or (since_better >= params.stall and not tried)):
+                elif params.repair and (
+                    spread <= stage.allowed + params.repair_from
+                    or (since_better >= params.stall and not tried)
+                ):
                     # close enough, or the update has stopped making progress: finish by moving cells
                     tried = True
                     done = _repaired(stage_best[1], problem, stage, stage_best[0], total)
@@ -372,7 +385,9 @@ def run_darp(
         if math.isinf(stage.allowed) and best is not None:
             a, moved = best[1], 0
             if params.repair:  # make the fairest division seen fairer still, as far as the map allows
-                a, moved, _ = repair_sizes(a, problem, 0.0 if d0 == 0 else 1.0, _transfer_budget(problem, best[2]))
+                a, moved, _ = repair_sizes(
+                    a, problem, 0.0 if d0 == 0 else 1.0, _transfer_budget(problem, best[2])
+                )
             sizes = np.bincount(a[a >= 0], minlength=problem.n_robots).astype(float)
             return DarpResult(a, sizes, total, True, size_spread(sizes, problem.targets), stage, True, moved)
         if not math.isinf(stage.allowed) and params.repair and stage_best is not None:

@@ -39,7 +39,12 @@ def repair_sizes(assignment, problem, allowed: float, max_transfers: int) -> tup
         # Try (donor, taker) pairs, the most unequal first; any transfer between two regions whose
         # deviations differ by more than one cell lowers the sum of squared deviations, so this ends.
         pairs = sorted(
-            ((dev[d] - dev[t], d, t) for d in range(n_robots) for t in range(n_robots) if dev[d] - dev[t] > 1 + 1e-9),
+            (
+                (dev[d] - dev[t], d, t)
+                for d in range(n_robots)
+                for t in range(n_robots)
+                if dev[d] - dev[t] > 1 + 1e-9
+            ),
             key=lambda p: (-p[0], p[1], p[2]),
         )
         for _, donor, taker in pairs:
