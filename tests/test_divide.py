@@ -482,3 +482,33 @@ def test_divide_refuses_a_division_as_input(run_cli, tmp_path):
         result.exit_code == 1
         and "is a covcli.division artefact, but a covcli.movemap artefact is needed" in result.stderr
     )
+
+
+def test_progress_line_only_on_a_terminal(monkeypatch, capsys):
+    from covcli.cli import _Progress
+    from covcli.divide.darp import Stage
+
+    stage = Stage(row=1, run=1, allowed=0.0, iterations=10)
+    quiet = _Progress(enabled=True)  # pytest's stderr is not a terminal
+    quiet(5, 3.0, True, stage)
+    quiet.close()
+    assert capsys.readouterr().err == ""
+    monkeypatch.setattr("sys.stderr.isatty", lambda: True, raising=False)
+    shown = _Progress(enabled=True)
+    shown(7, 2.0, False, stage)
+    shown.close()
+    err = capsys.readouterr().err
+    assert "iteration      7" in err and "cell difference" in err and "not connected" in err
+    off = _Progress(enabled=False)  # --quiet
+    off(8, 1.0, True, stage)
+    assert capsys.readouterr().err == ""
+
+
+def test_divide_refuses_an_unknown_movemap_version(run_cli, tmp_path):
+    mm = tmp_path / "mm.json"
+    run_cli("movemap", ARENA, "-o", mm, "--cell-size", "0.5", "-q")
+    data = json.loads(mm.read_text())
+    data["version"] = 2
+    mm.write_text(json.dumps(data))
+    result = run_cli("divide", mm, "--start-set", "good", "-o", tmp_path / "d.json")
+    assert result.exit_code == 1 and "version 2 is not supported" in result.stderr

@@ -354,21 +354,27 @@ def run_darp(
             if progress is not None:
                 progress(total, spread, connected, stage)
             since_better += 1
+            improved = False
             if connected:
                 if stage_best is None or spread < stage_best[0]:
                     stage_best = (spread, assignment.copy())
-                    since_better, tried = 0, False
+                    since_better, tried, improved = 0, False, True
                 if math.isinf(stage.allowed):
                     g = gini(sizes / np.maximum(problem.targets, 1e-12))
                     if best is None or g < best[0] - 1e-15:
                         best = (g, assignment.copy(), spread)
                 elif spread <= stage.allowed + 1e-9:
                     return DarpResult(assignment, sizes, total, True, spread, stage, True)
-                elif params.repair and (
-                    spread <= stage.allowed + params.repair_from
-                    or (since_better >= params.stall and not tried)
+                elif (
+                    params.repair
+                    and not tried
+                    and (
+                        (improved and spread <= stage.allowed + params.repair_from)
+                        or since_better >= params.stall
+                    )
                 ):
-                    # close enough, or the update has stopped making progress: finish by moving cells
+                    # a new best that is close enough, or the update has stopped making progress:
+                    # finish by moving cells (once per best: the repair of the same start fails alike)
                     tried = True
                     done = _repaired(stage_best[1], problem, stage, stage_best[0], total)
                     if done is not None:

@@ -63,7 +63,7 @@ def _shift_along_chain(a, problem, donor: int, taker: int, is_start) -> tuple[np
     """Move one cell's worth of area from donor to taker through a chain of adjacent regions:
     the middle regions give one cell and take one, so only the donor shrinks and the taker grows."""
     trial = a.copy()
-    chain = _chain(trial, problem, donor, taker)
+    chain = _chain(trial, problem, donor, taker, is_start)
     if chain is None:
         return None
     steps = 0
@@ -92,22 +92,24 @@ def _adjacency(a, problem) -> dict[int, set[int]]:
     return adj
 
 
-def _chain(a, problem, donor: int, taker: int) -> list[int] | None:
-    """Shortest chain of adjacent regions from donor to taker."""
+def _chain(a, problem, donor: int, taker: int, is_start) -> list[int] | None:
+    """Shortest chain of regions from donor to taker in which each region can hand a cell to the
+    next one without disconnecting anybody (checked on the current assignment)."""
     adj = _adjacency(a, problem)
     prev = {donor: -1}
     queue = deque([donor])
     while queue:
         r = queue.popleft()
-        if r == taker:
-            chain = [r]
-            while prev[chain[-1]] != -1:
-                chain.append(prev[chain[-1]])
-            return chain[::-1]
         for s in sorted(adj[r]):
-            if s not in prev:
-                prev[s] = r
-                queue.append(s)
+            if s in prev or _transferable_cell(a, problem, r, s, is_start) is None:
+                continue
+            prev[s] = r
+            if s == taker:
+                chain = [s]
+                while prev[chain[-1]] != -1:
+                    chain.append(prev[chain[-1]])
+                return chain[::-1]
+            queue.append(s)
     return None
 
 
@@ -127,16 +129,28 @@ def _transferable_cell(a, problem, src: int, dst: int, is_start) -> int | None:
     ordered = sorted(cand, key=lambda c: (-((c // problem.nx - sy) ** 2 + (c % problem.nx - sx) ** 2), c))
     for cell in ordered:
         a[cell] = dst
-        ok = _all_connected(a, problem)
+        ok = all(_connected(a, problem, r) for r in _affected(a, problem, cell, src, dst))
         a[cell] = src
         if ok:
             return cell
     return None
 
 
-def _all_connected(a, problem) -> bool:
-    """Every region joined to its start. All of them, not only the two that trade: a cell that
-    changes hands can turn a third region's diagonal into a crossing one."""
-    reached = kernels.reached_from_starts(a, problem.moves, problem.nx, problem.dx, problem.dy, problem.diagonal,
-                                          problem.starts)  # fmt: skip
-    return int(np.count_nonzero(reached)) == int(np.count_nonzero(a >= 0))
+def _affected(a, problem, cell: int, src: int, dst: int) -> set[int]:
+    """Regions whose connectivity a change of ``cell`` can break: the two that trade, and every
+    region around the cell, since the change can turn one of their diagonals into a crossing one."""
+    y, x = divmod(cell, problem.nx)
+    out = {src, dst}
+    for k in range(8):
+        ty, tx = y + int(problem.dy[k]), x + int(problem.dx[k])
+        if 0 <= ty < problem.ny and 0 <= tx < problem.nx:
+            r = int(a[ty * problem.nx + tx])
+            if r >= 0:
+                out.add(r)
+    return out
+
+
+def _connected(a, problem, r: int) -> bool:
+    mask = kernels.region_reached(a, problem.moves, problem.nx, problem.dx, problem.dy, problem.diagonal, r,
+                                  int(problem.starts[r]))  # fmt: skip
+    return int(np.count_nonzero(mask)) == int(np.count_nonzero(a == r))
