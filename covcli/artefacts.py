@@ -210,12 +210,80 @@ class DivisionV1(Envelope):
         return self
 
 
+# --------------------------------------------------------------------------------------- plan
+
+
+class PathMetrics(_Strict):
+    waypoints: int = Field(ge=1)
+    revisits: int = Field(ge=0, description="waypoints on cells visited before")
+    overlap: float = Field(ge=0, le=1, description="revisits / waypoints (report section 4.3)")
+    length_m: float = Field(ge=0)
+    action_cost: float = Field(ge=0, description="sum of eq. 4.3 over the moves, from the start heading")
+    turns: int = Field(ge=0)
+    turning_deg: float = Field(ge=0, description="sum of the turning angles")
+
+
+class Candidate(_Strict):
+    heuristic: str
+    weight: float
+    waypoints: int
+    overlap: float
+    action_cost: float
+    turns: int
+
+
+class RobotPath(_Strict):
+    index: int = Field(ge=0)
+    pose: Pose
+    region_cells: int = Field(ge=1)
+    heuristic: str
+    weight: float
+    metrics: PathMetrics
+    uncovered: list[tuple[int, int]] = Field(
+        default_factory=list, description="region cells the planner cannot cover (STC: unusable cells)"
+    )
+    waypoints: list[tuple[int, int]] = Field(min_length=1, description="cells [ix, iy] in visiting order")
+    candidates: list[Candidate] = Field(description="every (heuristic, weight) tried, in the order tried")
+
+
+class TeamMetrics(_Strict):
+    robots: int
+    waypoints: int
+    overlap: float
+    length_m: float
+    action_cost: float
+    turns: int
+    turning_deg: float
+    makespan_waypoints: int = Field(description="waypoints of the longest path")
+    makespan_m: float
+    lower_bound_waypoints: float = Field(description="cells to cover / robots")
+    makespan_ratio: float = Field(description="makespan_waypoints / lower_bound_waypoints")
+    uncovered_cells: int = Field(ge=0)
+
+
+class PlanV1(Envelope):
+    """Stage 3 output: one coverage path per robot."""
+
+    kind: Literal["covcli.plan"] = "covcli.plan"
+    version: Literal[1] = 1
+    planner: Literal["greedy", "stc"]
+    subdivision: int = Field(1, ge=1, description="waypoints index cells of cell_size / subdivision (STC: 2)")
+    map: MapInfo
+    grid: GridSpec
+    robot_radius: float = Field(ge=0)
+    obstacles: ObstacleSpec
+    assignment: list[list[int]] = Field(description="the division's regions (rows iy = 0 first)")
+    team: TeamMetrics
+    robots: list[RobotPath] = Field(min_length=1)
+
+
 # --------------------------------------------------------------------------------------- registry
 
 #: kind -> version -> model. Readers accept exactly these.
 REGISTRY: dict[str, dict[int, type[Envelope]]] = {
     "covcli.movemap": {1: MovemapV1},
     "covcli.division": {1: DivisionV1},
+    "covcli.plan": {1: PlanV1},
 }
 
 

@@ -238,6 +238,59 @@ def divide_command(
     )
 
 
+@app.command("plan")
+def plan_command(
+    division_file: Annotated[str, typer.Argument(help="division.json ('-' reads stdin).")],
+    output: OutputOpt,
+    planner: Annotated[str, typer.Option(help="greedy (the report's epsilon*-based planner) or stc (spanning tree).")] = "greedy",
+    heuristics: Annotated[
+        str | None, typer.Option(help="Comma-separated heuristics to try (default: all ten).")
+    ] = None,
+    weights: Annotated[str | None, typer.Option(help="Comma-separated action-cost weights (default: 0.1,...,1.5).")] = None,
+    jobs: Annotated[int | None, typer.Option(help="Threads for the candidates (default: all cores).", min=1)] = None,
+    quiet: QuietOpt = False,
+) -> None:
+    """Plan one coverage path per robot inside its region."""
+    from covcli.artefacts import load_artefact, save_artefact
+    from covcli.plan import plan
+
+    names = [h.strip() for h in heuristics.split(",") if h.strip()] if heuristics else None
+    try:
+        values = [float(w) for w in weights.split(",") if w.strip()] if weights else None
+    except ValueError:
+        raise CovcliError(f"--weights must be numbers separated by commas, got {weights!r}") from None
+    division = load_artefact(division_file, expect="covcli.division")
+    result = plan(division, planner=planner, heuristics=names, weights=values, jobs=jobs)
+    save_artefact(result, output)
+    t = result.team
+    _info(
+        f"{_shown(output)}: {t.robots} paths, {t.waypoints} waypoints, overlap {100 * t.overlap:.1f} %, "
+        f"makespan {t.makespan_waypoints} waypoints ({t.makespan_ratio:.2f} x the lower bound)"
+        + (f", {t.uncovered_cells} cells uncovered" if t.uncovered_cells else ""),
+        quiet,
+    )
+
+
+@app.command("report")
+def report_command(
+    artefact_file: Annotated[str, typer.Argument(help="Any covcli artefact ('-' reads stdin).")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print the metrics as JSON.")] = False,
+    candidates: Annotated[bool, typer.Option(help="Plans: also print every heuristic/weight tried.")] = False,
+) -> None:
+    """Print the metrics of an artefact as a table (or JSON), for batch scripts."""
+    from covcli.artefacts import load_artefact
+    from covcli.report import metrics_of, render_table
+
+    artefact = load_artefact(artefact_file)
+    data = metrics_of(artefact, with_candidates=candidates)
+    if as_json:
+        from covcli.canonical import dumps_pretty
+
+        typer.echo(dumps_pretty(data), nl=False)
+    else:
+        typer.echo(render_table(data))
+
+
 @app.command("render")
 def render_command(
     artefact_file: Annotated[

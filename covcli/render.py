@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from covcli import CovcliError
-from covcli.artefacts import DivisionV1, Envelope, MovemapV1, write_text_atomic
+from covcli.artefacts import DivisionV1, Envelope, MovemapV1, PlanV1, write_text_atomic
 from covcli.grid import MOVE_DX, MOVE_DY
 
 BLOCKED_CELL = (217, 217, 217)
@@ -326,6 +326,42 @@ def render_division(division: DivisionV1, path: str, longest_side: int) -> None:
     canvas.save(path)
 
 
+def render_plan(plan: PlanV1, path: str, longest_side: int) -> None:
+    g = plan.grid
+    b = plan.map.bounds
+    bounds = (min(g.xmin, b[0]), min(g.ymin, b[1]),
+              max(g.xmin + g.nx * g.cell_size, b[2]), max(g.ymin + g.ny * g.cell_size, b[3]))  # fmt: skip
+    canvas = _canvas_for(path, bounds, longest_side)
+    draw_regions(canvas, plan)
+    draw_obstacles(canvas, plan)
+    step = g.cell_size / plan.subdivision
+    width = max(1.5, min(4.0, step * canvas.scale / 8))
+    for robot in plan.robots:
+        colour = ROBOT_COLOURS[robot.index % len(ROBOT_COLOURS)]
+        pts = [(g.xmin + (ix + 0.5) * step, g.ymin + (iy + 0.5) * step) for ix, iy in robot.waypoints]
+        canvas.lines(list(zip(pts[:-1], pts[1:])), colour, width)
+        # revisits: a dark dot on every waypoint that covers nothing new
+        seen = set()
+        for cell, (x, y) in zip(robot.waypoints, pts):
+            if cell in seen:
+                canvas.circle(x, y, step * 0.12, (30, 30, 30), (30, 30, 30))
+            seen.add(cell)
+        for ix, iy in robot.uncovered:  # cells the planner could not cover
+            x0, y0 = g.xmin + ix * g.cell_size, g.ymin + iy * g.cell_size
+            canvas.lines([((x0, y0), (x0 + g.cell_size, y0 + g.cell_size)),
+                          ((x0, y0 + g.cell_size), (x0 + g.cell_size, y0))], (0, 0, 0), 2.0)  # fmt: skip
+    draw_starts(canvas, [r.pose for r in plan.robots], plan.robot_radius)
+    t = plan.team
+    canvas.text(
+        MARGIN, 6,
+        f"{plan.map.name}: {plan.planner} plan, {t.waypoints} waypoints, overlap {100 * t.overlap:.1f} %, "
+        f"makespan {t.makespan_waypoints} ({t.makespan_ratio:.2f} x lower bound)"
+        + (f", {t.uncovered_cells} uncovered" if t.uncovered_cells else ""),
+        14,
+    )  # fmt: skip
+    canvas.save(path)
+
+
 def render_file(artefact: Envelope, path: str, start_set: str | None = None, moves: bool | None = None,
                 longest_side: int = 1600) -> None:  # fmt: skip
     """Draw an artefact to ``path`` (.png or .svg)."""
@@ -336,5 +372,8 @@ def render_file(artefact: Envelope, path: str, start_set: str | None = None, mov
         return
     if isinstance(artefact, DivisionV1):
         render_division(artefact, path, longest_side)
+        return
+    if isinstance(artefact, PlanV1):
+        render_plan(artefact, path, longest_side)
         return
     raise CovcliError(f"cannot draw a {artefact.kind} artefact yet")

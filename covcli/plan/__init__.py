@@ -1,0 +1,169 @@
+"""Stage 3: coverage paths (report chapter 4), one per robot, inside its own region.
+
+:func:`plan` validates a division, runs the chosen planner for every robot and returns a
+``covcli.plan`` artefact. Planners: ``greedy.py`` (the report's epsilon*-based planner, with the
+55 heuristic/weight candidates of ``heuristics.py``) and ``stc.py`` (spanning-tree coverage, the
+baseline the report argues against). ``metrics.py`` measures paths independently of both.
+"""
+
+from __future__ import annotations
+
+import os
+from collections import deque
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+from covcli import CovcliError
+from covcli.artefacts import (
+    PRODUCER,
+    Candidate,
+    DivisionV1,
+    PathMetrics,
+    PlanV1,
+    RobotPath,
+    TeamMetrics,
+    content_hash,
+)
+from covcli.grid import MOVE_DX, MOVE_DY
+
+#: Bumped whenever the plan of the same inputs changes (part of the `run` cache key).
+STAGE_VERSION = 1
+
+__all__ = ["plan", "STAGE_VERSION"]
+
+
+def _check_connected(division: DivisionV1, a: np.ndarray, moves: np.ndarray) -> None:
+    """Every region must be reachable from its start over its allowed moves."""
+    ny, nx = a.shape
+    for robot in division.robots:
+        ix, iy = robot.cell
+        seen = np.zeros(a.shape, bool)
+        seen[iy, ix] = True
+        queue = deque([(iy, ix)])
+        while queue:
+            y, x = queue.popleft()
+            m = moves[y, x]
+            for k in range(8):
+                if (m >> k) & 1:
+                    t = (y + MOVE_DY[k], x + MOVE_DX[k])
+                    if not seen[t]:
+                        seen[t] = True
+                        queue.append(t)
+        missing = int(np.count_nonzero((a == robot.index) & ~seen))
+        if missing:
+            raise CovcliError(
+                f"region of robot {robot.index} is not connected: {missing} of its cells cannot be reached from its start"
+            )
+
+
+def plan(
+    division: DivisionV1,
+    planner: str = "greedy",
+    heuristics: Sequence[str] | None = None,
+    weights: Sequence[float] | None = None,
+    jobs: int | None = None,
+) -> PlanV1:
+    """Plan one coverage path per robot of a division.
+
+    ``heuristics``/``weights`` narrow the greedy planner's candidates (default: all 55);
+    ``jobs`` is the number of threads (the result does not depend on it).
+    """
+    from covcli.plan.heuristics import candidates
+
+    if planner not in ("greedy", "stc"):
+        raise CovcliError(f"planner must be 'greedy' or 'stc', not {planner!r}")
+    a = np.array(division.assignment, dtype=np.int64)
+    moves = np.array(division.moves, dtype=np.uint8)
+    _check_connected(division, a, moves)
+    if planner == "stc":
+        from covcli.plan.stc import plan_stc
+
+        return plan_stc(division, a, moves)
+    pairs = candidates(heuristics, weights)
+    if jobs is not None and jobs < 1:
+        raise CovcliError("jobs must be >= 1")
+    paths = _greedy_all(division, a, moves, pairs, jobs or os.cpu_count() or 1)
+    params = {"heuristics": list(dict.fromkeys(h for h, _ in pairs)), "weights": sorted({w for _, w in pairs})}
+    return _artefact(division, a, "greedy", paths, pairs, params)
+
+
+def _greedy_all(division, a, moves, pairs, jobs):
+    """Run every candidate for every robot (in threads: the kernel releases the GIL) and keep,
+    per robot, the one with the fewest revisits, then the lowest action cost, then the first tried."""
+    from covcli.plan.greedy import candidate_stats, plan_path
+    from covcli.plan.heuristics import heuristic_field
+
+    ny, nx = a.shape
+    flat_moves = moves.ravel()
+    tasks = []
+    for robot in division.robots:
+        region = (a == robot.index).ravel()
+        start = robot.cell[1] * nx + robot.cell[0]
+        fields = {h: heuristic_field(h, a.shape, tuple(robot.cell)).ravel() for h in dict.fromkeys(h for h, _ in pairs)}
+        for order, (h, w) in enumerate(pairs):
+            tasks.append((robot.index, order, region, start, robot.pose[2], fields[h], w))
+
+    def run(task):
+        index, order, region, start, heading, field, w = task
+        path = plan_path(flat_moves, nx, region, start, heading, field, w)
+        return index, order, path, candidate_stats(path, nx, heading)
+
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        results = list(pool.map(run, tasks))
+    per_robot: dict[int, list] = {r.index: [None] * len(pairs) for r in division.robots}
+    for index, order, path, stats in results:
+        per_robot[index][order] = (path, stats)
+    return per_robot
+
+
+def _artefact(division, a, planner, per_robot, pairs, params) -> PlanV1:
+    from covcli.plan.metrics import path_metrics, team_metrics
+
+    ny, nx = a.shape
+    robots = []
+    metrics_list = []
+    for robot in division.robots:
+        runs = per_robot[robot.index]
+        region_cells = int(np.count_nonzero(a == robot.index))
+        table = []
+        for (h, w), (path, stats) in zip(pairs, runs):
+            n, revisits, _length, action, turns, _turning = stats
+            table.append(Candidate(heuristic=h, weight=w, waypoints=int(n), overlap=float(revisits / n),
+                                   action_cost=float(np.round(action, 9)), turns=int(turns)))  # fmt: skip
+        best = min(range(len(runs)), key=lambda i: (runs[i][1][1], round(runs[i][1][3], 9), i))
+        path = runs[best][0]
+        covered = set(int(v) for v in path)
+        uncovered = [(int(v % nx), int(v // nx)) for v in np.flatnonzero(a.ravel() == robot.index) if int(v) not in covered]
+        m = path_metrics(path, nx, division.grid.cell_size, robot.pose[2])
+        metrics_list.append(m)
+        robots.append(
+            RobotPath(
+                index=robot.index,
+                pose=robot.pose,
+                region_cells=region_cells,
+                heuristic=pairs[best][0],
+                weight=pairs[best][1],
+                metrics=PathMetrics(**{k: (round(v, 9) if isinstance(v, float) else v) for k, v in m.items()}),
+                uncovered=uncovered,
+                waypoints=[(int(v % nx), int(v // nx)) for v in path],
+                candidates=table,
+            )
+        )
+    team = team_metrics(metrics_list, int(np.count_nonzero(a >= 0)), division.grid.cell_size)
+    team = {k: (round(v, 9) if isinstance(v, float) else v) for k, v in team.items()}
+    return PlanV1(
+        producer=PRODUCER,
+        inputs={"division": content_hash(division)},
+        params={"planner": planner, **params},
+        planner=planner,
+        map=division.map,
+        grid=division.grid,
+        robot_radius=division.robot_radius,
+        obstacles=division.obstacles,
+        assignment=division.assignment,
+        team=TeamMetrics(**team, uncovered_cells=sum(len(r.uncovered) for r in robots)),
+        robots=robots,
+    )
+

@@ -1,0 +1,80 @@
+"""Metrics of coverage paths (report section 4.3 and eq. 4.3), kept apart from the planners."""
+
+from __future__ import annotations
+
+import math
+
+
+from covcli.grid import MOVE_DX, MOVE_DY
+
+
+def move_index(a: int, b: int, nx: int) -> int:
+    """Index in covcli.grid.MOVES of the move from flat cell a to its neighbour b."""
+    ddx, ddy = b % nx - a % nx, b // nx - a // nx
+    for k in range(8):
+        if MOVE_DX[k] == ddx and MOVE_DY[k] == ddy:
+            return k
+    raise ValueError(f"cells {a} and {b} are not neighbours")
+
+
+def path_metrics(path, nx: int, cell_size: float, heading_deg: float) -> dict:
+    """Waypoints, length, overlap, action cost (eq. 4.3), turns of one path of flat cell indices.
+
+    overlap = revisited waypoints / all waypoints (section 4.3); a turn is a move whose direction
+    differs from the heading before it (the first move is measured from the start heading).
+    """
+    path = [int(v) for v in path]
+    n = len(path)
+    unique = len(set(path))
+    heading = math.radians(heading_deg)
+    length = 0.0
+    action = 0.0
+    turns = 0
+    turning = 0.0
+    for a, b in zip(path[:-1], path[1:]):
+        k = move_index(a, b, nx)
+        step = math.hypot(MOVE_DX[k], MOVE_DY[k])
+        angle = math.atan2(MOVE_DY[k], MOVE_DX[k])
+        d = (angle - heading) % (2 * math.pi)
+        d = min(d, 2 * math.pi - d)
+        length += step
+        action += step + d / (math.pi / 4)
+        if d > 1e-9:
+            turns += 1
+            turning += math.degrees(d)
+        heading = angle
+    return {
+        "waypoints": n,
+        "revisits": n - unique,
+        "overlap": (n - unique) / n if n else 0.0,
+        "length_m": length * cell_size,
+        "action_cost": action,
+        "turns": turns,
+        "turning_deg": turning,
+    }
+
+
+def team_metrics(paths_metrics: list[dict], covered_cells: int, cell_size: float) -> dict:
+    """Whole-team figures: totals, the makespan (longest path) and its ratio to the lower bound
+    (cells to cover / robots, each cell visited once, no travel)."""
+    n = len(paths_metrics)
+    waypoints = [m["waypoints"] for m in paths_metrics]
+    total = sum(waypoints)
+    lower = covered_cells / n if n else 0.0
+    makespan = max(waypoints) if waypoints else 0
+    return {
+        "robots": n,
+        "waypoints": total,
+        "overlap": (sum(m["revisits"] for m in paths_metrics) / total) if total else 0.0,
+        "length_m": float(sum(m["length_m"] for m in paths_metrics)),
+        "action_cost": float(sum(m["action_cost"] for m in paths_metrics)),
+        "turns": int(sum(m["turns"] for m in paths_metrics)),
+        "turning_deg": float(sum(m["turning_deg"] for m in paths_metrics)),
+        "makespan_waypoints": int(makespan),
+        "makespan_m": float(max((m["length_m"] for m in paths_metrics), default=0.0)),
+        "lower_bound_waypoints": float(lower),
+        "makespan_ratio": float(makespan / lower) if lower else 0.0,
+    }
+
+
+__all__ = ["path_metrics", "team_metrics", "move_index"]

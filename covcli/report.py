@@ -1,0 +1,67 @@
+"""Metrics of any artefact as plain data and as a text table (``covcli report``).
+
+Batch scripts read these instead of parsing the artefacts: ``covcli report plan.json --json``.
+"""
+
+from __future__ import annotations
+
+from covcli.artefacts import DivisionV1, Envelope, MovemapV1, PlanV1
+
+
+def metrics_of(artefact: Envelope, with_candidates: bool = False) -> dict:
+    """The metrics an artefact carries, as JSON-ready data with a ``kind`` key."""
+    out: dict = {"kind": artefact.kind, "version": artefact.version}
+    if isinstance(artefact, MovemapV1):
+        g = artefact.grid
+        out.update(artefact.counts.model_dump())
+        out.update({"nx": g.nx, "ny": g.ny, "cell_size": g.cell_size, "robot_radius": artefact.robot_radius})
+    elif isinstance(artefact, DivisionV1):
+        m = artefact.metrics
+        out.update({k: v for k, v in m.model_dump().items() if k != "ending"})
+        out["ending_row"] = m.ending.row
+        out["ending"] = m.ending.description
+        out["robots"] = [{"robot": r.index, "cells": r.cells, "target": r.target} for r in artefact.robots]
+    elif isinstance(artefact, PlanV1):
+        out["planner"] = artefact.planner
+        out.update(artefact.team.model_dump())
+        out["robots"] = [
+            {"robot": r.index, "heuristic": r.heuristic, "weight": r.weight, "cells": r.region_cells,
+             "uncovered": len(r.uncovered), **r.metrics.model_dump()}
+            for r in artefact.robots
+        ]  # fmt: skip
+        if with_candidates:
+            out["candidates"] = [
+                {"robot": r.index, **c.model_dump()} for r in artefact.robots for c in r.candidates
+            ]
+    return out
+
+
+def _format(value) -> str:
+    if isinstance(value, float):
+        return f"{value:.4g}" if abs(value) < 1000 else f"{value:.1f}"
+    return str(value)
+
+
+def _table(rows: list[dict]) -> str:
+    keys = list(rows[0])
+    cells = [[_format(r[k]) for k in keys] for r in rows]
+    widths = [max(len(k), *(len(c[i]) for c in cells)) for i, k in enumerate(keys)]
+    lines = ["  ".join(k.rjust(w) for k, w in zip(keys, widths))]
+    lines += ["  ".join(c.rjust(w) for c, w in zip(row, widths)) for row in cells]
+    return "\n".join(lines)
+
+
+def render_table(data: dict) -> str:
+    """Scalars as ``name: value`` lines, lists of rows as aligned tables."""
+    lines = []
+    tables = []
+    for key, value in data.items():
+        if isinstance(value, list) and value and isinstance(value[0], dict):
+            tables.append((key, value))
+        else:
+            lines.append(f"{key}: {_format(value)}")
+    for key, rows in tables:
+        lines.append("")
+        lines.append(f"{key}:")
+        lines.append(_table(rows))
+    return "\n".join(lines)
