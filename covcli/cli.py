@@ -242,12 +242,18 @@ def divide_command(
 def plan_command(
     division_file: Annotated[str, typer.Argument(help="division.json ('-' reads stdin).")],
     output: OutputOpt,
-    planner: Annotated[str, typer.Option(help="greedy (the report's epsilon*-based planner) or stc (spanning tree).")] = "greedy",
+    planner: Annotated[
+        str, typer.Option(help="greedy (the report's epsilon*-based planner) or stc (spanning tree).")
+    ] = "greedy",
     heuristics: Annotated[
         str | None, typer.Option(help="Comma-separated heuristics to try (default: all ten).")
     ] = None,
-    weights: Annotated[str | None, typer.Option(help="Comma-separated action-cost weights (default: 0.1,...,1.5).")] = None,
-    jobs: Annotated[int | None, typer.Option(help="Threads for the candidates (default: all cores).", min=1)] = None,
+    weights: Annotated[
+        str | None, typer.Option(help="Comma-separated action-cost weights (default: 0.1,...,1.5).")
+    ] = None,
+    jobs: Annotated[
+        int | None, typer.Option(help="Threads for the candidates (default: all cores).", min=1)
+    ] = None,
     quiet: QuietOpt = False,
 ) -> None:
     """Plan one coverage path per robot inside its region."""

@@ -85,7 +85,10 @@ def plan(
     if jobs is not None and jobs < 1:
         raise CovcliError("jobs must be >= 1")
     paths = _greedy_all(division, a, moves, pairs, jobs or os.cpu_count() or 1)
-    params = {"heuristics": list(dict.fromkeys(h for h, _ in pairs)), "weights": sorted({w for _, w in pairs})}
+    params = {
+        "heuristics": list(dict.fromkeys(h for h, _ in pairs)),
+        "weights": sorted({w for _, w in pairs}),
+    }
     return _artefact(division, a, "greedy", paths, pairs, params)
 
 
@@ -101,7 +104,10 @@ def _greedy_all(division, a, moves, pairs, jobs):
     for robot in division.robots:
         region = (a == robot.index).ravel()
         start = robot.cell[1] * nx + robot.cell[0]
-        fields = {h: heuristic_field(h, a.shape, tuple(robot.cell)).ravel() for h in dict.fromkeys(h for h, _ in pairs)}
+        fields = {
+            h: heuristic_field(h, a.shape, tuple(robot.cell)).ravel()
+            for h in dict.fromkeys(h for h, _ in pairs)
+        }
         for order, (h, w) in enumerate(pairs):
             tasks.append((robot.index, order, region, start, robot.pose[2], fields[h], w))
 
@@ -118,10 +124,13 @@ def _greedy_all(division, a, moves, pairs, jobs):
     return per_robot
 
 
-def _artefact(division, a, planner, per_robot, pairs, params) -> PlanV1:
+def _artefact(division, a, planner, per_robot, pairs, params, subdivision: int = 1) -> PlanV1:
+    """The plan artefact from every robot's candidate paths (flat indices on the grid subdivided
+    ``subdivision`` times): the best candidate per robot, its metrics, the team's."""
     from covcli.plan.metrics import path_metrics, team_metrics
 
-    ny, nx = a.shape
+    ny, nx = a.shape[0] * subdivision, a.shape[1] * subdivision
+    step = division.grid.cell_size / subdivision
     robots = []
     metrics_list = []
     for robot in division.robots:
@@ -131,12 +140,13 @@ def _artefact(division, a, planner, per_robot, pairs, params) -> PlanV1:
         for (h, w), (path, stats) in zip(pairs, runs):
             n, revisits, _length, action, turns, _turning = stats
             table.append(Candidate(heuristic=h, weight=w, waypoints=int(n), overlap=float(revisits / n),
-                                   action_cost=float(np.round(action, 9)), turns=int(turns)))  # fmt: skip
-        best = min(range(len(runs)), key=lambda i: (runs[i][1][1], round(runs[i][1][3], 9), i))
+                                   action_cost=float(action), turns=int(turns)))  # fmt: skip
+        best = min(range(len(runs)), key=lambda i: (runs[i][1][1], runs[i][1][3], i))
         path = runs[best][0]
-        covered = set(int(v) for v in path)
-        uncovered = [(int(v % nx), int(v // nx)) for v in np.flatnonzero(a.ravel() == robot.index) if int(v) not in covered]
-        m = path_metrics(path, nx, division.grid.cell_size, robot.pose[2])
+        covered = {(int(v % nx) // subdivision, int(v // nx) // subdivision) for v in path}
+        region = np.argwhere(a == robot.index)
+        uncovered = [(int(ix), int(iy)) for iy, ix in region if (int(ix), int(iy)) not in covered]
+        m = path_metrics(path, nx, step, robot.pose[2])
         metrics_list.append(m)
         robots.append(
             RobotPath(
@@ -145,19 +155,20 @@ def _artefact(division, a, planner, per_robot, pairs, params) -> PlanV1:
                 region_cells=region_cells,
                 heuristic=pairs[best][0],
                 weight=pairs[best][1],
-                metrics=PathMetrics(**{k: (round(v, 9) if isinstance(v, float) else v) for k, v in m.items()}),
+                metrics=PathMetrics(**m),
                 uncovered=uncovered,
                 waypoints=[(int(v % nx), int(v // nx)) for v in path],
                 candidates=table,
             )
         )
-    team = team_metrics(metrics_list, int(np.count_nonzero(a >= 0)), division.grid.cell_size)
-    team = {k: (round(v, 9) if isinstance(v, float) else v) for k, v in team.items()}
+    # the lower bound counts waypoints on the planner's grid: subdivision^2 per cell
+    team = team_metrics(metrics_list, int(np.count_nonzero(a >= 0)) * subdivision**2)
     return PlanV1(
         producer=PRODUCER,
         inputs={"division": content_hash(division)},
         params={"planner": planner, **params},
         planner=planner,
+        subdivision=subdivision,
         map=division.map,
         grid=division.grid,
         robot_radius=division.robot_radius,
@@ -166,4 +177,3 @@ def _artefact(division, a, planner, per_robot, pairs, params) -> PlanV1:
         team=TeamMetrics(**team, uncovered_cells=sum(len(r.uncovered) for r in robots)),
         robots=robots,
     )
-

@@ -214,7 +214,13 @@ def greedy_path(moves, nx, region, start, heading, field, weight, dx, dy, length
 
 
 def plan_path(
-    moves: np.ndarray, nx: int, region: np.ndarray, start: int, heading_deg: float, field: np.ndarray, weight: float
+    moves: np.ndarray,
+    nx: int,
+    region: np.ndarray,
+    start: int,
+    heading_deg: float,
+    field: np.ndarray,
+    weight: float,
 ) -> np.ndarray:
     """One greedy path (flat cell indices) over a region from flat cell ``start``.
 
@@ -229,7 +235,17 @@ def plan_path(
     if not region[start]:
         raise ValueError("the start cell must belong to the region")
     return greedy_path(
-        moves, int(nx), region, int(start), math.radians(heading_deg), field, float(weight), _DX, _DY, _LEN, MOVE_ANGLE
+        moves,
+        int(nx),
+        region,
+        int(start),
+        math.radians(heading_deg),
+        field,
+        float(weight),
+        _DX,
+        _DY,
+        _LEN,
+        MOVE_ANGLE,
     )
 
 

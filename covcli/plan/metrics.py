@@ -54,13 +54,13 @@ def path_metrics(path, nx: int, cell_size: float, heading_deg: float) -> dict:
     }
 
 
-def team_metrics(paths_metrics: list[dict], covered_cells: int, cell_size: float) -> dict:
+def team_metrics(paths_metrics: list[dict], cells_to_cover: int) -> dict:
     """Whole-team figures: totals, the makespan (longest path) and its ratio to the lower bound
-    (cells to cover / robots, each cell visited once, no travel)."""
+    (cells to cover / robots: each cell visited once, no travel)."""
     n = len(paths_metrics)
     waypoints = [m["waypoints"] for m in paths_metrics]
     total = sum(waypoints)
-    lower = covered_cells / n if n else 0.0
+    lower = cells_to_cover / n if n else 0.0
     makespan = max(waypoints) if waypoints else 0
     return {
         "robots": n,

@@ -1,0 +1,334 @@
+"""Coverage planning: the greedy kernel against a plain-Python planner, invariants, the report's arena."""
+
+from __future__ import annotations
+
+import heapq
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from covcli import CovcliError
+from covcli.artefacts import to_text
+from covcli.divide import divide
+from covcli.divide.darp import DarpParams
+from covcli.grid import MOVE_DX, MOVE_DY
+from covcli.maps import load_map
+from covcli.movemap import movement_map
+from covcli.plan import plan
+from covcli.plan.greedy import candidate_stats, plan_path
+from covcli.plan.heuristics import HEURISTICS, WEIGHTS, candidates, heuristic_field
+from covcli.plan.metrics import path_metrics
+
+from .conftest import ARENA, PROJECT_MAPS
+from .test_divide import division_cases
+
+SQRT2 = math.sqrt(2)
+
+# ------------------------------------------------------------------------------ the reference planner
+
+
+def ref_turn(heading, angle):
+    d = (angle - heading) % (2 * math.pi)
+    return 2 * math.pi - d if d > math.pi else d
+
+
+def ref_greedy(moves, nx, region, start, heading_deg, field, weight):
+    """The planner of section 4.2, written plainly: greedy step, Dijkstra escape at dead ends."""
+    angles = [math.atan2(MOVE_DY[k], MOVE_DX[k]) for k in range(8)]
+    lengths = [math.hypot(MOVE_DX[k], MOVE_DY[k]) for k in range(8)]
+    covered = {v for v in range(len(region)) if not region[v]}
+    covered.add(start)
+    todo = sum(1 for v in range(len(region)) if v not in covered)
+    heading = math.radians(heading_deg)
+    path, cur = [start], start
+    while todo:
+        y, x = divmod(cur, nx)
+        best, best_k = math.inf, -1
+        for k in range(8):
+            if (moves[cur] >> k) & 1:
+                t = (y + MOVE_DY[k]) * nx + x + MOVE_DX[k]
+                if t in covered:
+                    continue
+                cost = weight * (lengths[k] + ref_turn(heading, angles[k]) / (math.pi / 4)) + field[t]
+                if cost < best:
+                    best, best_k = cost, k
+        if best_k >= 0:
+            cur = (y + MOVE_DY[best_k]) * nx + x + MOVE_DX[best_k]
+            heading = angles[best_k]
+            steps = [cur]
+        else:
+            # Dijkstra with (distance, cell) keys until the first uncovered cell is taken
+            dist, prev, done = {cur: 0.0}, {cur: -1}, set()
+            heap = [(0.0, cur)]
+            target = -1
+            while heap:
+                d, v = heapq.heappop(heap)
+                if v in done:
+                    continue
+                done.add(v)
+                if v not in covered:
+                    target = v
+                    break
+                vy, vx = divmod(v, nx)
+                for k in range(8):
+                    if (moves[v] >> k) & 1:
+                        t = (vy + MOVE_DY[k]) * nx + vx + MOVE_DX[k]
+                        if t in done:
+                            continue
+                        if d + lengths[k] < dist.get(t, math.inf):
+                            dist[t], prev[t] = d + lengths[k], v
+                            heapq.heappush(heap, (dist[t], t))
+            assert target >= 0
+            steps = []
+            v = target
+            while v != cur:
+                steps.append(v)
+                v = prev[v]
+            steps.reverse()
+            a, b = prev[target], target
+            k = [k for k in range(8) if MOVE_DX[k] == b % nx - a % nx and MOVE_DY[k] == b // nx - a // nx][0]
+            heading = angles[k]
+            cur = target
+        for v in steps:
+            path.append(v)
+            if v not in covered:
+                covered.add(v)
+                todo -= 1
+    return path
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(division_cases(), st.sampled_from(HEURISTICS), st.sampled_from(WEIGHTS), st.floats(-180, 180))
+def test_greedy_kernel_matches_the_plain_planner(case, heuristic, weight, heading):
+    if case is None:
+        return
+    mm, poses, _ = case
+    division = divide(
+        mm, poses, params=DarpParams(max_iter=100, second_run_iter=50, final_iter=50, patience=30)
+    )
+    a = np.array(division.assignment)
+    moves = np.array(division.moves, np.uint8).ravel()
+    nx = a.shape[1]
+    for robot in division.robots:
+        region = (a == robot.index).ravel()
+        start = robot.cell[1] * nx + robot.cell[0]
+        field = heuristic_field(heuristic, a.shape, tuple(robot.cell)).ravel()
+        got = plan_path(moves, nx, region, start, heading, field, weight).tolist()
+        want = ref_greedy(moves.tolist(), nx, region.tolist(), start, heading, field.tolist(), weight)
+        assert got == want
+        # the fast statistics agree with the plain metrics
+        n, revisits, length, action, turns, turning = candidate_stats(np.array(got), nx, heading)
+        m = path_metrics(got, nx, 1.0, heading)
+        assert (n, revisits, turns) == (m["waypoints"], m["revisits"], m["turns"])
+        assert math.isclose(length, m["length_m"]) and math.isclose(action, m["action_cost"])
+        assert math.isclose(math.degrees(turning), m["turning_deg"], abs_tol=1e-6)
+
+
+def test_action_cost_uses_the_true_heading():
+    # a straight diagonal step costs sqrt 2 and no turn; a right angle costs 2 extra
+    nx = 3
+    path = [0, 4, 8]  # (0,0) -> (1,1) -> (2,2)
+    m = path_metrics(path, nx, 1.0, 45.0)
+    assert math.isclose(m["action_cost"], 2 * SQRT2) and m["turns"] == 0
+    m = path_metrics([0, 1, 4], nx, 1.0, 0.0)  # right, then up: one 90-degree turn
+    assert math.isclose(m["action_cost"], 1 + 1 + 2) and m["turns"] == 1 and m["turning_deg"] == 90.0
+
+
+def test_heuristic_fields_are_real_valued():
+    f = heuristic_field("euclidean", (3, 3), (0, 0))
+    assert f.dtype == np.float64 and math.isclose(f[1, 1], SQRT2)
+    assert heuristic_field("null", (2, 2), (0, 0)).sum() == 0
+    assert heuristic_field("vertical", (2, 3), (1, 0)).tolist() == [[1, 0, 1], [1, 0, 1]]
+
+
+def test_fifty_five_candidates_null_once():
+    pairs = candidates()
+    assert len(pairs) == 55 and sum(h == "null" for h, _ in pairs) == 1
+    assert len(candidates(["vertical", "null"], [0.5, 1.0])) == 3
+    with pytest.raises(CovcliError, match="unknown heuristic 'zigzag'"):
+        candidates(["zigzag"])
+    for bad in ([0.0], [-1.0], []):
+        with pytest.raises(CovcliError, match="weights"):
+            candidates(None, bad)
+
+
+# ------------------------------------------------------------------------------ invariants
+
+
+def check_plan(p, division):
+    a = np.array(division.assignment)
+    allowed = np.array(division.moves, np.uint8)
+    assert p.team.uncovered_cells == 0
+    for robot, region in zip(p.robots, division.robots):
+        cells = [tuple(c) for c in robot.waypoints]
+        assert cells[0] == tuple(region.cell), "the path does not start at the start cell"
+        assert {(int(x), int(y)) for y, x in np.argwhere(a == robot.index)} == set(cells), (
+            "region not covered"
+        )
+        for (x1, y1), (x2, y2) in zip(cells[:-1], cells[1:]):
+            assert a[y2, x2] == robot.index, "the path leaves its region"
+            k = [k for k in range(8) if MOVE_DX[k] == x2 - x1 and MOVE_DY[k] == y2 - y1]
+            assert k and (allowed[y1, x1] >> k[0]) & 1, "a step is not an allowed move"
+        nx = a.shape[1]
+        m = path_metrics([y * nx + x for x, y in cells], nx, p.grid.cell_size, robot.pose[2])
+        for key, value in m.items():
+            assert math.isclose(getattr(robot.metrics, key), value, rel_tol=1e-9, abs_tol=1e-9), key
+        best = min(robot.candidates, key=lambda c: (c.overlap, c.action_cost))
+        assert best.overlap == robot.metrics.overlap
+        assert math.isclose(best.action_cost, robot.metrics.action_cost, rel_tol=1e-12)
+    longest = max(r.metrics.waypoints for r in p.robots)
+    assert p.team.makespan_waypoints == longest
+    assert math.isclose(
+        p.team.makespan_ratio, longest / (np.count_nonzero(a >= 0) / len(p.robots)), rel_tol=1e-6
+    )
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(division_cases())
+def test_plan_invariants_on_generated_maps(case):
+    if case is None:
+        return
+    mm, poses, variant = case
+    division = divide(
+        mm, poses, params=DarpParams(**variant, max_iter=100, second_run_iter=50, final_iter=50, patience=30)
+    )
+    check_plan(
+        plan(division, heuristics=["vertical", "horizontal", "null", "euclidean"], weights=[0.25, 1.0]),
+        division,
+    )
+
+
+@pytest.mark.slow
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(division_cases())
+def test_plan_invariants_many_maps(case):
+    if case is None:
+        return
+    mm, poses, variant = case
+    division = divide(
+        mm, poses, params=DarpParams(**variant, max_iter=200, second_run_iter=100, final_iter=100)
+    )
+    check_plan(plan(division), division)
+
+
+# ------------------------------------------------------------------------------ the report's arena
+
+
+@pytest.fixture(scope="module")
+def arena_single():
+    mm = movement_map(load_map(ARENA), cell_size=0.2)
+    division = divide(mm, [mm.start_sets["good"][0]])
+    return division, plan(division)
+
+
+def test_section_4_5_behaviour_on_the_arena(arena_single):
+    division, p = arena_single
+    robot = p.robots[0]
+    check_plan(p, division)
+    table = {(c.heuristic, c.weight): c for c in robot.candidates}
+    assert len(table) == 55
+    directional = [c for c in robot.candidates if c.heuristic != "null"]
+    null = table[("null", 0.1)]
+    # the Null heuristic: more overlap than the best directional heuristic ...
+    assert null.overlap > min(c.overlap for c in directional)
+    # ... and, at the report's weight 0.1, a lower action cost than almost every directional one
+    at_01 = sorted(c.action_cost for c in directional if c.weight == 0.1)
+    assert null.action_cost <= at_01[1]
+    # a higher action-cost weight lowers the number of turns (on average over the heuristics)
+    turns = {w: np.mean([c.turns for c in directional if c.weight == w]) for w in WEIGHTS}
+    assert turns[1.5] < turns[0.75] < turns[0.1]
+    # the chosen path is the one with the least overlap
+    assert robot.metrics.overlap == min(c.overlap for c in robot.candidates)
+
+
+def test_result_does_not_depend_on_the_number_of_threads(arena_single):
+    division, p = arena_single
+    assert to_text(plan(division, jobs=1)) == to_text(p) == to_text(plan(division, jobs=2))
+
+
+def test_greedy_covers_one_cell_passages_where_stc_cannot():
+    mm = movement_map(load_map(PROJECT_MAPS / "office.yaml"))
+    division = divide(mm, mm.start_sets["three"])
+    greedy = plan(division)
+    check_plan(greedy, division)
+    stc = plan(division, planner="stc")
+    assert stc.subdivision == 2 and stc.team.uncovered_cells > 0
+    for robot in stc.robots:
+        # STC visits each sub-cell once and stays on usable cells of its own region
+        assert robot.metrics.revisits == 0
+        a = np.array(division.assignment)
+        assert all(a[sy // 2, sx // 2] == robot.index for sx, sy in robot.waypoints)
+        covered = {(sx // 2, sy // 2) for sx, sy in robot.waypoints}
+        assert covered.isdisjoint({tuple(c) for c in robot.uncovered})
+        assert len(covered) + len(robot.uncovered) == robot.region_cells
+
+
+def test_stc_covers_an_open_room_completely():
+    from covcli.maps import MapModel
+
+    model = MapModel(name="room", format="covcli-yaml", bounds=(0, 0, 4, 3), boundary_is_wall=False)
+    mm = movement_map(model, cell_size=0.5, robot_radius=0.1)
+    division = divide(mm, [(0.25, 0.25, 0.0), (3.75, 2.75, 180.0)])
+    stc = plan(division, planner="stc")
+    assert stc.team.uncovered_cells == 0 and stc.team.overlap == 0
+    assert stc.team.waypoints == 4 * 48
+
+
+# ------------------------------------------------------------------------------ bad input and CLI
+
+
+def test_plan_cli(run_cli, tmp_path):
+    mm, d, p, png = (tmp_path / n for n in ("mm.json", "d.json", "p.json", "p.png"))
+    assert run_cli("movemap", ARENA, "-o", mm, "--cell-size", "0.4", "-q").exit_code == 0
+    assert run_cli("divide", mm, "--start-set", "good", "-o", d, "-q").exit_code == 0
+    result = run_cli("plan", d, "-o", p, "--heuristics", "vertical,null", "--weights", "0.25,1")
+    assert result.exit_code == 0 and "overlap" in result.stderr
+    data = json.loads(p.read_text())
+    assert data["kind"] == "covcli.plan" and all(len(r["candidates"]) == 3 for r in data["robots"])
+    assert run_cli("render", p, "-o", png).exit_code == 0 and png.stat().st_size > 1000
+    report = run_cli("report", p)
+    assert report.exit_code == 0 and "makespan_ratio" in report.stdout and "heuristic" in report.stdout
+    as_json = json.loads(run_cli("report", p, "--json", "--candidates").stdout)
+    assert as_json["kind"] == "covcli.plan" and len(as_json["candidates"]) == 9
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--heuristics", "zigzag"], "unknown heuristic 'zigzag'"),
+        (["--weights", "0"], "weights must be positive"),
+        (["--weights", "a,b"], "--weights must be numbers"),
+        (["--planner", "boustrophedon"], "planner must be"),
+    ],
+)
+def test_plan_cli_errors(run_cli, tmp_path, extra, message):
+    mm, d, p = (tmp_path / n for n in ("mm.json", "d.json", "p.json"))
+    run_cli("movemap", ARENA, "-o", mm, "--cell-size", "0.5", "-q")
+    run_cli("divide", mm, "--start-set", "good", "-o", d, "-q")
+    result = run_cli("plan", d, "-o", p, *extra)
+    assert result.exit_code == 1 and message in result.stderr, result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1 and not p.exists()
+
+
+def test_plan_refuses_wrong_kind_and_disconnected_regions(run_cli, tmp_path):
+    mm, d, p = (tmp_path / n for n in ("mm.json", "d.json", "p.json"))
+    run_cli("movemap", ARENA, "-o", mm, "--cell-size", "0.5", "-q")
+    result = run_cli("plan", mm, "-o", p)
+    assert result.exit_code == 1 and "a covcli.division artefact is needed" in result.stderr
+    run_cli("divide", mm, "--start-set", "good", "-o", d, "-q")
+    data = json.loads(d.read_text())
+    # cut robot 0's region in two: cells far from its start handed to robot 0 elsewhere
+    a = data["assignment"]
+    iy, ix = next((y, x) for y, row in enumerate(a) for x, v in enumerate(row) if v == 2)
+    a[iy][ix] = 0
+    data["moves"][iy][ix] = 0
+    d.write_text(json.dumps(data))
+    result = run_cli("plan", d, "-o", p)
+    assert result.exit_code == 1 and "region of robot 0 is not connected" in result.stderr
+    data["version"] = 5
+    d.write_text(json.dumps(data))
+    assert "version 5 is not supported" in run_cli("plan", d, "-o", p).stderr
