@@ -129,7 +129,7 @@ def _artefact(division, a, planner, per_robot, pairs, params, subdivision: int =
     ``subdivision`` times): the best candidate per robot, its metrics, the team's."""
     from covcli.plan.metrics import path_metrics, team_metrics
 
-    ny, nx = a.shape[0] * subdivision, a.shape[1] * subdivision
+    nx = a.shape[1] * subdivision
     step = division.grid.cell_size / subdivision
     robots = []
     metrics_list = []
@@ -137,7 +137,7 @@ def _artefact(division, a, planner, per_robot, pairs, params, subdivision: int =
         runs = per_robot[robot.index]
         region_cells = int(np.count_nonzero(a == robot.index))
         table = []
-        for (h, w), (path, stats) in zip(pairs, runs):
+        for (h, w), (_path, stats) in zip(pairs, runs):
             n, revisits, _length, action, turns, _turning = stats
             table.append(Candidate(heuristic=h, weight=w, waypoints=int(n), overlap=float(revisits / n),
                                    action_cost=float(action), turns=int(turns)))  # fmt: skip

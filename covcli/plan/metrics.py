@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 
-
 from covcli.grid import MOVE_DX, MOVE_DY
 
 
