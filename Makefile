@@ -26,6 +26,7 @@ schemas:
 bench:
 	$(BIN)/python benchmarks/bench_movemap.py
 	$(BIN)/python benchmarks/bench_divide.py
+	$(BIN)/python benchmarks/bench_plan.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

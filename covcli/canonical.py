@@ -143,6 +143,8 @@ def dumps_jcs(data: Any) -> str:
             "{" + ",".join(json.dumps(k, ensure_ascii=False) + ":" + dumps_jcs(data[k]) for k in keys) + "}"
         )
     if isinstance(data, (list, tuple)):
+        if all(type(v) is int and -(2**53) < v < 2**53 for v in data):  # grid rows: the hot case
+            return "[" + ",".join(map(str, data)) + "]"
         return "[" + ",".join(dumps_jcs(v) for v in data) + "]"
     if isinstance(data, bool) or data is None:
         return json.dumps(data)

@@ -76,8 +76,8 @@ def plan(
         raise CovcliError(f"planner must be 'greedy' or 'stc', not {planner!r}")
     a = np.array(division.assignment, dtype=np.int64)
     moves = np.array(division.moves, dtype=np.uint8)
-    _check_connected(division, a, moves)
     if planner == "stc":
+        _check_connected(division, a, moves)
         from covcli.plan.stc import plan_stc
 
         return plan_stc(division, a, moves)
@@ -146,6 +146,11 @@ def _artefact(division, a, planner, per_robot, pairs, params, subdivision: int =
         covered = {(int(v % nx) // subdivision, int(v // nx) // subdivision) for v in path}
         region = np.argwhere(a == robot.index)
         uncovered = [(int(ix), int(iy)) for iy, ix in region if (int(ix), int(iy)) not in covered]
+        if uncovered and planner == "greedy":  # the greedy planner reaches every cell it can reach
+            raise CovcliError(
+                f"region of robot {robot.index} is not connected: {len(uncovered)} of its cells cannot be "
+                "reached from its start"
+            )
         m = path_metrics(path, nx, step, robot.pose[2])
         metrics_list.append(m)
         robots.append(

@@ -91,13 +91,13 @@ def _pop(hd, hv, size):
 
 
 @njit(cache=True)
-def nearest_uncovered(moves, nx, dx, dy, lengths, source, covered, dist, prev, done, hd, hv):
+def nearest_uncovered(moves, nx, dx, dy, lengths, source, covered, dist, prev, done, hd, hv, touched):
     """Shortest path from ``source`` to the nearest uncovered cell over the allowed moves.
 
-    Returns the target cell (-1 if none). ``dist``/``prev``/``done``/``hd``/``hv`` are scratch
-    arrays (reset here for the cells touched); the path is read back through ``prev``.
+    Returns the target cell (-1 if none). ``dist``/``prev``/``done``/``hd``/``hv``/``touched`` are
+    scratch arrays (``dist`` and ``done`` are reset here for the cells touched); the path is read
+    back through ``prev``.
     """
-    touched = np.empty(moves.shape[0], dtype=np.int64)
     n_touched = 0
     dist[source] = 0.0
     prev[source] = -1
@@ -158,9 +158,11 @@ def greedy_path(moves, nx, region, start, heading, field, weight, dx, dy, length
     dist = np.full(n, np.inf)
     prev = np.full(n, -1, dtype=np.int64)
     done = np.zeros(n, dtype=np.bool_)
-    hd = np.empty(8 * n + 1)
-    hv = np.empty(8 * n + 1, dtype=np.int64)
-    back = np.empty(n, dtype=np.int64)
+    cells = remaining + 1  # searches stay inside the region: size the scratch space by it
+    hd = np.empty(8 * cells + 1)
+    hv = np.empty(8 * cells + 1, dtype=np.int64)
+    touched = np.empty(cells, dtype=np.int64)
+    back = np.empty(cells, dtype=np.int64)
     current = start
     while remaining > 0:
         m = moves[current]
@@ -183,7 +185,9 @@ def greedy_path(moves, nx, region, start, heading, field, weight, dx, dy, length
             steps = 1
             back[0] = current
         else:
-            target = nearest_uncovered(moves, nx, dx, dy, lengths, current, covered, dist, prev, done, hd, hv)
+            target = nearest_uncovered(
+                moves, nx, dx, dy, lengths, current, covered, dist, prev, done, hd, hv, touched
+            )
             if target < 0:
                 break  # the rest of the region cannot be reached (the caller checks)
             steps = 0
