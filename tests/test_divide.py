@@ -296,8 +296,22 @@ def test_division_invariants_on_generated_maps(case):
         return
     mm, poses, variant = case
     params = DarpParams(**variant, max_iter=100, second_run_iter=100, final_iter=100, patience=50)
-    division = divide(mm, poses, params=params)
-    check_division(division, mm)
+    division = divide_or_give_up(mm, poses, params)
+    if division is not None:
+        check_division(division, mm)
+
+
+def divide_or_give_up(mm, poses, params):
+    """covcli's default (geodesic distances, offset update) keeps regions connected by
+    construction and must always succeed. The report's update and straight-line distances carry
+    no such guarantee: with few iterations they may end without connected regions, and must then
+    say so (None here)."""
+    try:
+        return divide(mm, poses, params=params)
+    except CovcliError as exc:
+        assert not (params.distance == "geodesic" and params.update == "offset"), f"the default failed: {exc}"
+        assert "no division with connected regions" in str(exc)
+        return None
 
 
 @pytest.mark.slow
@@ -307,10 +321,11 @@ def test_division_invariants_many_maps(case):
     if case is None:
         return
     mm, poses, variant = case
-    division = divide(
-        mm, poses, params=DarpParams(**variant, max_iter=500, second_run_iter=300, final_iter=500)
+    division = divide_or_give_up(
+        mm, poses, DarpParams(**variant, max_iter=500, second_run_iter=300, final_iter=500)
     )
-    check_division(division, mm)
+    if division is not None:
+        check_division(division, mm)
 
 
 # ------------------------------------------------------------------------------ the report's arena

@@ -24,7 +24,7 @@ from covcli.plan.heuristics import HEURISTICS, WEIGHTS, candidates, heuristic_fi
 from covcli.plan.metrics import path_metrics
 
 from .conftest import ARENA, PROJECT_MAPS
-from .test_divide import division_cases
+from .test_divide import divide_or_give_up, division_cases
 
 SQRT2 = math.sqrt(2)
 
@@ -193,9 +193,11 @@ def test_plan_invariants_on_generated_maps(case):
     if case is None:
         return
     mm, poses, variant = case
-    division = divide(
-        mm, poses, params=DarpParams(**variant, max_iter=100, second_run_iter=50, final_iter=50, patience=30)
+    division = divide_or_give_up(
+        mm, poses, DarpParams(**variant, max_iter=100, second_run_iter=50, final_iter=50, patience=30)
     )
+    if division is None:
+        return
     check_plan(
         plan(division, heuristics=["vertical", "horizontal", "null", "euclidean"], weights=[0.25, 1.0]),
         division,
@@ -209,10 +211,11 @@ def test_plan_invariants_many_maps(case):
     if case is None:
         return
     mm, poses, variant = case
-    division = divide(
-        mm, poses, params=DarpParams(**variant, max_iter=200, second_run_iter=100, final_iter=100)
+    division = divide_or_give_up(
+        mm, poses, DarpParams(**variant, max_iter=200, second_run_iter=100, final_iter=100)
     )
-    check_plan(plan(division), division)
+    if division is not None:
+        check_plan(plan(division), division)
 
 
 # ------------------------------------------------------------------------------ the report's arena
