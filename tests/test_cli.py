@@ -17,7 +17,15 @@ HEAVY = ("numpy", "shapely", "numba", "PIL", "yaml")
 
 @pytest.mark.parametrize(
     "args",
-    [["--help"], ["movemap", "--help"], ["divide", "--help"], ["plan", "--help"], ["report", "--help"], ["render", "--help"], ["schemas", "--help"]],
+    [
+        ["--help"],
+        ["movemap", "--help"],
+        ["divide", "--help"],
+        ["plan", "--help"],
+        ["report", "--help"],
+        ["render", "--help"],
+        ["schemas", "--help"],
+    ],
 )
 def test_help_imports_no_heavy_module(args):
     code = (

@@ -8,6 +8,7 @@ baseline the report argues against). ``metrics.py`` measures paths independently
 
 from __future__ import annotations
 
+import math
 import os
 from collections import deque
 from collections.abc import Sequence
@@ -127,7 +128,7 @@ def _greedy_all(division, a, moves, pairs, jobs):
 def _artefact(division, a, planner, per_robot, pairs, params, subdivision: int = 1) -> PlanV1:
     """The plan artefact from every robot's candidate paths (flat indices on the grid subdivided
     ``subdivision`` times): the best candidate per robot, its metrics, the team's."""
-    from covcli.plan.metrics import path_metrics, team_metrics
+    from covcli.plan.metrics import team_metrics
 
     nx = a.shape[1] * subdivision
     step = division.grid.cell_size / subdivision
@@ -141,7 +142,10 @@ def _artefact(division, a, planner, per_robot, pairs, params, subdivision: int =
             n, revisits, _length, action, turns, _turning = stats
             table.append(Candidate(heuristic=h, weight=w, waypoints=int(n), overlap=float(revisits / n),
                                    action_cost=float(action), turns=int(turns)))  # fmt: skip
-        best = min(range(len(runs)), key=lambda i: (runs[i][1][1], runs[i][1][3], i))
+        if planner == "stc":  # every tree shape covers the same cells once: keep the fewest turns
+            best = min(range(len(runs)), key=lambda i: (runs[i][1][4], runs[i][1][3], i))
+        else:  # the report's rule: least overlap, then lowest action cost (then the first tried)
+            best = min(range(len(runs)), key=lambda i: (runs[i][1][1], runs[i][1][3], i))
         path = runs[best][0]
         covered = {(int(v % nx) // subdivision, int(v // nx) // subdivision) for v in path}
         region = np.argwhere(a == robot.index)
@@ -151,7 +155,16 @@ def _artefact(division, a, planner, per_robot, pairs, params, subdivision: int =
                 f"region of robot {robot.index} is not connected: {len(uncovered)} of its cells cannot be "
                 "reached from its start"
             )
-        m = path_metrics(path, nx, step, robot.pose[2])
+        n, revisits, length, action, turns, turning = runs[best][1]
+        m = {
+            "waypoints": int(n),
+            "revisits": int(revisits),
+            "overlap": float(revisits / n),
+            "length_m": float(length * step),
+            "action_cost": float(action),
+            "turns": int(turns),
+            "turning_deg": float(math.degrees(turning)),
+        }
         metrics_list.append(m)
         robots.append(
             RobotPath(
