@@ -527,3 +527,33 @@ def test_divide_refuses_an_unknown_movemap_version(run_cli, tmp_path):
     mm.write_text(json.dumps(data))
     result = run_cli("divide", mm, "--start-set", "good", "-o", tmp_path / "d.json")
     assert result.exit_code == 1 and "version 2 is not supported" in result.stderr
+
+
+def ref_bfs(moves2d, sources, passable):
+    ny, nx = moves2d.shape
+    dist = {s: 0 for s in sources if passable[s]}
+    queue = deque(dist)
+    while queue:
+        v = queue.popleft()
+        y, x = divmod(v, nx)
+        for k in range(8):
+            if (moves2d[y, x] >> k) & 1:
+                t = (y + MOVE_DY[k]) * nx + x + MOVE_DX[k]
+                if passable[t] and t not in dist:
+                    dist[t] = dist[v] + 1
+                    queue.append(t)
+    return np.array([dist.get(v, math.inf) for v in range(ny * nx)])
+
+
+@settings(max_examples=40, deadline=None)
+@given(maps, st.integers(1, 4))
+def test_bfs_hops_match_plain_bfs(case, n_sources):
+    mm = raster_movemap(*case)
+    moves2d = np.array(mm.moves, np.uint8)
+    free = np.array(mm.free, bool).ravel()
+    cells = np.flatnonzero(free)
+    if cells.size == 0:
+        return
+    sources = np.random.default_rng(case[0]).choice(cells, min(n_sources, cells.size), replace=False)
+    got = kernels.bfs_hops(moves2d.ravel().copy(), moves2d.shape[1], DX, DY, sources.astype(np.int64), free)
+    assert np.array_equal(got, ref_bfs(moves2d, sources.tolist(), free))

@@ -13,7 +13,8 @@ The loop, top to bottom:
    2 x 2 square belong to one other region and are joined by the crossing diagonal (section 3.2.2);
    ``Q_i`` = the rest of region i. When ``Q_i`` is not empty the connectivity matrix is
    ``C_i = d(x, R_i) - d(x, Q_i)`` (eq. 3.10; ``-d(x, Q_i)`` in the second run, eq. 3.12), with
-   distances over the movement map (``connectivity="bfs"``) or straight-line (``"euclidean"``),
+   breadth-first distances (moves) over the movement map (``connectivity="bfs"``) or
+   straight-line ones (``"euclidean"``),
    scaled into ``[1 - cc, 1 + cc]`` as the original DARP does; otherwise ``C_i = 1``.
 4. **Fairness update**, one of:
    - ``update="darp"``: the report's eqs. 3.4 and 3.6 in the compounding form of the original
@@ -180,10 +181,7 @@ class _Problem:
 
     def set_distance(self, mask: np.ndarray) -> np.ndarray:
         if self.params.connectivity == "bfs":
-            sources = np.nonzero(mask)[0]
-            return kernels.geodesic_distances(
-                self.moves, self.nx, self.dx, self.dy, self.weights, sources, self.free
-            )
+            return kernels.bfs_hops(self.moves, self.nx, self.dx, self.dy, np.nonzero(mask)[0], self.free)
         return kernels.euclidean_distance_to_set(mask.reshape(self.ny, self.nx)).ravel()
 
     def connectivity_matrices(self, assignment, reached, connected, run) -> list[np.ndarray | None]:

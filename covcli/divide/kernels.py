@@ -295,3 +295,33 @@ def boundary_counts(assign, moves, nx, dx, dy, n_robots):
                     counts[r] += 1.0
                     break
     return counts
+
+
+@njit(cache=True)
+def bfs_hops(moves, nx, dx, dy, sources, passable):
+    """Breadth-first number of moves from the nearest source cell over the legal moves (the
+    report's BFS distances of eq. 3.10); inf where unreached."""
+    n = moves.shape[0]
+    dist = np.full(n, INF)
+    queue = np.empty(n, dtype=np.int64)
+    tail = 0
+    for s in sources:
+        if passable[s] and dist[s] == INF:
+            dist[s] = 0.0
+            queue[tail] = s
+            tail += 1
+    head = 0
+    while head < tail:
+        v = queue[head]
+        head += 1
+        m = moves[v]
+        x = v % nx
+        y = v // nx
+        for k in range(8):
+            if (m >> k) & 1:
+                t = (y + dy[k]) * nx + (x + dx[k])
+                if passable[t] and dist[t] == INF:
+                    dist[t] = dist[v] + 1.0
+                    queue[tail] = t
+                    tail += 1
+    return dist
