@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from covcli import CovcliError
 from covcli.divide import divide
 from covcli.divide.darp import DarpParams, _Problem
 from covcli.grid import MOVE_DX, MOVE_DY, MOVE_LENGTH
@@ -48,8 +49,15 @@ def random_starts(mm, robots: int, seed: int = 1):
 
 
 def run(mm, starts, params):
+    """(iterations, seconds, max - min size, connected, Table 3.2 row); a run that ends without
+    connected regions counts all its iterations and shows connected = no, row = -."""
     t0 = time.perf_counter()
-    d = divide(mm, starts, params=params, ignore_unreachable=True)
+    try:
+        d = divide(mm, starts, params=params, ignore_unreachable=True)
+    except CovcliError as exc:
+        dt = time.perf_counter() - t0
+        iterations = int(exc.args[0].split(" iterations")[0].split()[-1])
+        return iterations, dt, -1, False, 0
     dt = time.perf_counter() - t0
     sizes = [r.cells for r in d.robots]
     return d.metrics.iterations, dt, max(sizes) - min(sizes), d.metrics.connected, d.metrics.ending.row
