@@ -122,8 +122,10 @@ def main() -> None:
         for params in (report, ours):
             it, dt, diff, conn, row = run(mm, starts, params)
             times.append(dt)
+            diff_text = f"{diff:5d}" if diff >= 0 else f"{'-':>5}"
+            row_text = f"{row:3d}" if row else f"{'-':>3}"
             cols.append(
-                f"{it:6d} {dt:7.2f} {1000 * dt / max(it, 1):6.2f} {diff:5d} {'yes' if conn else 'no':>5} {row:3d}"
+                f"{it:6d} {dt:7.2f} {1000 * dt / max(it, 1):6.2f} {diff_text} {'yes' if conn else 'no':>5} {row_text}"
             )
         print(f"{name:<36} | {cols[0]} | {cols[1]} | {times[0] / times[1]:5.1f}x")
 
