@@ -277,6 +277,42 @@ class PlanV1(Envelope):
     robots: list[RobotPath] = Field(min_length=1)
 
 
+# --------------------------------------------------------------------------------------- trajectory
+
+
+class RobotTrajectory(_Strict):
+    """Setpoints of one robot as four columns: t (s), x and y (m), heading (degrees, (-180, 180])."""
+
+    index: int = Field(ge=0)
+    mission_time: float = Field(ge=0, description="seconds until the robot reaches its last waypoint")
+    setpoints: int = Field(ge=1)
+    t: list[float]
+    x: list[float]
+    y: list[float]
+    heading: list[float]
+
+    @model_validator(mode="after")
+    def _columns_match(self) -> RobotTrajectory:
+        if not (len(self.t) == len(self.x) == len(self.y) == len(self.heading) == self.setpoints):
+            raise ValueError("t, x, y and heading must each hold 'setpoints' values")
+        return self
+
+
+class TrajectoryV1(Envelope):
+    """Stage 4 output: timed reference setpoints per robot."""
+
+    kind: Literal["covcli.trajectory"] = "covcli.trajectory"
+    version: Literal[1] = 1
+    map: MapInfo
+    grid: GridSpec
+    robot_radius: float = Field(ge=0)
+    makespan: float = Field(ge=0, description="seconds until the last robot is done")
+    min_robot_distance: float | None = Field(
+        description="smallest distance (m) between two robots at the same instant; null for one robot"
+    )
+    robots: list[RobotTrajectory] = Field(min_length=1)
+
+
 # --------------------------------------------------------------------------------------- registry
 
 #: kind -> version -> model. Readers accept exactly these.
@@ -284,6 +320,7 @@ REGISTRY: dict[str, dict[int, type[Envelope]]] = {
     "covcli.movemap": {1: MovemapV1},
     "covcli.division": {1: DivisionV1},
     "covcli.plan": {1: PlanV1},
+    "covcli.trajectory": {1: TrajectoryV1},
 }
 
 

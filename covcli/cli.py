@@ -277,6 +277,44 @@ def plan_command(
     )
 
 
+@app.command("trajectory")
+def trajectory_command(
+    plan_file: Annotated[str, typer.Argument(help="plan.json ('-' reads stdin).")],
+    output: OutputOpt,
+    mcap: Annotated[
+        str | None, typer.Option(help="Also write an MCAP file for Foxglove (a real file, not '-').")
+    ] = None,
+    speed: Annotated[float, typer.Option(help="Speed along the path, m/s (the report: 0.1).")] = 0.1,
+    dt: Annotated[float, typer.Option(help="Time between setpoints, s (the report: 0.02).")] = 0.02,
+    max_turn_rate: Annotated[
+        float | None,
+        typer.Option(help="Turn in place at corners at this rate, degrees/s (default: no turning time)."),
+    ] = None,
+    quiet: QuietOpt = False,
+) -> None:
+    """Timed setpoints (t, x, y, heading) per robot along its path; optionally an MCAP file."""
+    from covcli.artefacts import load_artefact, save_artefact
+    from covcli.trajectory import trajectory
+
+    if mcap == "-":
+        raise CovcliError("an MCAP file needs a real, seekable file: give --mcap a file name, not '-'")
+    plan = load_artefact(plan_file, expect="covcli.plan")
+    result = trajectory(plan, speed=speed, dt=dt, max_turn_rate=max_turn_rate)
+    if mcap is not None:
+        from covcli.mcap_io import write_mcap
+
+        write_mcap(mcap, plan, result, {"plan.json": plan, "trajectory.json": result})
+    save_artefact(result, output)
+    d = result.min_robot_distance
+    _info(
+        f"{_shown(output)}: {len(result.robots)} robots, makespan {result.makespan:.1f} s, "
+        f"{sum(r.setpoints for r in result.robots)} setpoints"
+        + (f", closest approach {d:.3f} m" if d is not None else "")
+        + (f"; {mcap} for Foxglove" if mcap else ""),
+        quiet,
+    )
+
+
 @app.command("report")
 def report_command(
     artefact_file: Annotated[str, typer.Argument(help="Any covcli artefact ('-' reads stdin).")],

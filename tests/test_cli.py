@@ -12,7 +12,7 @@ from PIL import Image
 
 from .conftest import ARENA, PROJECT_MAPS
 
-HEAVY = ("numpy", "shapely", "numba", "PIL", "yaml")
+HEAVY = ("numpy", "shapely", "numba", "PIL", "yaml", "mcap")
 
 
 @pytest.mark.parametrize(
@@ -23,6 +23,7 @@ HEAVY = ("numpy", "shapely", "numba", "PIL", "yaml")
         ["divide", "--help"],
         ["plan", "--help"],
         ["report", "--help"],
+        ["trajectory", "--help"],
         ["render", "--help"],
         ["schemas", "--help"],
     ],

@@ -1,0 +1,287 @@
+"""MCAP files that open in Foxglove: the map, the regions, the paths and the robots over time.
+
+Messages are JSON with JSON-Schema schemas named after Foxglove's well-known types (the field
+layouts of foxglove.Grid, foxglove.SceneUpdate, foxglove.FrameTransform and foxglove.PoseInFrame,
+written out here as schemas so that every message can be validated). Topics:
+
+- ``/map`` (foxglove.Grid): cells to cover in white, the rest in dark grey (fields red, green,
+  blue, alpha and ``cover`` = 1 or 0);
+- ``/regions`` (foxglove.Grid): one colour per robot (fields red, green, blue, alpha and ``robot``,
+  -1 outside every region);
+- ``/paths`` (foxglove.SceneUpdate): one entity per robot with its path as a line strip;
+- ``/tf`` (foxglove.FrameTransform): ``map`` -> ``robot_<i>`` at every setpoint;
+- ``/robot_<i>/pose`` (foxglove.PoseInFrame): the reference pose of robot i at every setpoint.
+
+Times are simulated, from 0 at the start of the mission, so files are reproducible. The file also
+holds a ``covcli`` metadata record (version, inputs, parameters) and the JSON artefacts it was
+made from as attachments. The MCAP writer needs a seekable file: it cannot write to a pipe.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from covcli import CovcliError, __version__
+from covcli.artefacts import Envelope, PlanV1, TrajectoryV1, to_text
+
+ROBOT_RGB = [(214, 39, 40), (44, 160, 44), (148, 103, 189), (255, 127, 14), (23, 190, 207), (227, 119, 194),
+             (140, 86, 75), (188, 189, 34), (127, 127, 127), (31, 119, 180)]  # fmt: skip
+
+# ------------------------------------------------------------------------------ schemas
+
+_TIME = {"type": "object", "properties": {"sec": {"type": "integer", "minimum": 0},
+         "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}}, "required": ["sec", "nsec"]}  # fmt: skip
+_VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}, "required": list("xyz")}
+_VEC2 = {"type": "object", "properties": {k: {"type": "number"} for k in "xy"}, "required": list("xy")}
+_QUAT = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}, "required": list("xyzw")}
+_POSE = {
+    "type": "object",
+    "properties": {"position": _VEC3, "orientation": _QUAT},
+    "required": ["position", "orientation"],
+}
+_COLOR = {"type": "object", "properties": {k: {"type": "number", "minimum": 0, "maximum": 1} for k in "rgba"},
+          "required": list("rgba")}  # fmt: skip
+
+
+def _obj(props: dict) -> dict:
+    return {"type": "object", "properties": props, "required": list(props)}
+
+
+GRID_SCHEMA = {
+    "title": "foxglove.Grid",
+    **_obj({
+        "timestamp": _TIME,
+        "frame_id": {"type": "string"},
+        "pose": _POSE,
+        "column_count": {"type": "integer", "minimum": 0},
+        "cell_size": _VEC2,
+        "row_stride": {"type": "integer", "minimum": 0},
+        "cell_stride": {"type": "integer", "minimum": 0},
+        "fields": {"type": "array", "items": _obj({
+            "name": {"type": "string"}, "offset": {"type": "integer", "minimum": 0},
+            "type": {"type": "integer", "minimum": 0, "maximum": 8}})},
+        "data": {"type": "string", "contentEncoding": "base64"},
+    }),
+}  # fmt: skip
+_LINE = _obj({
+    "type": {"type": "integer", "minimum": 0, "maximum": 2},
+    "pose": _POSE,
+    "thickness": {"type": "number", "minimum": 0},
+    "scale_invariant": {"type": "boolean"},
+    "points": {"type": "array", "items": _VEC3},
+    "color": _COLOR,
+    "colors": {"type": "array", "items": _COLOR},
+    "indices": {"type": "array", "items": {"type": "integer", "minimum": 0}},
+})  # fmt: skip
+_ENTITY = _obj({
+    "timestamp": _TIME,
+    "frame_id": {"type": "string"},
+    "id": {"type": "string"},
+    "lifetime": _TIME,
+    "frame_locked": {"type": "boolean"},
+    "metadata": {"type": "array", "items": _obj({"key": {"type": "string"}, "value": {"type": "string"}})},
+    **{name: {"type": "array"} for name in ("arrows", "cubes", "spheres", "cylinders", "triangles", "texts", "models")},
+    "lines": {"type": "array", "items": _LINE},
+})  # fmt: skip
+SCENE_UPDATE_SCHEMA = {
+    "title": "foxglove.SceneUpdate",
+    **_obj({
+        "deletions": {"type": "array", "items": _obj({
+            "timestamp": _TIME, "type": {"type": "integer", "minimum": 0, "maximum": 1}, "id": {"type": "string"}})},
+        "entities": {"type": "array", "items": _ENTITY},
+    }),
+}  # fmt: skip
+FRAME_TRANSFORM_SCHEMA = {
+    "title": "foxglove.FrameTransform",
+    **_obj({"timestamp": _TIME, "parent_frame_id": {"type": "string"}, "child_frame_id": {"type": "string"},
+            "translation": _VEC3, "rotation": _QUAT}),
+}  # fmt: skip
+POSE_IN_FRAME_SCHEMA = {
+    "title": "foxglove.PoseInFrame",
+    **_obj({"timestamp": _TIME, "frame_id": {"type": "string"}, "pose": _POSE}),
+}
+SCHEMAS = {
+    "foxglove.Grid": GRID_SCHEMA,
+    "foxglove.SceneUpdate": SCENE_UPDATE_SCHEMA,
+    "foxglove.FrameTransform": FRAME_TRANSFORM_SCHEMA,
+    "foxglove.PoseInFrame": POSE_IN_FRAME_SCHEMA,
+}
+
+# ------------------------------------------------------------------------------ messages
+
+
+def _time(seconds: float) -> dict:
+    ns = int(round(seconds * 1e9))
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def _quat(heading_deg: float) -> dict:
+    h = math.radians(heading_deg) / 2.0
+    return {"x": 0.0, "y": 0.0, "z": math.sin(h), "w": math.cos(h)}
+
+
+def grid_message(plan: PlanV1, rgba: np.ndarray, extra_name: str, extra: np.ndarray) -> dict:
+    """A foxglove.Grid of the plan's cells: 4 uint8 colour bytes and one int8 value per cell,
+    row 0 at ymin (the grid pose is its lower-left corner)."""
+    g = plan.grid
+    cells = np.concatenate([rgba.astype(np.uint8), extra.astype(np.int8).view(np.uint8)[..., None]], axis=-1)
+    return {
+        "timestamp": _time(0.0),
+        "frame_id": "map",
+        "pose": {"position": {"x": g.xmin, "y": g.ymin, "z": 0.0}, "orientation": _quat(0.0)},
+        "column_count": g.nx,
+        "cell_size": {"x": g.cell_size, "y": g.cell_size},
+        "row_stride": 5 * g.nx,
+        "cell_stride": 5,
+        "fields": [
+            {"name": "red", "offset": 0, "type": 1},
+            {"name": "green", "offset": 1, "type": 1},
+            {"name": "blue", "offset": 2, "type": 1},
+            {"name": "alpha", "offset": 3, "type": 1},
+            {"name": extra_name, "offset": 4, "type": 2},
+        ],
+        "data": base64.b64encode(np.ascontiguousarray(cells).tobytes()).decode("ascii"),
+    }
+
+
+def paths_message(plan: PlanV1) -> dict:
+    g = plan.grid
+    step = g.cell_size / plan.subdivision
+    entities = []
+    for r in plan.robots:
+        red, green, blue = ROBOT_RGB[r.index % len(ROBOT_RGB)]
+        points = [
+            {"x": g.xmin + (ix + 0.5) * step, "y": g.ymin + (iy + 0.5) * step, "z": 0.01}
+            for ix, iy in r.waypoints
+        ]
+        entities.append({
+            "timestamp": _time(0.0), "frame_id": "map", "id": f"path_{r.index}", "lifetime": _time(0.0),
+            "frame_locked": False, "metadata": [{"key": "robot", "value": str(r.index)},
+                                                {"key": "heuristic", "value": r.heuristic}],
+            "arrows": [], "cubes": [], "spheres": [], "cylinders": [], "triangles": [], "texts": [], "models": [],
+            "lines": [{
+                "type": 0, "pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": _quat(0.0)},
+                "thickness": max(0.01, step / 10), "scale_invariant": False, "points": points,
+                "color": {"r": red / 255, "g": green / 255, "b": blue / 255, "a": 1.0}, "colors": [], "indices": [],
+            }],
+        })  # fmt: skip
+    return {"deletions": [], "entities": entities}
+
+
+def _dumps(message: dict) -> bytes:
+    return json.dumps(message, separators=(",", ":"), sort_keys=True).encode("utf-8")
+
+
+def write_mcap(path: str | Path, plan: PlanV1, traj: TrajectoryV1, sources: dict[str, Envelope]) -> None:
+    """Write the MCAP file (atomically: a temporary file in the same folder, then renamed)."""
+    from mcap.writer import CompressionType, Writer
+
+    if str(path) == "-":
+        raise CovcliError("an MCAP file needs a real, seekable file: give --mcap a file name, not '-'")
+    target = Path(path)
+    if not target.parent.is_dir():
+        raise CovcliError(f"cannot write {target}: folder {target.parent} does not exist")
+    a = np.array(plan.assignment)
+    map_rgba = np.where((a >= 0)[..., None], np.array([255, 255, 255, 255]), np.array([60, 60, 60, 255]))
+    region_rgba = np.zeros(a.shape + (4,), dtype=np.uint8)
+    for i in range(len(plan.robots)):
+        region_rgba[a == i] = (*ROBOT_RGB[i % len(ROBOT_RGB)], 160)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        with os.fdopen(fd, "wb") as stream:
+            writer = Writer(stream, compression=CompressionType.ZSTD)
+            writer.start(profile="", library=f"covcli {__version__}")
+            schema_ids = {
+                name: writer.register_schema(name=name, encoding="jsonschema", data=_dumps(schema))
+                for name, schema in SCHEMAS.items()
+            }
+
+            def channel(topic, schema, **meta):
+                return writer.register_channel(topic=topic, message_encoding="json", schema_id=schema_ids[schema],
+                                               metadata={k: str(v) for k, v in meta.items()})  # fmt: skip
+
+            ch_map = channel("/map", "foxglove.Grid")
+            ch_regions = channel("/regions", "foxglove.Grid")
+            ch_paths = channel("/paths", "foxglove.SceneUpdate")
+            ch_tf = channel("/tf", "foxglove.FrameTransform")
+            ch_pose = {
+                r.index: channel(f"/robot_{r.index}/pose", "foxglove.PoseInFrame", robot=r.index)
+                for r in traj.robots
+            }
+            for ch, message in (
+                (ch_map, grid_message(plan, map_rgba, "cover", (a >= 0).astype(int))),
+                (ch_regions, grid_message(plan, region_rgba, "robot", a)),
+                (ch_paths, paths_message(plan)),
+            ):
+                writer.add_message(ch, log_time=0, publish_time=0, data=_dumps(message))
+            # robots over time, in time order across robots
+            events = []
+            for r in traj.robots:
+                for k in range(r.setpoints):
+                    events.append((int(round(r.t[k] * 1e9)), r.index, k))
+            events.sort()
+            by_index = {r.index: r for r in traj.robots}
+            for seq, (ns, index, k) in enumerate(events):
+                r = by_index[index]
+                stamp = {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+                position = {"x": r.x[k], "y": r.y[k], "z": 0.0}
+                rotation = _quat(r.heading[k])
+                writer.add_message(ch_tf, log_time=ns, publish_time=ns, sequence=seq, data=_dumps({
+                    "timestamp": stamp, "parent_frame_id": "map", "child_frame_id": f"robot_{index}",
+                    "translation": position, "rotation": rotation}))  # fmt: skip
+                writer.add_message(ch_pose[index], log_time=ns, publish_time=ns, sequence=seq, data=_dumps({
+                    "timestamp": stamp, "frame_id": "map", "pose": {"position": position, "orientation": rotation}}))  # fmt: skip
+            writer.add_metadata("covcli", {
+                "version": __version__,
+                "inputs": json.dumps(traj.inputs, sort_keys=True),
+                "params": json.dumps(traj.params, sort_keys=True),
+                "plan_inputs": json.dumps(plan.inputs, sort_keys=True),
+            })  # fmt: skip
+            for name, artefact in sources.items():
+                writer.add_attachment(create_time=0, log_time=0, name=name, media_type="application/json",
+                                      data=to_text(artefact).encode("utf-8"))  # fmt: skip
+            writer.finish()
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def read_summary(path: str | Path) -> dict:
+    """What an MCAP file holds: topics with schema and message counts, metadata, attachments."""
+    from mcap.reader import make_reader
+
+    try:
+        with open(path, "rb") as f:
+            reader = make_reader(f, validate_crcs=True)
+            summary = reader.get_summary()
+            stats = summary.statistics
+            topics = {
+                ch.topic: {
+                    "schema": summary.schemas[ch.schema_id].name,
+                    "messages": stats.channel_message_counts.get(cid, 0),
+                }
+                for cid, ch in sorted(summary.channels.items())
+            }
+            metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+            attachments = [a.name for a in reader.iter_attachments()]
+    except FileNotFoundError:
+        raise CovcliError(f"{path}: no such file") from None
+    except Exception as exc:  # the mcap reader raises many kinds for a damaged file
+        raise CovcliError(f"{path} is not a readable MCAP file ({type(exc).__name__}: {exc})") from None
+    return {"topics": topics, "metadata": metadata, "attachments": attachments,
+            "messages": stats.message_count, "duration_s": (stats.message_end_time - stats.message_start_time) / 1e9}  # fmt: skip

@@ -1,0 +1,151 @@
+"""Stage 4: timed reference trajectories (report section 5.1.1).
+
+Each robot follows its waypoints (cell centres) at a constant ``speed`` along straight segments;
+setpoints ``(t, x, y, heading)`` are taken every ``dt`` seconds, so on a straight segment they
+are equally spaced, ``speed * dt`` apart, and the heading points along the segment, towards the
+next setpoint. A differential-drive robot turns in place at corners: with ``max_turn_rate``
+(degrees per second) the turn takes ``|turn| / max_turn_rate`` seconds, during which the robot
+stands still and the heading changes linearly the short way round (the first turn is from the
+start pose's heading). Without it the heading jumps at corners.
+
+A robot that has finished waits at its last waypoint. The team is checked for the smallest
+distance between any two robots at the same instant: below two robot radii they would touch
+(touching exactly, as two robots of one cell's width in neighbouring cells do, is allowed), and the
+stage fails with the pair and the time.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from covcli import CovcliError
+from covcli.artefacts import PRODUCER, PlanV1, RobotTrajectory, TrajectoryV1, content_hash
+
+#: Bumped whenever the trajectory of the same inputs changes (part of the `run` cache key).
+STAGE_VERSION = 1
+#: Decimal places kept in the artefact: micrometres, microseconds, 1e-4 degrees.
+_ROUND_XY, _ROUND_T, _ROUND_DEG = 6, 6, 4
+
+
+def waypoint_positions(plan: PlanV1, robot) -> np.ndarray:
+    """Metric centres (n, 2) of a robot's waypoints."""
+    g = plan.grid
+    step = g.cell_size / plan.subdivision
+    cells = np.asarray(robot.waypoints, dtype=float).reshape(-1, 2)
+    return np.stack([g.xmin + (cells[:, 0] + 0.5) * step, g.ymin + (cells[:, 1] + 0.5) * step], axis=1)
+
+
+def _knots(points: np.ndarray, start_heading: float, speed: float, turn_rate: float | None):
+    """Piecewise-linear knots (t, x, y, heading_unwrapped_deg) of one robot's motion."""
+    headings = []
+    if len(points) > 1:
+        seg = np.diff(points, axis=0)
+        headings = np.degrees(np.arctan2(seg[:, 1], seg[:, 0])).tolist()
+        lengths = np.hypot(seg[:, 0], seg[:, 1])
+    t = 0.0
+    h = float(start_heading)
+    knots = [(t, points[0, 0], points[0, 1], h)]
+    for i, direction in enumerate(headings):
+        # turn in place towards the segment, the short way round
+        turn = (direction - h + 180.0) % 360.0 - 180.0
+        if turn_rate is not None and abs(turn) > 1e-12:
+            t += abs(turn) / turn_rate
+            h += turn
+            knots.append((t, points[i, 0], points[i, 1], h))
+        else:
+            h += turn
+            knots.append((t, points[i, 0], points[i, 1], h))  # an instantaneous change of heading
+        t += lengths[i] / speed
+        knots.append((t, points[i + 1, 0], points[i + 1, 1], h))
+    return np.array(knots, dtype=float)
+
+
+def sample(knots: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """(len(times), 3) positions and headings (deg, unwrapped) at the given times; after the last
+    knot the robot stays where it ended. Where two knots share a time (an instantaneous turn) the
+    later one applies from that instant on."""
+    kt = knots[:, 0]
+    out = np.empty((times.size, 3))
+    # index of the last knot at or before t; interpolate towards the next one
+    idx = np.clip(np.searchsorted(kt, times, side="right") - 1, 0, len(kt) - 1)
+    nxt = np.minimum(idx + 1, len(kt) - 1)
+    span = kt[nxt] - kt[idx]
+    frac = np.where(span > 0, (times - kt[idx]) / np.where(span > 0, span, 1.0), 0.0)
+    frac = np.clip(frac, 0.0, 1.0)
+    for c in range(3):
+        a, b = knots[idx, c + 1], knots[nxt, c + 1]
+        out[:, c] = a + frac * (b - a)
+    return out
+
+
+def _wrap(deg: np.ndarray) -> np.ndarray:
+    """Angles in (-180, 180]."""
+    w = (deg + 180.0) % 360.0 - 180.0
+    return np.where(w == -180.0, 180.0, w)
+
+
+def closest_approach(tracks: list[np.ndarray]) -> tuple[float, int, int, int]:
+    """Smallest distance between two robots at the same sample, with the pair and the sample."""
+    best = (math.inf, -1, -1, -1)
+    for i in range(len(tracks)):
+        for j in range(i + 1, len(tracks)):
+            d = np.hypot(tracks[i][:, 0] - tracks[j][:, 0], tracks[i][:, 1] - tracks[j][:, 1])
+            k = int(np.argmin(d))
+            if d[k] < best[0]:
+                best = (float(d[k]), i, j, k)
+    return best
+
+
+def trajectory(
+    plan: PlanV1, speed: float = 0.1, dt: float = 0.02, max_turn_rate: float | None = None
+) -> TrajectoryV1:
+    """Timed setpoints for every robot of a plan (see the module docstring)."""
+    for name, value in (("speed", speed), ("dt", dt)):
+        if not (math.isfinite(value) and value > 0):
+            raise CovcliError(f"{name} must be a positive number, got {value:g}")
+    if max_turn_rate is not None and not (math.isfinite(max_turn_rate) and max_turn_rate > 0):
+        raise CovcliError(
+            f"max turn rate must be a positive number (degrees per second), got {max_turn_rate:g}"
+        )
+    knots = [_knots(waypoint_positions(plan, r), r.pose[2], speed, max_turn_rate) for r in plan.robots]
+    durations = [float(k[-1, 0]) for k in knots]
+    makespan = max(durations)
+    steps = int(math.ceil(makespan / dt - 1e-9))
+    if steps > 20_000_000:
+        raise CovcliError(f"{steps:,} time steps of {dt:g} s: choose a larger --dt")
+    times = np.arange(steps + 1) * dt
+    tracks = [sample(k, times) for k in knots]
+    distance, i, j, k = closest_approach(tracks) if len(tracks) > 1 else (math.inf, -1, -1, -1)
+    limit = 2.0 * plan.robot_radius
+    if distance < limit - 1e-9:
+        raise CovcliError(
+            f"robots {i} and {j} come within {distance:.3f} m of each other at t = {times[k]:.2f} s, less than "
+            f"two robot radii ({limit:.3f} m): they would collide (try another division or planner)"
+        )
+    robots = []
+    for r, track, duration in zip(plan.robots, tracks, durations):
+        n = int(math.ceil(duration / dt - 1e-9)) + 1  # this robot's own setpoints, up to its arrival
+        robots.append(
+            RobotTrajectory(
+                index=r.index,
+                mission_time=round(duration, _ROUND_T),
+                setpoints=n,
+                t=np.round(times[:n], _ROUND_T).tolist(),
+                x=np.round(track[:n, 0], _ROUND_XY).tolist(),
+                y=np.round(track[:n, 1], _ROUND_XY).tolist(),
+                heading=np.round(_wrap(track[:n, 2]), _ROUND_DEG).tolist(),
+            )
+        )
+    return TrajectoryV1(
+        producer=PRODUCER,
+        inputs={"plan": content_hash(plan)},
+        params={"speed": speed, "dt": dt, "max_turn_rate": max_turn_rate},
+        map=plan.map,
+        grid=plan.grid,
+        robot_radius=plan.robot_radius,
+        makespan=round(makespan, _ROUND_T),
+        min_robot_distance=None if math.isinf(distance) else round(distance, _ROUND_XY),
+        robots=robots,
+    )
