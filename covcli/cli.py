@@ -315,6 +315,128 @@ def trajectory_command(
     )
 
 
+@app.command("run")
+def run_command(
+    map_file: Annotated[Path, typer.Argument(help="Map file (covcli .yaml, ROS .yaml, Moving AI .map).")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Folder for every stage's output.")],
+    starts: Annotated[str | None, typer.Option(help="Start poses 'x,y,heading;...'.")] = None,
+    start_set: Annotated[str | None, typer.Option(help="A named start set of the map file.")] = None,
+    config: Annotated[
+        Path | None, typer.Option(help="YAML file with sections movemap/divide/plan/trajectory.")
+    ] = None,
+    cell_size: Annotated[float | None, typer.Option(help="movemap: cell side.")] = None,
+    robot_radius: Annotated[float | None, typer.Option(help="movemap: robot radius.")] = None,
+    shares: Annotated[str | None, typer.Option(help="divide: share of the cells per robot.")] = None,
+    update: Annotated[str | None, typer.Option(help="divide: offset or darp.")] = None,
+    seed: Annotated[int | None, typer.Option(help="divide: random seed.")] = None,
+    planner: Annotated[str | None, typer.Option(help="plan: greedy or stc.")] = None,
+    heuristics: Annotated[str | None, typer.Option(help="plan: heuristics to try.")] = None,
+    weights: Annotated[str | None, typer.Option(help="plan: action-cost weights to try.")] = None,
+    speed: Annotated[float | None, typer.Option(help="trajectory: speed, m/s.")] = None,
+    dt: Annotated[float | None, typer.Option(help="trajectory: time step, s.")] = None,
+    max_turn_rate: Annotated[float | None, typer.Option(help="trajectory: turn rate, degrees/s.")] = None,
+    cache_dir: Annotated[
+        Path | None, typer.Option(help="Cache folder (default $COVCLI_CACHE or ~/.cache/covcli).")
+    ] = None,
+    no_cache: Annotated[bool, typer.Option("--no-cache", help="Compute every stage, store nothing.")] = False,
+    pictures: Annotated[
+        bool, typer.Option("--pictures/--no-pictures", help="Also draw division.png and plan.png.")
+    ] = True,
+    quiet: QuietOpt = False,
+) -> None:
+    """Run the whole pipeline (movemap, divide, plan, trajectory, MCAP, pictures), cached per stage."""
+    from covcli.divide import parse_shares, parse_starts
+    from covcli.pipeline import default_cache_dir, merge_params, run
+
+    data = {}
+    if config is not None:
+        import yaml
+
+        try:
+            data = yaml.safe_load(config.read_text()) or {}
+        except FileNotFoundError:
+            raise CovcliError(f"{config}: no such file") from None
+        except (OSError, UnicodeDecodeError, yaml.YAMLError):
+            raise CovcliError(f"{config}: not a readable YAML file") from None
+        if not isinstance(data, dict):
+            raise CovcliError(f"{config}: expected a mapping of sections (movemap, divide, plan, trajectory)")
+
+    def split(text: str) -> list[str]:
+        return [t.strip() for t in text.split(",") if t.strip()]
+
+    try:
+        weight_values = [float(w) for w in split(weights)] if weights else None
+    except ValueError:
+        raise CovcliError(f"--weights must be numbers separated by commas, got {weights!r}") from None
+    params = merge_params(data, {
+        "movemap": {"cell_size": cell_size, "robot_radius": robot_radius},
+        "divide": {"shares": parse_shares(shares) if shares else None, "update": update, "seed": seed},
+        "plan": {"planner": planner, "heuristics": split(heuristics) if heuristics else None, "weights": weight_values},
+        "trajectory": {"speed": speed, "dt": dt, "max_turn_rate": max_turn_rate},
+    })  # fmt: skip
+    if starts is None and start_set is None:
+        starts_text = data.get("starts")
+        start_set = data.get("start_set")
+        if isinstance(starts_text, list):
+            starts_text = ";".join(",".join(str(v) for v in p) for p in starts_text)
+        pose_list = parse_starts(starts_text) if starts_text else None
+    else:
+        pose_list = parse_starts(starts) if starts is not None else None
+    report = run(
+        map_file, output, starts=pose_list, start_set=start_set, params=params,
+        cache_dir=None if no_cache else (cache_dir or default_cache_dir()), pictures=pictures,
+        log=None if quiet else (lambda msg: typer.echo(f"  {msg}", err=True)),
+    )  # fmt: skip
+    hits = sum(report.cached.values())
+    _info(
+        f"{output}: {', '.join(report.outputs)} ({hits} of {len(report.cached)} steps from the cache)", quiet
+    )
+
+
+@app.command("diff")
+def diff_command(
+    a: Annotated[str, typer.Argument(help="First artefact.")],
+    b: Annotated[str, typer.Argument(help="Second artefact (same kind).")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print the differences as JSON.")] = False,
+) -> None:
+    """Compare two artefacts of one kind: exit 0 when equal, 1 when they differ."""
+    from covcli.artefacts import load_artefact
+    from covcli.diff import diff_artefacts
+
+    first = load_artefact(a)
+    second = load_artefact(b, expect=first.kind)
+    lines, data = diff_artefacts(first, second)
+    if as_json:
+        from covcli.canonical import dumps_pretty
+
+        typer.echo(dumps_pretty(data), nl=False)
+    else:
+        typer.echo("\n".join(lines) if lines else "identical")
+    raise typer.Exit(1 if data["differs"] else 0)
+
+
+@app.command("inspect")
+def inspect_command(
+    file: Annotated[str, typer.Argument(help="An artefact (.json) or an MCAP file.")],
+) -> None:
+    """Say what a file holds: kind, version, producer, inputs, parameters and counts."""
+    from covcli.canonical import dumps_pretty
+
+    if file.endswith(".mcap"):
+        from covcli.mcap_io import read_summary
+
+        typer.echo(dumps_pretty(read_summary(file)), nl=False)
+        return
+    from covcli.artefacts import content_hash, load_artefact
+    from covcli.report import metrics_of
+
+    artefact = load_artefact(file)
+    info = {"kind": artefact.kind, "version": artefact.version, "producer": artefact.producer,
+            "content_sha256": content_hash(artefact), "inputs": artefact.inputs, "params": artefact.params,
+            "metrics": {k: v for k, v in metrics_of(artefact).items() if not isinstance(v, list)}}  # fmt: skip
+    typer.echo(dumps_pretty(info), nl=False)
+
+
 @app.command("report")
 def report_command(
     artefact_file: Annotated[str, typer.Argument(help="Any covcli artefact ('-' reads stdin).")],

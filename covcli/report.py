@@ -5,7 +5,7 @@ Batch scripts read these instead of parsing the artefacts: ``covcli report plan.
 
 from __future__ import annotations
 
-from covcli.artefacts import DivisionV1, Envelope, MovemapV1, PlanV1
+from covcli.artefacts import DivisionV1, Envelope, MovemapV1, PlanV1, TrajectoryV1
 
 
 def metrics_of(artefact: Envelope, with_candidates: bool = False) -> dict:
@@ -20,11 +20,18 @@ def metrics_of(artefact: Envelope, with_candidates: bool = False) -> dict:
         out.update({k: v for k, v in m.model_dump().items() if k != "ending"})
         out["ending_row"] = m.ending.row
         out["ending"] = m.ending.description
-        out["robots"] = [{"robot": r.index, "cells": r.cells, "target": r.target} for r in artefact.robots]
+        out["robots"] = len(artefact.robots)
+        out["per_robot"] = [{"robot": r.index, "cells": r.cells, "target": r.target} for r in artefact.robots]
+    elif isinstance(artefact, TrajectoryV1):
+        out.update({"robots": len(artefact.robots), "makespan": artefact.makespan,
+                    "min_robot_distance": artefact.min_robot_distance,
+                    "setpoints": sum(r.setpoints for r in artefact.robots)})  # fmt: skip
+        out["per_robot"] = [{"robot": r.index, "mission_time": r.mission_time, "setpoints": r.setpoints}
+                            for r in artefact.robots]  # fmt: skip
     elif isinstance(artefact, PlanV1):
         out["planner"] = artefact.planner
         out.update(artefact.team.model_dump())
-        out["robots"] = [
+        out["per_robot"] = [
             {"robot": r.index, "heuristic": r.heuristic, "weight": r.weight, "cells": r.region_cells,
              "uncovered": len(r.uncovered), **r.metrics.model_dump()}
             for r in artefact.robots

@@ -24,6 +24,9 @@ HEAVY = ("numpy", "shapely", "numba", "PIL", "yaml", "mcap")
         ["plan", "--help"],
         ["report", "--help"],
         ["trajectory", "--help"],
+        ["run", "--help"],
+        ["diff", "--help"],
+        ["inspect", "--help"],
         ["render", "--help"],
         ["schemas", "--help"],
     ],
@@ -124,7 +127,7 @@ def test_schemas_check(run_cli, tmp_path):
 
 
 def test_readme_quick_start_command_works(run_cli, tmp_path, monkeypatch):
-    """The README's second quick-start command, run as written (from the repository root)."""
+    """The README's main command, run as written from the repository root (output redirected)."""
     import re
     import shlex
 
@@ -132,16 +135,26 @@ def test_readme_quick_start_command_works(run_cli, tmp_path, monkeypatch):
     block = re.search(r"## Quick start\s+```sh\n(.*?)```", readme, re.S).group(1).strip().splitlines()
     assert block[0] == "make setup"
     args = shlex.split(block[1])
-    assert args[0] == ".venv/bin/covcli"
+    assert args[:2] == [".venv/bin/covcli", "run"]
     monkeypatch.chdir(ARENA.parent.parent)
-    # write into tmp_path instead of the checkout
-    args = [str(tmp_path / a) if a.endswith((".json", ".png")) else a for a in args[1:]]
-    result = run_cli(*args)
+    out = tmp_path / "out"
+    args = [str(out) if a == "out" else a for a in args[1:]]
+    result = run_cli(*args, "--cache-dir", tmp_path / "cache")
     assert result.exit_code == 0, result.stderr
-    summary = re.search(r"It prints `(.*?)`", readme.replace("\n", " ")).group(1)
-    assert result.stderr.strip() == summary.replace("movemap.json", str(tmp_path / "movemap.json"))
-    with Image.open(tmp_path / "movemap.png") as img:
+    for name in (
+        "movemap.json",
+        "division.json",
+        "plan.json",
+        "trajectory.json",
+        "trajectory.mcap",
+        "plan.png",
+    ):
+        assert (out / name).stat().st_size > 0, name
+    with Image.open(out / "plan.png") as img:
         assert img.format == "PNG"
+    assert json.loads((out / "trajectory.json").read_text())["kind"] == "covcli.trajectory"
+    again = run_cli(*args, "--cache-dir", tmp_path / "cache")
+    assert "7 of 7 steps from the cache" in again.stderr
 
 
 def test_movemap_render_option_checks_the_suffix_first(run_cli, tmp_path):

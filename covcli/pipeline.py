@@ -1,0 +1,208 @@
+"""``covcli run``: every stage from a map file to trajectories, pictures and an MCAP file, cached.
+
+Each stage's result is stored under a content-addressed key: the sha256 of the RFC 8785 text of
+(stage name, stage version, covcli version, the stage's parameters, the hashes of its inputs).
+The inputs of the first stage are the map file's bytes (and its image's, for ROS maps); the input
+of every later stage is the content hash of the artefact before it. So a second run with the same
+inputs computes nothing, and changing one planner option recomputes only ``plan`` and what
+follows. A cached result is the same text a fresh run writes, byte for byte.
+
+The cache lives in ``--cache-dir`` (default ``$COVCLI_CACHE`` or ``~/.cache/covcli``) as
+``<key[:2]>/<key>.<ext>``, written atomically, so parallel runs (``make -j``) can share it.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from covcli import CovcliError, __version__
+from covcli.artefacts import content_hash, parse_artefact, to_text, write_text_atomic
+from covcli.canonical import sha256_of_data
+
+#: Parameters of every stage, with their defaults; a YAML config may set them per stage.
+DEFAULTS: dict[str, dict] = {
+    "movemap": {"cell_size": None, "robot_radius": None},
+    "divide": {
+        "distance": "geodesic", "connectivity": "bfs", "update": "offset", "repair": True, "max_iter": 2000,
+        "second_run_iter": 1000, "final_iter": 12000, "dcells": 2, "c": 0.1, "cc_variation": 0.01,
+        "random_level": 0.0001, "seed": 0, "shares": None, "ignore_unreachable": False,
+    },
+    "plan": {"planner": "greedy", "heuristics": None, "weights": None},
+    "trajectory": {"speed": 0.1, "dt": 0.02, "max_turn_rate": None},
+}  # fmt: skip
+
+
+def default_cache_dir() -> Path:
+    env = os.environ.get("COVCLI_CACHE")
+    return Path(env) if env else Path.home() / ".cache" / "covcli"
+
+
+def merge_params(config: dict | None, overrides: dict[str, dict]) -> dict[str, dict]:
+    """Defaults, then the config file's sections, then explicit options (None = not given)."""
+    params = {stage: dict(values) for stage, values in DEFAULTS.items()}
+    for stage, values in (config or {}).items():
+        if stage in ("starts", "start_set"):
+            continue
+        if stage not in params or not isinstance(values, dict):
+            raise CovcliError(
+                f"config: unknown section {stage!r} (known: {', '.join(params)}, starts, start_set)"
+            )
+        unknown = set(values) - set(params[stage])
+        if unknown:
+            raise CovcliError(f"config: unknown {stage} parameter(s) {sorted(unknown)}")
+        params[stage].update(values)
+    for stage, values in overrides.items():
+        params[stage].update({k: v for k, v in values.items() if v is not None})
+    return params
+
+
+@dataclass
+class RunReport:
+    outputs: dict[str, Path] = field(default_factory=dict)
+    cached: dict[str, bool] = field(default_factory=dict)
+    seconds: dict[str, float] = field(default_factory=dict)
+
+
+class _Cache:
+    def __init__(self, folder: Path | None):
+        self.folder = folder
+
+    def path(self, key: str, ext: str) -> Path:
+        return self.folder / key[:2] / f"{key}.{ext}"
+
+    def get(self, key: str, ext: str) -> bytes | None:
+        if self.folder is None:
+            return None
+        p = self.path(key, ext)
+        return p.read_bytes() if p.is_file() else None
+
+    def put(self, key: str, ext: str, blob: bytes) -> None:
+        if self.folder is None:
+            return
+        p = self.path(key, ext)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(p, blob)
+
+
+def stage_key(stage: str, version: int, params: dict, inputs: dict) -> str:
+    return sha256_of_data({"stage": stage, "stage_version": version, "covcli": __version__,
+                           "params": params, "inputs": inputs})  # fmt: skip
+
+
+def run(
+    map_path: str | Path,
+    out_dir: str | Path,
+    starts: list | None = None,
+    start_set: str | None = None,
+    params: dict[str, dict] | None = None,
+    cache_dir: Path | None = None,
+    pictures: bool = True,
+    log: Callable[[str], None] | None = None,
+) -> RunReport:
+    """Run movemap, divide, plan and trajectory (plus MCAP and pictures) into ``out_dir``."""
+    from covcli import divide as divide_stage
+    from covcli import movemap as movemap_stage
+    from covcli import plan as plan_stage
+    from covcli import trajectory as trajectory_stage
+    from covcli.maps import load_map
+
+    params = params or merge_params(None, {})
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise CovcliError(f"{out} exists and is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    cache = _Cache(cache_dir)
+    report = RunReport()
+    say = log or (lambda _msg: None)
+
+    def stage(
+        name: str, version: int, stage_params: dict, inputs: dict, compute: Callable, ext: str = "json"
+    ):
+        key = stage_key(name, version, stage_params, inputs)
+        t0 = time.perf_counter()
+        blob = cache.get(key, ext)
+        hit = blob is not None
+        if not hit:
+            blob = compute()
+            cache.put(key, ext, blob)
+        report.cached[name] = hit
+        report.seconds[name] = time.perf_counter() - t0
+        say(f"{name}: {'cached' if hit else f'computed in {report.seconds[name]:.2f} s'}")
+        return key, blob
+
+    map_model = load_map(map_path)
+    mp = params["movemap"]
+    _, mm_blob = stage("movemap", movemap_stage.STAGE_VERSION, mp, map_model.source_hashes,
+                       lambda: to_text(movemap_stage.movement_map(map_model, mp["cell_size"], mp["robot_radius"])).encode())  # fmt: skip
+    movemap = parse_artefact(mm_blob, "movemap")
+
+    if (starts is None) == (start_set is None):
+        raise CovcliError("give exactly one of --starts, --start-set (or 'starts'/'start_set' in the config)")
+    if start_set is not None:
+        if start_set not in movemap.start_sets:
+            known = ", ".join(sorted(movemap.start_sets)) or "none"
+            raise CovcliError(f"no start set {start_set!r} in {map_path} (known: {known})")
+        starts = [tuple(p) for p in movemap.start_sets[start_set]]
+    dp = dict(params["divide"])
+    d_params = {**dp, "starts": [list(map(float, s)) for s in starts]}
+
+    def compute_division():
+        from covcli.divide.darp import DarpParams
+
+        fields = {k: v for k, v in dp.items() if k not in ("shares", "ignore_unreachable")}
+        return to_text(divide_stage.divide(movemap, starts, shares=dp["shares"], params=DarpParams(**fields),
+                                           ignore_unreachable=dp["ignore_unreachable"], warn=say)).encode()  # fmt: skip
+
+    _, d_blob = stage(
+        "divide", divide_stage.STAGE_VERSION, d_params, {"movemap": content_hash(movemap)}, compute_division
+    )
+    division = parse_artefact(d_blob, "division")
+
+    pp = params["plan"]
+    _, p_blob = stage("plan", plan_stage.STAGE_VERSION, pp, {"division": content_hash(division)},
+                      lambda: to_text(plan_stage.plan(division, planner=pp["planner"], heuristics=pp["heuristics"],
+                                                      weights=pp["weights"])).encode())  # fmt: skip
+    plan = parse_artefact(p_blob, "plan")
+
+    tp = params["trajectory"]
+    t_key, t_blob = stage("trajectory", trajectory_stage.STAGE_VERSION, tp, {"plan": content_hash(plan)},
+                          lambda: to_text(trajectory_stage.trajectory(plan, tp["speed"], tp["dt"], tp["max_turn_rate"])).encode())  # fmt: skip
+    traj = parse_artefact(t_blob, "trajectory")
+
+    def compute_mcap():
+        import tempfile
+
+        from covcli.mcap_io import write_mcap
+
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "t.mcap"
+            write_mcap(path, plan, traj, {"plan.json": plan, "trajectory.json": traj})
+            return path.read_bytes()
+
+    _, mcap_blob = stage("mcap", 1, {}, {"trajectory": t_key}, compute_mcap, ext="mcap")
+
+    for name, blob in (("movemap.json", mm_blob), ("division.json", d_blob), ("plan.json", p_blob),
+                       ("trajectory.json", t_blob), ("trajectory.mcap", mcap_blob)):  # fmt: skip
+        write_text_atomic(out / name, blob)
+        report.outputs[name] = out / name
+    if pictures:
+        for name, artefact in (("division.png", division), ("plan.png", plan)):
+
+            def picture(artefact=artefact):
+                import tempfile
+
+                from covcli.render import render_file
+
+                with tempfile.TemporaryDirectory() as tmp:
+                    path = Path(tmp) / "p.png"
+                    render_file(artefact, str(path))
+                    return path.read_bytes()
+
+            _, blob = stage(name, 1, {}, {"artefact": content_hash(artefact)}, picture, ext="png")
+            write_text_atomic(out / name, blob)
+            report.outputs[name] = out / name
+    return report
