@@ -286,6 +286,10 @@ class RobotTrajectory(_Strict):
     index: int = Field(ge=0)
     mission_time: float = Field(ge=0, description="seconds until the robot reaches its last waypoint")
     setpoints: int = Field(ge=1)
+    corners_smoothed: int = Field(0, ge=0, description="corners rounded by --smooth")
+    corners_sharp: int = Field(
+        0, ge=0, description="corners --smooth had to leave sharp (too tight or unsafe)"
+    )
     t: list[float]
     x: list[float]
     y: list[float]

@@ -290,6 +290,9 @@ def trajectory_command(
         float | None,
         typer.Option(help="Turn in place at corners at this rate, degrees/s (default: no turning time)."),
     ] = None,
+    smooth: Annotated[
+        float | None, typer.Option(help="Round corners with arcs of this radius (m) where it is safe.")
+    ] = None,
     quiet: QuietOpt = False,
 ) -> None:
     """Timed setpoints (t, x, y, heading) per robot along its path; optionally an MCAP file."""
@@ -299,7 +302,7 @@ def trajectory_command(
     if mcap == "-":
         raise CovcliError("an MCAP file needs a real, seekable file: give --mcap a file name, not '-'")
     plan = load_artefact(plan_file, expect="covcli.plan")
-    result = trajectory(plan, speed=speed, dt=dt, max_turn_rate=max_turn_rate)
+    result = trajectory(plan, speed=speed, dt=dt, max_turn_rate=max_turn_rate, smooth=smooth)
     if mcap is not None:
         from covcli.mcap_io import write_mcap
 

@@ -32,7 +32,7 @@ DEFAULTS: dict[str, dict] = {
         "random_level": 0.0001, "seed": 0, "shares": None, "ignore_unreachable": False,
     },
     "plan": {"planner": "greedy", "heuristics": None, "weights": None},
-    "trajectory": {"speed": 0.1, "dt": 0.02, "max_turn_rate": None},
+    "trajectory": {"speed": 0.1, "dt": 0.02, "max_turn_rate": None, "smooth": None},
 }  # fmt: skip
 
 
@@ -170,7 +170,7 @@ def run(
 
     tp = params["trajectory"]
     t_key, t_blob = stage("trajectory", trajectory_stage.STAGE_VERSION, tp, {"plan": content_hash(plan)},
-                          lambda: to_text(trajectory_stage.trajectory(plan, tp["speed"], tp["dt"], tp["max_turn_rate"])).encode())  # fmt: skip
+                          lambda: to_text(trajectory_stage.trajectory(plan, tp["speed"], tp["dt"], tp["max_turn_rate"], tp["smooth"])).encode())  # fmt: skip
     traj = parse_artefact(t_blob, "trajectory")
 
     def compute_mcap():

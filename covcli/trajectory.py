@@ -37,8 +37,72 @@ def waypoint_positions(plan: PlanV1, robot) -> np.ndarray:
     return np.stack([g.xmin + (cells[:, 0] + 0.5) * step, g.ymin + (cells[:, 1] + 0.5) * step], axis=1)
 
 
-def _knots(points: np.ndarray, start_heading: float, speed: float, turn_rate: float | None):
-    """Piecewise-linear knots (t, x, y, heading_unwrapped_deg) of one robot's motion."""
+ARC_CHORDS = 32  # an arc is driven as this many chords: within 0.05 % of the radius of the true arc
+
+
+def smooth_corners(points: np.ndarray, radius: float, safe, max_rate_deg: float | None, speed: float):
+    """Replace corners by circular arcs of ``radius`` tangent to both segments, where they fit.
+
+    An arc fits when its tangent points lie within the inner half of both segments (so arcs never
+    overlap), the turn is not a reversal, ``safe(arc_points)`` holds (the caller checks obstacle
+    clearance and the robot's region), and, with a turn-rate limit, ``speed / radius`` does not
+    exceed it. Returns (new points, per point True where no turn in place is needed, arcs, sharp).
+    """
+    if len(points) < 3:
+        return points, np.zeros(len(points), bool), 0, 0
+    out = [points[0]]
+    rolling = [False]
+    done = sharp = 0
+    for i in range(1, len(points) - 1):
+        p0, p1, p2 = points[i - 1], points[i], points[i + 1]
+        u_in, u_out = p1 - p0, p2 - p1
+        l_in, l_out = float(np.hypot(*u_in)), float(np.hypot(*u_out))
+        u_in, u_out = u_in / l_in, u_out / l_out
+        cross = u_in[0] * u_out[1] - u_in[1] * u_out[0]
+        turn = math.atan2(cross, float(np.dot(u_in, u_out)))  # signed deflection
+        if abs(turn) < 1e-9:
+            out.append(p1)
+            rolling.append(True)
+            continue
+        d = radius * math.tan(abs(turn) / 2)
+        fits = abs(turn) < math.radians(170) and d <= l_in / 2 + 1e-12 and d <= l_out / 2 + 1e-12
+        if fits and max_rate_deg is not None:
+            fits = math.degrees(speed / radius) <= max_rate_deg + 1e-9
+        arc = None
+        if fits:
+            q_in = p1 - d * u_in
+            normal = np.array([-u_in[1], u_in[0]]) * (1.0 if turn > 0 else -1.0)
+            centre = q_in + radius * normal
+            start = math.atan2(q_in[1] - centre[1], q_in[0] - centre[0])
+            angles = start + np.linspace(0.0, turn, ARC_CHORDS + 1)
+            arc = np.stack([centre[0] + radius * np.cos(angles), centre[1] + radius * np.sin(angles)], axis=1)
+            if not safe(np.vstack([p0, arc, p2])):
+                arc = None
+        if arc is None:
+            out.append(p1)
+            rolling.append(False)
+            sharp += 1
+        else:
+            out.extend(arc)
+            rolling.extend([True] * len(arc))
+            done += 1
+    out.append(points[-1])
+    rolling.append(False)
+    # two arcs that meet at a segment's midpoint share a point: drop the repeat (a zero-length
+    # segment has no direction)
+    pts, roll = [out[0]], [rolling[0]]
+    for p, r in zip(out[1:], rolling[1:]):
+        if np.hypot(*(np.asarray(p) - pts[-1])) > 1e-12:
+            pts.append(p)
+            roll.append(r)
+        else:
+            roll[-1] = roll[-1] and r
+    return np.array(pts), np.array(roll), done, sharp
+
+
+def _knots(points: np.ndarray, start_heading: float, speed: float, turn_rate: float | None, rolling=None):
+    """Piecewise-linear knots (t, x, y, heading_unwrapped_deg) of one robot's motion. At points
+    marked ``rolling`` (on an arc) the heading changes without stopping."""
     headings = []
     if len(points) > 1:
         seg = np.diff(points, axis=0)
@@ -50,7 +114,10 @@ def _knots(points: np.ndarray, start_heading: float, speed: float, turn_rate: fl
     for i, direction in enumerate(headings):
         # turn in place towards the segment, the short way round
         turn = (direction - h + 180.0) % 360.0 - 180.0
-        if turn_rate is not None and abs(turn) > 1e-12:
+        if rolling is not None and rolling[i]:
+            # on an arc: the heading turns while the robot drives this chord (at speed / radius)
+            h += turn
+        elif turn_rate is not None and abs(turn) > 1e-12:
             t += abs(turn) / turn_rate
             h += turn
             knots.append((t, points[i, 0], points[i, 1], h))
@@ -98,10 +165,39 @@ def closest_approach(tracks: list[np.ndarray]) -> tuple[float, int, int, int]:
     return best
 
 
+def _safety_check(plan: PlanV1, robot):
+    """safe(points): every point in one of the robot's cells, every chord clear of obstacles."""
+    from covcli.maps import map_model_from_artefact
+    from covcli.movemap import segments_clear
+
+    model = map_model_from_artefact(plan)
+    g = plan.grid
+    a = np.array(plan.assignment)
+
+    def safe(pts: np.ndarray) -> bool:
+        ix = np.floor((pts[:, 0] - g.xmin) / g.cell_size).astype(int)
+        iy = np.floor((pts[:, 1] - g.ymin) / g.cell_size).astype(int)
+        inside = (ix >= 0) & (ix < g.nx) & (iy >= 0) & (iy < g.ny)
+        if not inside.all() or not (a[iy, ix] == robot.index).all():
+            return False
+        return bool(segments_clear(model, pts[:-1], pts[1:], plan.robot_radius).all())
+
+    return safe
+
+
 def trajectory(
-    plan: PlanV1, speed: float = 0.1, dt: float = 0.02, max_turn_rate: float | None = None
+    plan: PlanV1,
+    speed: float = 0.1,
+    dt: float = 0.02,
+    max_turn_rate: float | None = None,
+    smooth: float | None = None,
 ) -> TrajectoryV1:
-    """Timed setpoints for every robot of a plan (see the module docstring)."""
+    """Timed setpoints for every robot of a plan (see the module docstring).
+
+    ``smooth`` rounds corners with arcs of that radius (metres) where :func:`smooth_corners` finds
+    them safe: every point of the arc inside the robot's own region, and the arc clear of every
+    obstacle by the robot radius (the movement map's own test, covcli.movemap.segments_clear).
+    """
     for name, value in (("speed", speed), ("dt", dt)):
         if not (math.isfinite(value) and value > 0):
             raise CovcliError(f"{name} must be a positive number, got {value:g}")
@@ -109,7 +205,20 @@ def trajectory(
         raise CovcliError(
             f"max turn rate must be a positive number (degrees per second), got {max_turn_rate:g}"
         )
-    knots = [_knots(waypoint_positions(plan, r), r.pose[2], speed, max_turn_rate) for r in plan.robots]
+    if smooth is not None and not (math.isfinite(smooth) and smooth > 0):
+        raise CovcliError(f"smoothing radius must be a positive number (metres), got {smooth:g}")
+    knots, corners = [], []
+    for r in plan.robots:
+        points = waypoint_positions(plan, r)
+        rolling = None
+        if smooth is not None:
+            points, rolling, done, sharp = smooth_corners(
+                points, smooth, _safety_check(plan, r), max_turn_rate, speed
+            )
+            corners.append((done, sharp))
+        else:
+            corners.append((0, 0))
+        knots.append(_knots(points, r.pose[2], speed, max_turn_rate, rolling))
     durations = [float(k[-1, 0]) for k in knots]
     makespan = max(durations)
     steps = int(math.ceil(makespan / dt - 1e-9))
@@ -125,13 +234,15 @@ def trajectory(
             f"two robot radii ({limit:.3f} m): they would collide (try another division or planner)"
         )
     robots = []
-    for r, track, duration in zip(plan.robots, tracks, durations):
+    for r, track, duration, (done, sharp) in zip(plan.robots, tracks, durations, corners):
         n = int(math.ceil(duration / dt - 1e-9)) + 1  # this robot's own setpoints, up to its arrival
         robots.append(
             RobotTrajectory(
                 index=r.index,
                 mission_time=round(duration, _ROUND_T),
                 setpoints=n,
+                corners_smoothed=done,
+                corners_sharp=sharp,
                 t=np.round(times[:n], _ROUND_T).tolist(),
                 x=np.round(track[:n, 0], _ROUND_XY).tolist(),
                 y=np.round(track[:n, 1], _ROUND_XY).tolist(),
@@ -141,7 +252,7 @@ def trajectory(
     return TrajectoryV1(
         producer=PRODUCER,
         inputs={"plan": content_hash(plan)},
-        params={"speed": speed, "dt": dt, "max_turn_rate": max_turn_rate},
+        params={"speed": speed, "dt": dt, "max_turn_rate": max_turn_rate, "smooth": smooth},
         map=plan.map,
         grid=plan.grid,
         robot_radius=plan.robot_radius,

@@ -117,7 +117,12 @@ def test_mcap_file_is_valid_and_follows_the_foxglove_layouts(tmp_path, arena_pla
     assert counts["/tf"] == sum(r.setpoints for r in traj.robots)
     assert all(counts[f"/robot_{r.index}/pose"] == r.setpoints for r in traj.robots)
     assert json.loads(attachments["trajectory.json"])["kind"] == "covcli.trajectory"
-    assert json.loads(metadata["covcli"]["params"]) == {"dt": 0.2, "max_turn_rate": 120.0, "speed": 0.1}
+    assert json.loads(metadata["covcli"]["params"]) == {
+        "dt": 0.2,
+        "max_turn_rate": 120.0,
+        "smooth": None,
+        "speed": 0.1,
+    }
     assert summary.statistics.message_count == sum(counts.values())
     # reproducible
     again = tmp_path / "u.mcap"
@@ -139,3 +144,49 @@ def test_trajectory_cli(run_cli, tmp_path):
     assert bad.exit_code == 1 and "a covcli.plan artefact is needed" in bad.stderr
     bad = run_cli("trajectory", p, "-o", tmp_path / "x.json", "--speed", "0")
     assert bad.exit_code == 1 and "speed must be a positive number" in bad.stderr
+
+
+@pytest.mark.parametrize("radius", [0.05, 0.1, 0.25])
+def test_smoothing_never_leaves_the_legal_corridor(arena_plan, radius):
+    from covcli.maps import map_model_from_artefact
+    from covcli.movemap import segments_clear
+
+    sharp = trajectory(arena_plan, max_turn_rate=120.0)
+    smooth = trajectory(arena_plan, max_turn_rate=120.0, smooth=radius)
+    assert sum(r.corners_smoothed for r in smooth.robots) > 0
+    model = map_model_from_artefact(arena_plan)
+    g = arena_plan.grid
+    a = np.array(arena_plan.assignment)
+    for r, rs in zip(smooth.robots, sharp.robots):
+        t, x, y, h = _columns(r)
+        ix = np.floor((x - g.xmin) / g.cell_size).astype(int)
+        iy = np.floor((y - g.ymin) / g.cell_size).astype(int)
+        assert (a[iy, ix] == r.index).all(), "a setpoint left the robot's region"
+        pts = np.stack([x, y], axis=1)
+        moving = np.hypot(*np.diff(pts, axis=0).T) > 1e-9
+        assert segments_clear(model, pts[:-1][moving], pts[1:][moving], arena_plan.robot_radius).all()
+        step = np.hypot(np.diff(x), np.diff(y))
+        assert step.max() <= 0.1 * 0.02 + 2e-6  # still never faster than the speed
+        dh = np.abs((np.diff(h) + 180) % 360 - 180)
+        assert dh.max() <= 120.0 * 0.02 + 1e-3  # still within the turn rate
+        assert r.mission_time <= rs.mission_time + 1e-6  # rounding corners saves turning time
+        assert (
+            r.corners_smoothed + r.corners_sharp == rs.corners_smoothed + rs.corners_sharp
+            or rs.corners_sharp == 0
+        )
+
+
+def test_smoothing_keeps_unsafe_corners_sharp():
+    from covcli.trajectory import smooth_corners
+
+    pts = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]])
+    out, rolling, done, sharp = smooth_corners(pts, 0.3, lambda p: True, None, 0.1)
+    assert done == 1 and sharp == 0 and len(out) == 2 + 33
+    centre = np.array([0.7, 0.3])
+    assert np.allclose(np.hypot(*(out[1:-1] - centre).T), 0.3)  # on the arc, tangent at both ends
+    out, rolling, done, sharp = smooth_corners(pts, 0.3, lambda p: False, None, 0.1)
+    assert done == 0 and sharp == 1 and np.array_equal(out, pts)
+    out, _, done, sharp = smooth_corners(pts, 0.8, lambda p: True, None, 0.1)  # does not fit half a segment
+    assert done == 0 and sharp == 1
+    out, _, done, sharp = smooth_corners(pts, 0.3, lambda p: True, 10.0, 0.1)  # 0.1/0.3 rad/s = 19 deg/s > 10
+    assert done == 0 and sharp == 1

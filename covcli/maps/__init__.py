@@ -15,7 +15,7 @@ from pathlib import Path
 from covcli import CovcliError
 from covcli.maps.model import MapModel, RasterObstacles
 
-__all__ = ["MapModel", "RasterObstacles", "load_map", "detect_format"]
+__all__ = ["MapModel", "RasterObstacles", "load_map", "detect_format", "map_model_from_artefact"]
 
 
 def _read_bytes(path: Path) -> bytes:
@@ -66,3 +66,33 @@ def load_map(path: str | Path) -> MapModel:
     from covcli.maps.native import read_native
 
     return read_native(path, blob)
+
+
+def map_model_from_artefact(artefact) -> MapModel:
+    """The obstacle geometry carried by an artefact (movemap, division, plan) as a MapModel, so a
+    later stage can check clearance without the original map file."""
+    import numpy as np
+
+    obs = artefact.obstacles
+    raster = None
+    polygons = []
+    boundary = None
+    if obs.raster is not None:
+        r = obs.raster
+        blocked = np.array([[ch == "#" for ch in row] for row in r.rows], dtype=bool)
+        raster = RasterObstacles(blocked=blocked, resolution=r.resolution, origin=tuple(r.origin))
+    else:
+        import shapely
+
+        polygons = [shapely.Polygon(p.exterior, p.holes or None) for p in obs.polygons]
+        if obs.boundary is not None:
+            boundary = shapely.Polygon(obs.boundary)
+    return MapModel(
+        name=artefact.map.name,
+        format=artefact.map.format,
+        bounds=tuple(artefact.map.bounds),
+        polygons=polygons,
+        raster=raster,
+        boundary=boundary,
+        boundary_is_wall=obs.boundary_is_wall,
+    )

@@ -33,35 +33,12 @@ SHAPES = (("bfs", "horizontal"), ("bfs", "vertical"), ("dfs", "horizontal"), ("d
 
 def subcell_movemap(division: DivisionV1) -> tuple[np.ndarray, np.ndarray]:
     """Free mask and legal moves of the half-size grid over the division's obstacles."""
-    from covcli.maps.model import MapModel, RasterObstacles
+    from covcli.maps import map_model_from_artefact
     from covcli.movemap import free_and_moves
 
-    obs = division.obstacles
-    raster = None
-    polygons = []
-    boundary = None
-    if obs.raster is not None:
-        r = obs.raster
-        blocked = np.array([[ch == "#" for ch in row] for row in r.rows], dtype=bool)
-        raster = RasterObstacles(blocked=blocked, resolution=r.resolution, origin=tuple(r.origin))
-    else:
-        import shapely
-
-        polygons = [shapely.Polygon(p.exterior, p.holes or None) for p in obs.polygons]
-        if obs.boundary is not None:
-            boundary = shapely.Polygon(obs.boundary)
-    model = MapModel(
-        name=division.map.name,
-        format=division.map.format,
-        bounds=tuple(division.map.bounds),
-        polygons=polygons,
-        raster=raster,
-        boundary=boundary,
-        boundary_is_wall=obs.boundary_is_wall,
-    )
     g = division.grid
     sub = GridGeometry(g.xmin, g.ymin, g.cell_size / 2.0, 2 * g.nx, 2 * g.ny)
-    return free_and_moves(model, sub, division.robot_radius)
+    return free_and_moves(map_model_from_artefact(division), sub, division.robot_radius)
 
 
 def _has(moves, y, x, k) -> bool:
