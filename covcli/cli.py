@@ -335,9 +335,25 @@ def run_command(
     planner: Annotated[str | None, typer.Option(help="plan: greedy or stc.")] = None,
     heuristics: Annotated[str | None, typer.Option(help="plan: heuristics to try.")] = None,
     weights: Annotated[str | None, typer.Option(help="plan: action-cost weights to try.")] = None,
+    distance: Annotated[str | None, typer.Option(help="divide: geodesic or euclidean.")] = None,
+    connectivity: Annotated[str | None, typer.Option(help="divide: bfs or euclidean.")] = None,
+    repair: Annotated[bool | None, typer.Option("--repair/--no-repair", help="divide: size repair.")] = None,
+    max_iter: Annotated[int | None, typer.Option(help="divide: iterations per first-run stage.")] = None,
+    second_run_iter: Annotated[
+        int | None, typer.Option(help="divide: iterations per second-run stage.")
+    ] = None,
+    final_iter: Annotated[int | None, typer.Option(help="divide: iterations of the last stage.")] = None,
+    dcells: Annotated[int | None, typer.Option(help="divide: d_cells of eq. 3.11.")] = None,
+    c: Annotated[float | None, typer.Option("--c", help="divide: c of eq. 3.4.")] = None,
+    cc_variation: Annotated[float | None, typer.Option(help="divide: connectivity matrix range.")] = None,
+    random_level: Annotated[float | None, typer.Option(help="divide: random tie-breaking level.")] = None,
+    ignore_unreachable: Annotated[
+        bool | None, typer.Option("--ignore-unreachable", help="divide: leave out unreachable cells.")
+    ] = None,
     speed: Annotated[float | None, typer.Option(help="trajectory: speed, m/s.")] = None,
     dt: Annotated[float | None, typer.Option(help="trajectory: time step, s.")] = None,
     max_turn_rate: Annotated[float | None, typer.Option(help="trajectory: turn rate, degrees/s.")] = None,
+    smooth: Annotated[float | None, typer.Option(help="trajectory: corner radius, m.")] = None,
     cache_dir: Annotated[
         Path | None, typer.Option(help="Cache folder (default $COVCLI_CACHE or ~/.cache/covcli).")
     ] = None,
@@ -373,9 +389,13 @@ def run_command(
         raise CovcliError(f"--weights must be numbers separated by commas, got {weights!r}") from None
     params = merge_params(data, {
         "movemap": {"cell_size": cell_size, "robot_radius": robot_radius},
-        "divide": {"shares": parse_shares(shares) if shares else None, "update": update, "seed": seed},
+        "divide": {"shares": parse_shares(shares) if shares else None, "update": update, "seed": seed,
+                   "distance": distance, "connectivity": connectivity, "repair": repair, "max_iter": max_iter,
+                   "second_run_iter": second_run_iter, "final_iter": final_iter, "dcells": dcells, "c": c,
+                   "cc_variation": cc_variation, "random_level": random_level,
+                   "ignore_unreachable": ignore_unreachable},
         "plan": {"planner": planner, "heuristics": split(heuristics) if heuristics else None, "weights": weight_values},
-        "trajectory": {"speed": speed, "dt": dt, "max_turn_rate": max_turn_rate},
+        "trajectory": {"speed": speed, "dt": dt, "max_turn_rate": max_turn_rate, "smooth": smooth},
     })  # fmt: skip
     if starts is None and start_set is None:
         starts_text = data.get("starts")
@@ -524,6 +544,9 @@ def main(argv: list[str] | None = None) -> None:
     except BrokenPipeError:
         sys.exit(EXIT_ERROR)
     except Exception as exc:  # noqa: BLE001 - the last line of defence against tracebacks
+        if type(exc).__name__ == "Abort":  # what typer makes of Ctrl-C inside a command
+            typer.echo("covcli: interrupted", err=True)
+            sys.exit(130)
         usage = getattr(exc, "format_message", None)
         if callable(usage) and hasattr(exc, "exit_code"):  # typer/click usage errors
             ctx = getattr(exc, "ctx", None)
@@ -538,4 +561,6 @@ def main(argv: list[str] | None = None) -> None:
             err=True,
         )
         sys.exit(70)
+    if rc == 130:  # click turns Ctrl-C inside a command into exit code 130, silently
+        typer.echo("covcli: interrupted", err=True)
     sys.exit(rc if isinstance(rc, int) else 0)

@@ -8,7 +8,10 @@ inputs computes nothing, and changing one planner option recomputes only ``plan`
 follows. A cached result is the same text a fresh run writes, byte for byte.
 
 The cache lives in ``--cache-dir`` (default ``$COVCLI_CACHE`` or ``~/.cache/covcli``) as
-``<key[:2]>/<key>.<ext>``, written atomically, so parallel runs (``make -j``) can share it.
+``<key[:2]>/<key>.<ext>`` with the sha256 of those bytes beside it, written atomically, so parallel
+runs (``make -j``) can share it and a damaged entry is recomputed. Outputs are written into the
+output folder only after every stage has run, each atomically: an interrupted run leaves no
+half-written file.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from pathlib import Path
 
 from covcli import CovcliError, __version__
 from covcli.artefacts import content_hash, parse_artefact, to_text, write_text_atomic
-from covcli.canonical import sha256_of_data
+from covcli.canonical import sha256_of_bytes, sha256_of_data
 
 #: Parameters of every stage, with their defaults; a YAML config may set them per stage.
 DEFAULTS: dict[str, dict] = {
@@ -68,17 +71,29 @@ class RunReport:
 
 
 class _Cache:
+    """Content-addressed store: each entry's bytes and, beside them, their sha256, so a damaged
+    entry (a crash of another process, a full disk, a hand edit) is noticed and recomputed."""
+
     def __init__(self, folder: Path | None):
         self.folder = folder
+        self.damaged: list[Path] = []
 
     def path(self, key: str, ext: str) -> Path:
         return self.folder / key[:2] / f"{key}.{ext}"
 
     def get(self, key: str, ext: str) -> bytes | None:
+        """The stored bytes, or None when absent or damaged (their sha256 no longer matches)."""
         if self.folder is None:
             return None
         p = self.path(key, ext)
-        return p.read_bytes() if p.is_file() else None
+        check = p.with_name(p.name + ".sha256")
+        if not (p.is_file() and check.is_file()):
+            return None
+        blob = p.read_bytes()
+        if sha256_of_bytes(blob) != check.read_text().strip():
+            self.damaged.append(p)
+            return None
+        return blob
 
     def put(self, key: str, ext: str, blob: bytes) -> None:
         if self.folder is None:
@@ -86,6 +101,7 @@ class _Cache:
         p = self.path(key, ext)
         p.parent.mkdir(parents=True, exist_ok=True)
         write_text_atomic(p, blob)
+        write_text_atomic(p.with_name(p.name + ".sha256"), sha256_of_bytes(blob) + "\n")
 
 
 def stage_key(stage: str, version: int, params: dict, inputs: dict) -> str:
@@ -126,6 +142,8 @@ def run(
         t0 = time.perf_counter()
         blob = cache.get(key, ext)
         hit = blob is not None
+        if cache.damaged:
+            say(f"{name}: cache entry {cache.damaged.pop()} was damaged; recomputing")
         if not hit:
             blob = compute()
             cache.put(key, ext, blob)

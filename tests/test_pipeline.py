@@ -104,3 +104,43 @@ def test_mcap_to_a_pipe_is_refused(run_cli, tmp_path, where):
     _run(run_cli, tmp_path / "a", cache)
     result = run_cli("trajectory", tmp_path / "a" / "plan.json", "-o", tmp_path / "t.json", "--mcap", where)
     assert result.exit_code == 1 and "real, seekable file" in result.stderr
+
+
+def test_a_damaged_cache_entry_is_recomputed(run_cli, tmp_path):
+    cache = tmp_path / "cache"
+    _run(run_cli, tmp_path / "a", cache)
+    # damage the cached plan: find it by its content
+    plan_text = (tmp_path / "a" / "plan.json").read_bytes()
+    entry = next(p for p in cache.rglob("*.json") if p.read_bytes() == plan_text)
+    entry.write_bytes(plan_text.replace(b'"covcli.plan"', b'"covcli.plam"'))
+    log = _run(run_cli, tmp_path / "b", cache)
+    assert "was damaged; recomputing" in log and "plan: computed" in log and "divide: cached" in log
+    assert (tmp_path / "b" / "plan.json").read_bytes() == plan_text
+    assert entry.read_bytes() == plan_text  # repaired in the cache too
+
+
+def test_an_interrupted_run_leaves_no_half_written_file(run_cli, tmp_path, monkeypatch):
+    import covcli.trajectory
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(covcli.trajectory, "trajectory", interrupted)
+    out = tmp_path / "out"
+    result = run_cli("run", ARENA, "--start-set", "good", "-o", out, "--cell-size", "0.5", "--no-cache")
+    assert result.exit_code == 130 and "interrupted" in result.stderr
+    assert list(out.iterdir()) == []  # nothing written: outputs go out only after every stage ran
+
+
+def test_every_stage_parameter_reaches_run(run_cli, tmp_path):
+    out = tmp_path / "out"
+    result = run_cli("run", ARENA, "--start-set", "good", "-o", out, "--cell-size", "0.5", "--no-cache",
+                     "--no-pictures", "--distance", "euclidean", "--connectivity", "euclidean", "--update", "darp",
+                     "--no-repair", "--max-iter", "500", "--c", "0.2", "--random-level", "0.001", "--dt", "0.1",
+                     "--smooth", "0.1", "--max-turn-rate", "120")  # fmt: skip
+    assert result.exit_code == 0, result.stderr
+    d = json.loads((out / "division.json").read_text())["params"]
+    assert (d["distance"], d["connectivity"], d["update"], d["repair"], d["max_iter"], d["c"]) == (
+        "euclidean", "euclidean", "darp", False, 500, 0.2)  # fmt: skip
+    t = json.loads((out / "trajectory.json").read_text())["params"]
+    assert t == {"dt": 0.1, "max_turn_rate": 120.0, "smooth": 0.1, "speed": 0.1}
