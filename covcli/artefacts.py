@@ -114,6 +114,26 @@ class MovemapCounts(_Strict):
     components: int = Field(description="connected components of the free cells under the legal moves")
 
 
+def _check_moves(free_rows, move_rows) -> None:
+    """Moves must join two free cells inside the grid, both ways (what every stage relies on)."""
+    import numpy as np
+
+    from covcli.grid import MOVE_DX, MOVE_DY, OPPOSITE
+
+    free = np.array(free_rows, dtype=bool)
+    moves = np.array(move_rows, dtype=np.int64)
+    ny, nx = free.shape
+    if (moves[~free] != 0).any():
+        raise ValueError("'moves' has moves from blocked cells")
+    for k in range(8):
+        iy, ix = np.nonzero((moves >> k) & 1)
+        ty, tx = iy + MOVE_DY[k], ix + MOVE_DX[k]
+        if ((ty < 0) | (ty >= ny) | (tx < 0) | (tx >= nx)).any():
+            raise ValueError("'moves' has moves that leave the grid")
+        if not free[ty, tx].all() or not ((moves[ty, tx] >> OPPOSITE[k]) & 1).all():
+            raise ValueError("'moves' has a move to a blocked cell or without its way back")
+
+
 class MovemapV1(Envelope):
     """Stage 1 output: grid, free mask and 8-bit legal-move mask per cell."""
 
@@ -137,6 +157,7 @@ class MovemapV1(Envelope):
                 raise ValueError(f"'{name}' must have {ny} rows of {nx} values (grid ny x nx)")
             if any(v < 0 or v > top for r in rows for v in r):
                 raise ValueError(f"'{name}' values must be in 0..{top}")
+        _check_moves(self.free, self.moves)
         return self
 
 
@@ -359,7 +380,7 @@ def parse_artefact(text: str | bytes, source: str = "<artefact>", expect: str | 
     if expect is not None and kind != expect:
         raise CovcliError(f"{where} is a {kind} artefact, but a {expect} artefact is needed here")
     versions = REGISTRY[kind]
-    if version not in versions:
+    if type(version) is not int or version not in versions:
         known = ", ".join(str(v) for v in sorted(versions))
         raise CovcliError(
             f"{where}: {kind} version {version!r} is not supported by {PRODUCER} (reads version {known})"

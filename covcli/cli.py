@@ -192,11 +192,11 @@ def divide_command(
     final_iter: Annotated[
         int, typer.Option(help="Iterations of the last (lowest Gini) stage.", min=1)
     ] = 12000,
-    dcells: Annotated[int, typer.Option(help="d_cells of eq. 3.11.", min=0)] = 2,
+    dcells: Annotated[int, typer.Option(help="d_cells of eq. 3.11.", min=0, max=1000)] = 2,
     c: Annotated[float, typer.Option("--c", help="c of eq. 3.4 (darp update).")] = 0.1,
     cc_variation: Annotated[float, typer.Option(help="Range of the scaled connectivity matrices.")] = 0.01,
     random_level: Annotated[float, typer.Option(help="Relative size of the random tie-breaking.")] = 0.0001,
-    seed: Annotated[int, typer.Option(help="Random seed (same seed, same file).")] = 0,
+    seed: Annotated[int, typer.Option(help="Random seed (same seed, same file).", min=0)] = 0,
     ignore_unreachable: Annotated[
         bool, typer.Option(help="Leave out free cells no robot can reach.")
     ] = False,

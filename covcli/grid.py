@@ -108,8 +108,11 @@ class GridGeometry:
         Cells are half-open, ``[x0, x0 + cell)``: a point on a shared edge belongs to the cell above
         or to the right. The slack makes that hold for points such as x = -0.2 on a grid from -3 in
         steps of 0.2, where (-0.2 + 3) / 0.2 computes as 13.999999999999998."""
-        ix = math.floor((x - self.xmin) / self.cell_size + REL_TOL)
-        iy = math.floor((y - self.ymin) / self.cell_size + REL_TOL)
+        fx = (x - self.xmin) / self.cell_size + REL_TOL
+        fy = (y - self.ymin) / self.cell_size + REL_TOL
+        if not (math.isfinite(fx) and math.isfinite(fy)):
+            return None
+        ix, iy = math.floor(fx), math.floor(fy)
         if 0 <= ix < self.nx and 0 <= iy < self.ny:
             return ix, iy
         return None

@@ -557,3 +557,54 @@ def test_bfs_hops_match_plain_bfs(case, n_sources):
     sources = np.random.default_rng(case[0]).choice(cells, min(n_sources, cells.size), replace=False)
     got = kernels.bfs_hops(moves2d.ravel().copy(), moves2d.shape[1], DX, DY, sources.astype(np.int64), free)
     assert np.array_equal(got, ref_bfs(moves2d, sources.tolist(), free))
+
+
+def test_bad_numeric_parameters_are_refused(arena):
+    mm = movement_map(arena, cell_size=0.5)
+    good = mm.start_sets["good"]
+    for kwargs, message in [
+        ({"random_level": math.nan}, "random level"),
+        ({"random_level": -0.1}, "random level"),
+        ({"cc_variation": 1.0}, "cc variation"),
+        ({"c": math.nan}, "c must be"),
+        ({"seed": -1}, "seed"),
+        ({"dcells": 10**12}, "dcells"),
+        ({"max_iter": 0}, "max iter"),
+    ]:
+        with pytest.raises(CovcliError, match=message):
+            divide(mm, good, params=DarpParams(**kwargs))
+    with pytest.raises(CovcliError, match="outside the map"):
+        divide(mm, [(1.7e308, 0.0, 0.0)])
+    with pytest.raises(CovcliError, match="at least 1e-6"):
+        divide(mm, good[:2], shares=[1e-320, 1.0])
+
+
+def test_a_damaged_movemap_is_refused(arena):
+    from covcli.artefacts import parse_artefact
+
+    mm = movement_map(arena, cell_size=0.5)
+    data = json.loads(to_text(mm))
+    data["moves"][0][0] |= 1  # bit 0 = left, out of the grid from column 0
+    with pytest.raises(CovcliError, match="damaged.*leave the grid"):
+        parse_artefact(json.dumps(data), "mm.json")
+    data = json.loads(to_text(mm))
+    iy, ix = np.argwhere(np.array(mm.free) == 0)[0]
+    data["moves"][int(iy)][int(ix)] = 2
+    with pytest.raises(CovcliError, match="damaged.*blocked"):
+        parse_artefact(json.dumps(data), "mm.json")
+    data = json.loads(to_text(mm))
+    data["version"] = True
+    with pytest.raises(CovcliError, match="not supported"):
+        parse_artefact(json.dumps(data), "mm.json")
+
+
+def test_robots_in_a_row_end_connected_and_in_bounded_time():
+    # the hard case of the original DARP: robots side by side in open space
+    blocked = np.zeros((30, 30), bool)
+    model = MapModel(name="open", format="movingai", bounds=(0, 0, 30, 30),
+                     raster=RasterObstacles(blocked=blocked, resolution=1.0, origin=(0.0, 0.0)))  # fmt: skip
+    mm = movement_map(model, cell_size=1.0, robot_radius=0.25)
+    starts = [(12.5 + i, 15.5, 0.0) for i in range(5)]
+    division = divide(mm, starts, params=DarpParams(max_iter=400, second_run_iter=200, final_iter=400))
+    sizes = check_division(division, mm)
+    assert sizes.sum() == 900

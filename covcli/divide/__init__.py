@@ -149,6 +149,8 @@ def divide(
         raise CovcliError(f"{len(shares)} shares for {n} robots")
     if any(not (s > 0 and math.isfinite(s)) for s in shares):
         raise CovcliError("shares must be positive numbers")
+    if min(shares) < 1e-6:
+        raise CovcliError(f"shares must be at least 1e-6, got {min(shares):g}")
     if abs(sum(shares) - 1.0) > 1e-6:
         raise CovcliError(f"shares must sum to 1, they sum to {sum(shares):g}")
 
@@ -162,7 +164,9 @@ def divide(
                 "(the free space is split); add starts there or use --ignore-unreachable"
             )
         if warn is not None:
-            warn(f"leaving out {unreachable} free cells that no robot can reach")
+            warn(
+                f"leaving out {unreachable} free cell{'s' if unreachable != 1 else ''} that no robot can reach"
+            )
     usable = free & reachable
     usable_moves = moves.copy()
     usable_moves[~usable] = 0
@@ -176,9 +180,8 @@ def divide(
         )
     assignment = result.assignment.reshape(free.shape)
     stats = summary(result.sizes)
-    relaxed = not math.isinf(result.stage.allowed) and result.stage.allowed > (
-        0 if np.allclose(targets, np.round(targets)) else 1
-    )
+    whole = bool(np.all(np.abs(targets - np.round(targets)) < 1e-9))  # as darp.run_darp decides d0
+    relaxed = not math.isinf(result.stage.allowed) and result.stage.allowed > (0 if whole else 1)
     if math.isinf(result.stage.allowed):
         text = f"{'first' if result.stage.run == 1 else 'second'} run, lowest Gini coefficient kept"
     else:

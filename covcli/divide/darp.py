@@ -176,7 +176,8 @@ class _Problem:
         reached = kernels.reached_from_starts(
             assignment, self.moves, self.nx, self.dx, self.dy, self.diagonal, self.starts
         )
-        connected = np.count_nonzero(reached) == np.count_nonzero(assignment >= 0)
+        # a candidate cell nobody took (all its values NaN or inf) also counts as not connected
+        connected = np.count_nonzero(reached) == np.count_nonzero(self.candidates)
         return reached, connected
 
     def set_distance(self, mask: np.ndarray) -> np.ndarray:
@@ -217,7 +218,7 @@ def _repaired(assignment, problem: _Problem, stage: Stage, spread: float, total:
 
 def _transfer_budget(problem: _Problem, spread: float) -> int:
     """Cells the repair may move: a chain through every region for every cell of spread, twice."""
-    return int(2 * problem.n_robots * (spread + 1) * problem.n_robots)
+    return int(2 * problem.n_robots * (spread + problem.n_robots))
 
 
 def _finite(d: np.ndarray) -> np.ndarray:
@@ -303,6 +304,31 @@ class _OffsetUpdate:
                 self.corrected = True
 
 
+def check_params(params: DarpParams) -> None:
+    """Numbers that would make the loop meaningless are refused (NaN, negative levels, ...)."""
+
+    def finite(name, value, lo=None, hi=None, lo_open=False):
+        ok = isinstance(value, (int, float)) and math.isfinite(value)
+        ok = ok and (lo is None or (value > lo if lo_open else value >= lo)) and (hi is None or value < hi)
+        if not ok:
+            bounds = f"{'>' if lo_open else '>='} {lo}" if lo is not None else "finite"
+            raise CovcliError(
+                f"{name} must be a number {bounds}{f' and < {hi}' if hi is not None else ''}, got {value!r}"
+            )
+
+    finite("c", params.c, 0, lo_open=True)
+    finite("random level", params.random_level, 0, 1)
+    finite("cc variation", params.cc_variation, 0, 1)
+    for name in ("max_iter", "second_run_iter", "final_iter", "patience", "stall"):
+        if getattr(params, name) < 1:
+            raise CovcliError(f"{name.replace('_', ' ')} must be >= 1")
+    if not (0 <= params.dcells <= 1000):
+        raise CovcliError(f"dcells must be between 0 and 1000, got {params.dcells}")
+    if params.seed < 0:
+        raise CovcliError(f"seed must be >= 0, got {params.seed}")
+    finite("repair_from", params.repair_from, 0)
+
+
 def run_darp(
     free: np.ndarray,
     moves: np.ndarray,
@@ -321,6 +347,7 @@ def run_darp(
         raise CovcliError(f"connectivity must be 'bfs' or 'euclidean', not {params.connectivity!r}")
     if params.update not in ("offset", "darp"):
         raise CovcliError(f"update must be 'offset' or 'darp', not {params.update!r}")
+    check_params(params)
     problem = _Problem(free, moves, start_cells, targets, params)
     integral = np.all(np.abs(problem.targets - np.round(problem.targets)) < 1e-9)
     d0 = 0 if integral else 1

@@ -17,6 +17,16 @@ import numpy as np
 from covcli.divide import kernels
 
 
+#: Connectivity checks one repair may spend (each is one search over a region): bounds its time,
+#: deterministically, when the division is far from fair or the map leaves few ways to trade.
+MAX_CHECKS = 20_000
+
+
+class _Work:
+    def __init__(self, checks: int):
+        self.left = checks
+
+
 def repair_sizes(assignment, problem, allowed: float, max_transfers: int) -> tuple[np.ndarray, int, bool]:
     """Move cells until the size spread is at most ``allowed`` (or no chain is left, or
     ``max_transfers`` cells have moved). Returns (assignment, cells moved, spread reached?).
@@ -30,6 +40,7 @@ def repair_sizes(assignment, problem, allowed: float, max_transfers: int) -> tup
     is_start = np.zeros(problem.n, dtype=bool)
     is_start[problem.starts] = True
     moved = 0
+    work = _Work(MAX_CHECKS)
     while True:
         dev = sizes - targets
         if dev.max() - dev.min() <= allowed + 1e-9:
@@ -48,7 +59,7 @@ def repair_sizes(assignment, problem, allowed: float, max_transfers: int) -> tup
             key=lambda p: (-p[0], p[1], p[2]),
         )
         for _, donor, taker in pairs:
-            trial = _shift_along_chain(a, problem, int(donor), int(taker), is_start)
+            trial = _shift_along_chain(a, problem, int(donor), int(taker), is_start, work)
             if trial is not None:
                 a, steps = trial
                 moved += steps
@@ -59,16 +70,16 @@ def repair_sizes(assignment, problem, allowed: float, max_transfers: int) -> tup
             return a, moved, False
 
 
-def _shift_along_chain(a, problem, donor: int, taker: int, is_start) -> tuple[np.ndarray, int] | None:
+def _shift_along_chain(a, problem, donor: int, taker: int, is_start, work) -> tuple[np.ndarray, int] | None:
     """Move one cell's worth of area from donor to taker through a chain of adjacent regions:
     the middle regions give one cell and take one, so only the donor shrinks and the taker grows."""
     trial = a.copy()
-    chain = _chain(trial, problem, donor, taker, is_start)
+    chain = _chain(trial, problem, donor, taker, is_start, work)
     if chain is None:
         return None
     steps = 0
     for src, dst in reversed(list(zip(chain[:-1], chain[1:]))):
-        cell = _transferable_cell(trial, problem, src, dst, is_start)
+        cell = _transferable_cell(trial, problem, src, dst, is_start, work)
         if cell is None:
             return None
         trial[cell] = dst
@@ -92,7 +103,7 @@ def _adjacency(a, problem) -> dict[int, set[int]]:
     return adj
 
 
-def _chain(a, problem, donor: int, taker: int, is_start) -> list[int] | None:
+def _chain(a, problem, donor: int, taker: int, is_start, work) -> list[int] | None:
     """Shortest chain of regions from donor to taker in which each region can hand a cell to the
     next one without disconnecting anybody (checked on the current assignment)."""
     adj = _adjacency(a, problem)
@@ -101,7 +112,7 @@ def _chain(a, problem, donor: int, taker: int, is_start) -> list[int] | None:
     while queue:
         r = queue.popleft()
         for s in sorted(adj[r]):
-            if s in prev or _transferable_cell(a, problem, r, s, is_start) is None:
+            if s in prev or _transferable_cell(a, problem, r, s, is_start, work) is None:
                 continue
             prev[s] = r
             if s == taker:
@@ -113,7 +124,7 @@ def _chain(a, problem, donor: int, taker: int, is_start) -> list[int] | None:
     return None
 
 
-def _transferable_cell(a, problem, src: int, dst: int, is_start) -> int | None:
+def _transferable_cell(a, problem, src: int, dst: int, is_start, work) -> int | None:
     """A cell of region src, next to region dst, whose move to dst keeps both regions connected.
     Cells far from src's start go first, since they are the least likely to cut src in two."""
     moves = problem.moves
@@ -129,7 +140,11 @@ def _transferable_cell(a, problem, src: int, dst: int, is_start) -> int | None:
     ordered = sorted(cand, key=lambda c: (-((c // problem.nx - sy) ** 2 + (c % problem.nx - sx) ** 2), c))
     for cell in ordered:
         a[cell] = dst
-        ok = all(_connected(a, problem, r) for r in _affected(a, problem, cell, src, dst))
+        if work.left <= 0:
+            return None
+        affected = _affected(a, problem, cell, src, dst)
+        work.left -= len(affected)
+        ok = all(_connected(a, problem, r) for r in affected)
         a[cell] = src
         if ok:
             return cell
