@@ -177,7 +177,9 @@ class DivisionEnding(_Strict):
     """Where the run ended in the report's Table 3.2."""
 
     row: int = Field(
-        ge=1, description="row of Table 3.2 (1-3: first run, eq. 3.10; 4-6: second run, eq. 3.12)"
+        ge=1,
+        description="row of Table 3.2 as built for the run's dcells (with the default dcells = 2: rows 1-3 are "
+        "the first run, eq. 3.10, rows 4-6 the second, eq. 3.12)",
     )
     run: int = Field(ge=1, le=2)
     allowed_cell_difference: float | None = Field(description="the ending condition; null = lowest Gini kept")

@@ -48,6 +48,18 @@ def _info(message: str, quiet: bool) -> None:
         typer.echo(message, err=True)
 
 
+def _check_output(output: str) -> None:
+    """Fail before any work when the output file cannot be written where asked."""
+    if output == "-":
+        return
+    path = Path(output)
+    if path.is_dir():
+        raise CovcliError(f"{path} is a directory; give a file name for the output")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise CovcliError(f"cannot write {path}: folder {parent} does not exist")
+
+
 def _shown(output: str) -> str:
     return "standard output" if output == "-" else output
 
@@ -83,6 +95,7 @@ def movemap_command(
 
     if render is not None and Path(render).suffix.lower() not in (".png", ".svg"):
         raise CovcliError(f"{render}: picture format must be .png or .svg")
+    _check_output(output)
     artefact = movement_map(load_map(map_file), cell_size=cell_size, robot_radius=robot_radius)
     save_artefact(artefact, output)
     if render is not None:
@@ -150,10 +163,16 @@ def _load_starts(starts: str | None, start_set: str | None, starts_file: Path | 
         raise CovcliError(f"{starts_file}: not a readable YAML/JSON list of [x, y, heading]") from None
     if isinstance(data, dict) and "starts" in data:
         data = data["starts"]
-    if not isinstance(data, list):
+    if not isinstance(data, list) or not data:
         raise CovcliError(f"{starts_file}: expected a list of [x, y, heading_deg]")
-    text = ";".join(",".join(str(v) for v in p) if isinstance(p, (list, tuple)) else str(p) for p in data)
-    return parse_starts(text)
+    poses = []
+    for i, p in enumerate(data):
+        numbers = isinstance(p, (list, tuple)) and len(p) in (2, 3)
+        numbers = numbers and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in p)
+        if not numbers:
+            raise CovcliError(f"{starts_file}: start {i}: expected [x, y] or [x, y, heading_deg], got {p!r}")
+        poses.extend(parse_starts(",".join(str(float(v)) for v in p)))
+    return poses
 
 
 @app.command("divide")
@@ -212,6 +231,7 @@ def divide_command(
                                  ("update", update, ("offset", "darp"))):  # fmt: skip
         if value not in allowed:
             raise CovcliError(f"--{name} must be {' or '.join(allowed)}, not {value!r}")
+    _check_output(output)
     movemap = load_artefact(movemap_file, expect="covcli.movemap")
     poses = _load_starts(starts, start_set, starts_file, movemap.start_sets)
     params = DarpParams(
@@ -265,6 +285,7 @@ def plan_command(
         values = [float(w) for w in weights.split(",") if w.strip()] if weights else None
     except ValueError:
         raise CovcliError(f"--weights must be numbers separated by commas, got {weights!r}") from None
+    _check_output(output)
     division = load_artefact(division_file, expect="covcli.division")
     result = plan(division, planner=planner, heuristics=names, weights=values, jobs=jobs)
     save_artefact(result, output)
@@ -301,6 +322,7 @@ def trajectory_command(
 
     if mcap == "-":
         raise CovcliError("an MCAP file needs a real, seekable file: give --mcap a file name, not '-'")
+    _check_output(output)
     plan = load_artefact(plan_file, expect="covcli.plan")
     result = trajectory(plan, speed=speed, dt=dt, max_turn_rate=max_turn_rate, smooth=smooth)
     if mcap is not None:

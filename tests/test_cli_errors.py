@@ -305,3 +305,22 @@ def test_output_file_mode_follows_umask(run_cli, tmp_path):
         os.umask(old)
     assert result.exit_code == 0, result.stderr
     assert stat.S_IMODE(out.stat().st_mode) == 0o644
+
+
+def test_starts_file_errors_name_the_file(run_cli, tmp_path):
+    mm = tmp_path / "mm.json"
+    assert run_cli("movemap", ARENA, "-o", mm, "--cell-size", "0.5", "-q").exit_code == 0
+    sfile = tmp_path / "starts.yaml"
+    for content in ('["a,b;c,d"]', "[[1, 2, 3, 4]]", "[[1, true]]", "[]", "{x: 1}"):
+        sfile.write_text(content)
+        out = tmp_path / "d.json"
+        result = run_cli("divide", mm, "--starts-file", sfile, "-o", out)
+        assert result.exit_code == 1 and str(sfile) in result.stderr, (content, result.stderr)
+        assert len(result.stderr.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_a_missing_output_folder_fails_before_any_work(run_cli, tmp_path):
+    mm = tmp_path / "mm.json"
+    assert run_cli("movemap", ARENA, "-o", mm, "--cell-size", "0.5", "-q").exit_code == 0
+    result = run_cli("divide", mm, "--start-set", "good", "-o", tmp_path / "nope" / "d.json")
+    assert result.exit_code == 1 and "does not exist" in result.stderr
