@@ -218,7 +218,7 @@ def _repaired(assignment, problem: _Problem, stage: Stage, spread: float, total:
 
 def _transfer_budget(problem: _Problem, spread: float) -> int:
     """Cells the repair may move: a chain through every region for every cell of spread, twice."""
-    return int(2 * problem.n_robots * (spread + problem.n_robots))
+    return int(2 * problem.n_robots * problem.n_robots * (spread + 1))
 
 
 def _finite(d: np.ndarray) -> np.ndarray:

@@ -18,7 +18,7 @@ from covcli.divide import kernels
 
 #: Connectivity checks one repair may spend (each is one search over a region): bounds its time,
 #: deterministically, when the division is far from fair or the map leaves few ways to trade.
-MAX_CHECKS = 20_000
+MAX_CHECKS = 100_000
 
 
 class _Work:
