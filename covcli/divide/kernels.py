@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from covcli._heap import heap_pop, heap_push
 from covcli.grid import MOVE_DX, MOVE_DY
 
 INF = np.inf
@@ -19,44 +20,6 @@ for _k in range(8):
     for _j in range(8):
         if MOVE_DX[_j] == -MOVE_DX[_k] and MOVE_DY[_j] == MOVE_DY[_k]:
             _CROSS[_k] = _j
-
-
-@njit(cache=True)
-def _heap_push(heap_d, heap_v, size, d, v):
-    i = size
-    heap_d[i] = d
-    heap_v[i] = v
-    while i > 0:
-        parent = (i - 1) >> 1
-        if heap_d[parent] <= heap_d[i]:
-            break
-        heap_d[i], heap_d[parent] = heap_d[parent], heap_d[i]
-        heap_v[i], heap_v[parent] = heap_v[parent], heap_v[i]
-        i = parent
-    return size + 1
-
-
-@njit(cache=True)
-def _heap_pop(heap_d, heap_v, size):
-    d = heap_d[0]
-    v = heap_v[0]
-    size -= 1
-    heap_d[0] = heap_d[size]
-    heap_v[0] = heap_v[size]
-    i = 0
-    while True:
-        left = 2 * i + 1
-        if left >= size:
-            break
-        child = left
-        if left + 1 < size and heap_d[left + 1] < heap_d[left]:
-            child = left + 1
-        if heap_d[i] <= heap_d[child]:
-            break
-        heap_d[i], heap_d[child] = heap_d[child], heap_d[i]
-        heap_v[i], heap_v[child] = heap_v[child], heap_v[i]
-        i = child
-    return d, v, size
 
 
 @njit(cache=True)
@@ -76,9 +39,9 @@ def geodesic_distances(moves, nx, dx, dy, weights, sources, passable):
     for s in sources:
         if passable[s] and dist[s] > 0.0:
             dist[s] = 0.0
-            size = _heap_push(heap_d, heap_v, size, 0.0, s)
+            size = heap_push(heap_d, heap_v, size, 0.0, s)
     while size > 0:
-        d, v, size = _heap_pop(heap_d, heap_v, size)
+        d, v, size = heap_pop(heap_d, heap_v, size)
         if done[v]:
             continue
         done[v] = True
@@ -94,7 +57,7 @@ def geodesic_distances(moves, nx, dx, dy, weights, sources, passable):
                     nd = d + weights[v, k]
                     if nd < dist[t]:
                         dist[t] = nd
-                        size = _heap_push(heap_d, heap_v, size, nd, t)
+                        size = heap_push(heap_d, heap_v, size, nd, t)
     return dist
 
 
@@ -119,33 +82,8 @@ def crossing_blocked(assign, moves, nx, dx, dy, a, k):
 def region_reached(assign, moves, nx, dx, dy, diagonal, robot, start):
     """Cells of ``robot``'s region connected to ``start`` by legal moves inside the region,
     not counting crossing diagonals. Returns a boolean mask (all False if start is not the robot's)."""
-    n = moves.shape[0]
-    seen = np.zeros(n, dtype=np.bool_)
-    if assign[start] != robot:
-        return seen
-    queue = np.empty(n, dtype=np.int64)
-    head = 0
-    tail = 0
-    queue[tail] = start
-    tail += 1
-    seen[start] = True
-    while head < tail:
-        v = queue[head]
-        head += 1
-        m = moves[v]
-        x = v % nx
-        y = v // nx
-        for k in range(8):
-            if (m >> k) & 1:
-                t = (y + dy[k]) * nx + (x + dx[k])
-                if seen[t] or assign[t] != robot:
-                    continue
-                if diagonal[k] and crossing_blocked(assign, moves, nx, dx, dy, v, k):
-                    continue
-                seen[t] = True
-                queue[tail] = t
-                tail += 1
-    return seen
+    seeds = np.full(1, start, dtype=np.int64) if assign[start] == robot else np.empty(0, dtype=np.int64)
+    return _reach_within_regions(assign, moves, nx, dx, dy, diagonal, seeds)
 
 
 @njit(cache=True)
@@ -246,13 +184,25 @@ def assign_offsets(e0, offsets, product, use_product, candidates):
 def reached_from_starts(assign, moves, nx, dx, dy, diagonal, starts):
     """Cells joined to their own robot's start inside their region (all robots in one pass),
     with the crossing-diagonal rule. A cell whose robot's start is not its own is never reached."""
+    seeds = np.empty(starts.shape[0], dtype=np.int64)
+    n_seeds = 0
+    for r in range(starts.shape[0]):
+        if assign[starts[r]] == r:
+            seeds[n_seeds] = starts[r]
+            n_seeds += 1
+    return _reach_within_regions(assign, moves, nx, dx, dy, diagonal, seeds[:n_seeds])
+
+
+@njit(cache=True)
+def _reach_within_regions(assign, moves, nx, dx, dy, diagonal, seeds):
+    """Breadth-first search from the seeds, each step staying in the region of the cell it
+    leaves and skipping crossing diagonals (report 3.2.2)."""
     n = moves.shape[0]
     seen = np.zeros(n, dtype=np.bool_)
     queue = np.empty(n, dtype=np.int64)
     tail = 0
-    for r in range(starts.shape[0]):
-        s = starts[r]
-        if assign[s] == r and not seen[s]:
+    for s in seeds:
+        if not seen[s]:
             seen[s] = True
             queue[tail] = s
             tail += 1

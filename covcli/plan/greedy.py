@@ -23,6 +23,7 @@ import math
 import numpy as np
 from numba import njit
 
+from covcli._heap import heap_pop, heap_push
 from covcli.grid import MOVE_DX, MOVE_DY, MOVE_LENGTH
 
 #: Direction of each move (radians), from the one move table.
@@ -48,49 +49,6 @@ def _action_cost(heading, k, angles, lengths):
 
 
 @njit(cache=True)
-def _less(d1, v1, d2, v2):
-    return d1 < d2 or (d1 == d2 and v1 < v2)
-
-
-@njit(cache=True)
-def _push(hd, hv, size, d, v):
-    i = size
-    hd[i] = d
-    hv[i] = v
-    while i > 0:
-        p = (i - 1) >> 1
-        if not _less(hd[i], hv[i], hd[p], hv[p]):
-            break
-        hd[i], hd[p] = hd[p], hd[i]
-        hv[i], hv[p] = hv[p], hv[i]
-        i = p
-    return size + 1
-
-
-@njit(cache=True)
-def _pop(hd, hv, size):
-    d = hd[0]
-    v = hv[0]
-    size -= 1
-    hd[0] = hd[size]
-    hv[0] = hv[size]
-    i = 0
-    while True:
-        left = 2 * i + 1
-        if left >= size:
-            break
-        c = left
-        if left + 1 < size and _less(hd[left + 1], hv[left + 1], hd[left], hv[left]):
-            c = left + 1
-        if not _less(hd[c], hv[c], hd[i], hv[i]):
-            break
-        hd[i], hd[c] = hd[c], hd[i]
-        hv[i], hv[c] = hv[c], hv[i]
-        i = c
-    return d, v, size
-
-
-@njit(cache=True)
 def nearest_uncovered(moves, nx, dx, dy, lengths, source, covered, dist, prev, done, hd, hv, touched):
     """Shortest path from ``source`` to the nearest uncovered cell over the allowed moves.
 
@@ -103,10 +61,10 @@ def nearest_uncovered(moves, nx, dx, dy, lengths, source, covered, dist, prev, d
     prev[source] = -1
     touched[n_touched] = source
     n_touched += 1
-    size = _push(hd, hv, 0, 0.0, source)
+    size = heap_push(hd, hv, 0, 0.0, source)
     target = -1
     while size > 0:
-        d, v, size = _pop(hd, hv, size)
+        d, v, size = heap_pop(hd, hv, size)
         if done[v]:
             continue
         done[v] = True
@@ -128,7 +86,7 @@ def nearest_uncovered(moves, nx, dx, dy, lengths, source, covered, dist, prev, d
                         n_touched += 1
                     dist[t] = nd
                     prev[t] = v
-                    size = _push(hd, hv, size, nd, t)
+                    size = heap_push(hd, hv, size, nd, t)
     # leave the scratch arrays clean for the next search, but keep prev for the caller
     for i in range(n_touched):
         dist[touched[i]] = np.inf
