@@ -417,6 +417,17 @@ def _umask() -> int:
     return mask
 
 
+def check_writable(path: str | Path) -> Path:
+    """The folder an output file will go to; a clear error when it cannot be written there."""
+    target = Path(path)
+    if target.is_dir():
+        raise CovcliError(f"{target} is a directory; give a file name for the output")
+    parent = target.parent if str(target.parent) else Path(".")
+    if not parent.is_dir():
+        raise CovcliError(f"cannot write {target}: folder {parent} does not exist")
+    return parent
+
+
 def write_text_atomic(path: str | Path, text: str | bytes) -> None:
     """Write a file so that readers (and make) never see a half-written one; '-' means stdout."""
     if str(path) == "-":
@@ -427,11 +438,7 @@ def write_text_atomic(path: str | Path, text: str | bytes) -> None:
         sys.stdout.flush()
         return
     target = Path(path)
-    if target.is_dir():
-        raise CovcliError(f"{target} is a directory; give a file name for the output")
-    parent = target.parent if str(target.parent) else Path(".")
-    if not parent.is_dir():
-        raise CovcliError(f"cannot write {target}: folder {parent} does not exist")
+    parent = check_writable(target)
     blob = text.encode("utf-8") if isinstance(text, str) else text
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=parent)
     try:

@@ -50,14 +50,10 @@ def _info(message: str, quiet: bool) -> None:
 
 def _check_output(output: str) -> None:
     """Fail before any work when the output file cannot be written where asked."""
-    if output == "-":
-        return
-    path = Path(output)
-    if path.is_dir():
-        raise CovcliError(f"{path} is a directory; give a file name for the output")
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise CovcliError(f"cannot write {path}: folder {parent} does not exist")
+    if output != "-":
+        from covcli.artefacts import check_writable
+
+        check_writable(output)
 
 
 def _shown(output: str) -> str:

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from covcli import CovcliError, __version__
-from covcli.artefacts import Envelope, PlanV1, TrajectoryV1, to_text
+from covcli.artefacts import Envelope, PlanV1, TrajectoryV1, check_writable, to_text
 
 ROBOT_RGB = [(214, 39, 40), (44, 160, 44), (148, 103, 189), (255, 127, 14), (23, 190, 207), (227, 119, 194),
              (140, 86, 75), (188, 189, 34), (127, 127, 127), (31, 119, 180)]  # fmt: skip
@@ -186,14 +186,13 @@ def write_mcap(path: str | Path, plan: PlanV1, traj: TrajectoryV1, sources: dict
     if str(path) == "-":
         raise CovcliError("an MCAP file needs a real, seekable file: give --mcap a file name, not '-'")
     target = Path(path)
-    if not target.parent.is_dir():
-        raise CovcliError(f"cannot write {target}: folder {target.parent} does not exist")
+    parent = check_writable(target)
     a = np.array(plan.assignment)
     map_rgba = np.where((a >= 0)[..., None], np.array([255, 255, 255, 255]), np.array([60, 60, 60, 255]))
     region_rgba = np.zeros(a.shape + (4,), dtype=np.uint8)
     for i in range(len(plan.robots)):
         region_rgba[a == i] = (*ROBOT_RGB[i % len(ROBOT_RGB)], 160)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=parent)
     try:
         with os.fdopen(fd, "wb") as stream:
             writer = Writer(stream, compression=CompressionType.ZSTD)
