@@ -113,41 +113,66 @@ def free_and_moves(map_model: MapModel, grid: GridGeometry, radius: float) -> tu
     return free, _mirror_moves(free, forward, grid.shape)
 
 
+class SegmentChecker:
+    """Tests segments against a map's obstacles the way legal moves are tested (see
+    :func:`segments_clear`); the spatial index is built once, so later stages can call it often."""
+
+    def __init__(self, map_model: MapModel, radius: float):
+        import shapely
+
+        self.model, self.radius = map_model, radius
+        xmin, ymin, xmax, ymax = map_model.bounds
+        self.tol = 1e-9 * max(1.0, abs(xmin), abs(ymin), abs(xmax), abs(ymax))
+        if map_model.raster is not None:
+            r = map_model.raster
+            self.blocked = np.ascontiguousarray(r.blocked, dtype=np.bool_)
+            self.sat = np.zeros((r.height + 1, r.width + 1), dtype=np.int64)
+            self.sat[1:, 1:] = self.blocked.cumsum(0).cumsum(1)
+            return
+        edges = _edges(map_model.polygons)
+        self.edge_tree = shapely.STRtree(shapely.linestrings(edges)) if len(edges) else None
+        self.poly_tree = shapely.STRtree(map_model.polygons) if map_model.polygons else None
+        self.area = None
+        if map_model.boundary_is_wall:
+            self.area = (
+                map_model.boundary if map_model.boundary is not None else shapely.box(*map_model.bounds)
+            )
+            shapely.prepare(self.area)
+            self.ring_tree = shapely.STRtree(shapely.linestrings(_edges([self.area])))
+
+    def __call__(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        radius, tol = self.radius, self.tol
+        a = np.ascontiguousarray(a, dtype=float).reshape(-1, 2)
+        b = np.ascontiguousarray(b, dtype=float).reshape(-1, 2)
+        if self.model.raster is not None:
+            from covcli._movemap_kernels import raster_segments_clear
+
+            r = self.model.raster
+            ok = raster_segments_clear(self.blocked, self.sat, r.resolution, r.origin[0], r.origin[1],
+                                       a[:, 0].copy(), a[:, 1].copy(), b[:, 0].copy(), b[:, 1].copy(), radius + tol)  # fmt: skip
+            bx0, by0, bx1, by1 = r.bounds
+            for p in (a, b):
+                ok &= (p[:, 0] - bx0 >= radius - tol) & (bx1 - p[:, 0] >= radius - tol)
+                ok &= (p[:, 1] - by0 >= radius - tol) & (by1 - p[:, 1] >= radius - tol)
+            return ok
+        import shapely
+
+        segs = shapely.linestrings(np.stack([a, b], axis=1))
+        bad = _near(self.edge_tree, segs, radius + tol)
+        if self.poly_tree is not None:
+            bad |= _near(self.poly_tree, segs, 0.0)
+        if self.area is not None:
+            bad |= ~shapely.covers(self.area, segs)
+            if radius > 2 * tol:
+                bad |= _near(self.ring_tree, segs, radius - 2 * tol)
+        return ~bad
+
+
 def segments_clear(map_model: MapModel, a: np.ndarray, b: np.ndarray, radius: float) -> np.ndarray:
     """For segments a[i] -> b[i] (arrays (n, 2)) whose end points are free: True where the segment,
     widened by the radius, touches no obstacle and stays inside a boundary wall (the same test
     as for legal moves). Later stages use it to check paths that leave the cell centres."""
-    xmin, ymin, xmax, ymax = map_model.bounds
-    tol = 1e-9 * max(1.0, abs(xmin), abs(ymin), abs(xmax), abs(ymax))
-    a = np.ascontiguousarray(a, dtype=float).reshape(-1, 2)
-    b = np.ascontiguousarray(b, dtype=float).reshape(-1, 2)
-    if map_model.raster is not None:
-        from covcli._movemap_kernels import raster_segments_clear
-
-        r = map_model.raster
-        blocked = np.ascontiguousarray(r.blocked, dtype=np.bool_)
-        sat = np.zeros((r.height + 1, r.width + 1), dtype=np.int64)
-        sat[1:, 1:] = blocked.cumsum(0).cumsum(1)
-        ok = raster_segments_clear(blocked, sat, r.resolution, r.origin[0], r.origin[1],
-                                   a[:, 0].copy(), a[:, 1].copy(), b[:, 0].copy(), b[:, 1].copy(), radius + tol)  # fmt: skip
-        bx0, by0, bx1, by1 = r.bounds
-        for p in (a, b):
-            ok &= (p[:, 0] - bx0 >= radius - tol) & (bx1 - p[:, 0] >= radius - tol)
-            ok &= (p[:, 1] - by0 >= radius - tol) & (by1 - p[:, 1] >= radius - tol)
-        return ok
-    import shapely
-
-    segs = shapely.linestrings(np.stack([a, b], axis=1))
-    edges = _edges(map_model.polygons)
-    bad = _near(shapely.STRtree(shapely.linestrings(edges)) if len(edges) else None, segs, radius + tol)
-    if map_model.polygons:
-        bad |= _near(shapely.STRtree(map_model.polygons), segs, 0.0)
-    if map_model.boundary_is_wall:
-        area = map_model.boundary if map_model.boundary is not None else shapely.box(*map_model.bounds)
-        bad |= ~shapely.covers(area, segs)
-        if radius > 2 * tol:
-            bad |= _near(shapely.STRtree(shapely.linestrings(_edges([area]))), segs, radius - 2 * tol)
-    return ~bad
+    return SegmentChecker(map_model, radius)(a, b)
 
 
 def _mirror_moves(free: np.ndarray, forward: np.ndarray, shape: tuple[int, int]) -> np.ndarray:

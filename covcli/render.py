@@ -176,6 +176,13 @@ class SvgCanvas(Canvas):
         write_text_atomic(path, svg)
 
 
+def _page_bounds(artefact) -> tuple[float, float, float, float]:
+    """What a picture shows: the map's bounds and the whole grid (which may stick out of them)."""
+    g, b = artefact.grid, artefact.map.bounds
+    return (min(g.xmin, b[0]), min(g.ymin, b[1]),
+            max(g.xmin + g.nx * g.cell_size, b[2]), max(g.ymin + g.ny * g.cell_size, b[3]))  # fmt: skip
+
+
 def _canvas_for(path: str, bounds, longest_side: int) -> Canvas:
     suffix = Path(path).suffix.lower()
     if suffix == ".png":
@@ -260,9 +267,7 @@ def render_movemap(
     mm: MovemapV1, path: str, start_set: str | None, moves: bool | None, longest_side: int
 ) -> None:
     g = mm.grid
-    bounds = (min(g.xmin, mm.map.bounds[0]), min(g.ymin, mm.map.bounds[1]),
-              max(g.xmin + g.nx * g.cell_size, mm.map.bounds[2]), max(g.ymin + g.ny * g.cell_size, mm.map.bounds[3]))  # fmt: skip
-    canvas = _canvas_for(path, bounds, longest_side)
+    canvas = _canvas_for(path, _page_bounds(mm), longest_side)
     draw_cells(canvas, mm)
     draw_obstacles(canvas, mm)
     legible = g.cell_size * canvas.scale >= 12
@@ -307,11 +312,7 @@ def draw_regions(canvas: Canvas, division: DivisionV1) -> None:
 
 
 def render_division(division: DivisionV1, path: str, longest_side: int) -> None:
-    g = division.grid
-    b = division.map.bounds
-    bounds = (min(g.xmin, b[0]), min(g.ymin, b[1]),
-              max(g.xmin + g.nx * g.cell_size, b[2]), max(g.ymin + g.ny * g.cell_size, b[3]))  # fmt: skip
-    canvas = _canvas_for(path, bounds, longest_side)
+    canvas = _canvas_for(path, _page_bounds(division), longest_side)
     draw_regions(canvas, division)
     draw_obstacles(canvas, division)
     draw_starts(canvas, [r.pose for r in division.robots], division.robot_radius)
@@ -328,10 +329,7 @@ def render_division(division: DivisionV1, path: str, longest_side: int) -> None:
 
 def render_plan(plan: PlanV1, path: str, longest_side: int) -> None:
     g = plan.grid
-    b = plan.map.bounds
-    bounds = (min(g.xmin, b[0]), min(g.ymin, b[1]),
-              max(g.xmin + g.nx * g.cell_size, b[2]), max(g.ymin + g.ny * g.cell_size, b[3]))  # fmt: skip
-    canvas = _canvas_for(path, bounds, longest_side)
+    canvas = _canvas_for(path, _page_bounds(plan), longest_side)
     draw_regions(canvas, plan)
     draw_obstacles(canvas, plan)
     step = g.cell_size / plan.subdivision

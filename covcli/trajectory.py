@@ -165,24 +165,28 @@ def closest_approach(tracks: list[np.ndarray]) -> tuple[float, int, int, int]:
     return best
 
 
-def _safety_check(plan: PlanV1, robot):
-    """safe(points): every point in one of the robot's cells, every chord clear of obstacles."""
+def _safety_checks(plan: PlanV1):
+    """safe(robot) -> safe(points): every point in one of the robot's cells, every chord clear of
+    obstacles. The obstacle index is built once for the whole plan."""
     from covcli.maps import map_model_from_artefact
-    from covcli.movemap import segments_clear
+    from covcli.movemap import SegmentChecker
 
-    model = map_model_from_artefact(plan)
+    clear = SegmentChecker(map_model_from_artefact(plan), plan.robot_radius)
     g = plan.grid
     a = np.array(plan.assignment)
 
-    def safe(pts: np.ndarray) -> bool:
-        ix = np.floor((pts[:, 0] - g.xmin) / g.cell_size).astype(int)
-        iy = np.floor((pts[:, 1] - g.ymin) / g.cell_size).astype(int)
-        inside = (ix >= 0) & (ix < g.nx) & (iy >= 0) & (iy < g.ny)
-        if not inside.all() or not (a[iy, ix] == robot.index).all():
-            return False
-        return bool(segments_clear(model, pts[:-1], pts[1:], plan.robot_radius).all())
+    def for_robot(robot):
+        def safe(pts: np.ndarray) -> bool:
+            ix = np.floor((pts[:, 0] - g.xmin) / g.cell_size).astype(int)
+            iy = np.floor((pts[:, 1] - g.ymin) / g.cell_size).astype(int)
+            inside = (ix >= 0) & (ix < g.nx) & (iy >= 0) & (iy < g.ny)
+            if not inside.all() or not (a[iy, ix] == robot.index).all():
+                return False
+            return bool(clear(pts[:-1], pts[1:]).all())
 
-    return safe
+        return safe
+
+    return for_robot
 
 
 def trajectory(
@@ -208,13 +212,12 @@ def trajectory(
     if smooth is not None and not (math.isfinite(smooth) and smooth > 0):
         raise CovcliError(f"smoothing radius must be a positive number (metres), got {smooth:g}")
     knots, corners = [], []
+    safety = _safety_checks(plan) if smooth is not None else None
     for r in plan.robots:
         points = waypoint_positions(plan, r)
         rolling = None
         if smooth is not None:
-            points, rolling, done, sharp = smooth_corners(
-                points, smooth, _safety_check(plan, r), max_turn_rate, speed
-            )
+            points, rolling, done, sharp = smooth_corners(points, smooth, safety(r), max_turn_rate, speed)
             corners.append((done, sharp))
         else:
             corners.append((0, 0))
