@@ -11,6 +11,8 @@ Run: ``make bench`` or ``.venv/bin/python benchmarks/bench_plan.py``.
 
 from __future__ import annotations
 
+import heapq
+import math
 import sys
 import time
 from pathlib import Path
@@ -21,6 +23,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from covcli.divide import divide  # noqa: E402
+from covcli.grid import MOVE_DX, MOVE_DY  # noqa: E402
 from covcli.maps import MapModel, RasterObstacles, load_map  # noqa: E402
 from covcli.movemap import movement_map  # noqa: E402
 from covcli.plan import plan  # noqa: E402
@@ -28,8 +31,67 @@ from covcli.plan.heuristics import HEURISTICS, WEIGHTS, candidates, heuristic_fi
 from tests.test_plan import ref_greedy  # noqa: E402  the plain-Python reference planner
 
 
-def reference_all(division) -> float:
-    """Seconds for the plain-Python planner to run every candidate for every robot."""
+def report_style_greedy(moves, nx, region, start, heading_deg, field, weight):
+    """The planner as the report describes it, in plain Python: greedy step, and at a dead end a
+    plain shortest path (Dijkstra, the A* of an unknown target) to the nearest uncovered cell.
+    covcli's escape also picks the least-turning of the equally short paths, which costs more in
+    plain Python; this is the closer stand-in for the report's code."""
+    angles = [math.atan2(MOVE_DY[k], MOVE_DX[k]) for k in range(8)]
+    lengths = [math.hypot(MOVE_DX[k], MOVE_DY[k]) for k in range(8)]
+    covered = {v for v in range(len(region)) if not region[v]}
+    covered.add(start)
+    todo = len(region) - len(covered)
+    heading = math.radians(heading_deg)
+    path, cur = [start], start
+    while todo:
+        y, x = divmod(cur, nx)
+        best, best_k = math.inf, -1
+        for k in range(8):
+            if (moves[cur] >> k) & 1:
+                t = (y + MOVE_DY[k]) * nx + x + MOVE_DX[k]
+                if t not in covered:
+                    turn = abs((angles[k] - heading + math.pi) % (2 * math.pi) - math.pi)
+                    cost = weight * (lengths[k] + turn / (math.pi / 4)) + field[t]
+                    if cost < best:
+                        best, best_k = cost, k
+        if best_k >= 0:
+            cur = (y + MOVE_DY[best_k]) * nx + x + MOVE_DX[best_k]
+            heading, steps = angles[best_k], [cur]
+        else:
+            dist, prev, done, heap, target = {cur: 0.0}, {cur: -1}, set(), [(0.0, cur)], -1
+            while heap:
+                d, v = heapq.heappop(heap)
+                if v in done:
+                    continue
+                done.add(v)
+                if v not in covered:
+                    target = v
+                    break
+                vy, vx = divmod(v, nx)
+                for k in range(8):
+                    if (moves[v] >> k) & 1:
+                        t = (vy + MOVE_DY[k]) * nx + vx + MOVE_DX[k]
+                        if t not in done and d + lengths[k] < dist.get(t, math.inf):
+                            dist[t], prev[t] = d + lengths[k], v
+                            heapq.heappush(heap, (dist[t], t))
+            steps, v = [], target
+            while v != cur:
+                steps.append(v)
+                v = prev[v]
+            steps.reverse()
+            a, b = prev[target], target
+            heading = math.atan2(b // nx - a // nx, b % nx - a % nx)
+            cur = target
+        for v in steps:
+            path.append(v)
+            if v not in covered:
+                covered.add(v)
+                todo -= 1
+    return path
+
+
+def reference_all(division, planner=ref_greedy) -> float:
+    """Seconds for a plain-Python planner to run every candidate for every robot."""
     a = np.array(division.assignment)
     moves = np.array(division.moves, np.uint8).ravel().tolist()
     nx = a.shape[1]
@@ -39,7 +101,7 @@ def reference_all(division) -> float:
         start = robot.cell[1] * nx + robot.cell[0]
         for h, w in candidates():
             field = heuristic_field(h, a.shape, tuple(robot.cell)).ravel().tolist()
-            ref_greedy(moves, nx, region, start, robot.pose[2], field, w)
+            planner(moves, nx, region, start, robot.pose[2], field, w)
     return time.perf_counter() - t0
 
 
@@ -70,7 +132,9 @@ def main() -> None:
     three = divide(mm01, mm01.start_sets["good"])
     one_k = region_of_about(1000)
     plan(one_k)  # load the numba kernels once
-    print(f"{'case':<44} {'candidates':>10} {'covcli':>9} {'1 thread':>9} {'plain Python':>13} {'ratio':>7}")
+    print("plain Python A: the report's planner (plain shortest-path escapes); B: covcli's algorithm")
+    print(f"{'case':<34} {'candidates':>10} {'covcli':>8} {'1 thread':>9} {'plain A':>8} {'ratio':>6}"
+          f" {'plain B':>8} {'ratio':>6}")  # fmt: skip
     for name, division in (
         ("arena 0.1 m, good, 3 robots", three),
         (f"one region of {one_k.robots[0].cells} cells", one_k),
@@ -78,8 +142,12 @@ def main() -> None:
         n = 55 * len(division.robots)
         t_ours = best_time(lambda d=division: plan(d))
         t_one = best_time(lambda d=division: plan(d, jobs=1))
-        t_ref = reference_all(division)
-        print(f"{name:<44} {n:>10} {t_ours:8.3f}s {t_one:8.3f}s {t_ref:12.2f}s {t_ref / t_ours:6.0f}x")
+        t_a = reference_all(division, report_style_greedy)
+        t_b = reference_all(division)
+        print(f"{name:<34} {n:>10} {t_ours:7.3f}s {t_one:8.3f}s {t_a:7.2f}s {t_a / t_ours:5.0f}x"
+              f" {t_b:7.2f}s {t_b / t_ours:5.0f}x")  # fmt: skip
+    t_three = best_time(lambda: plan(three))
+    print(f"report's published time for the arena case: 21.5 s, {21.5 / t_three:.0f}x (other machine)")
 
     mm02 = movement_map(arena, cell_size=0.2)
     single = divide(mm02, [mm02.start_sets["good"][0]])
@@ -99,6 +167,29 @@ def main() -> None:
     print(
         f"chosen: {p.heuristic} {p.weight}: overlap {100 * p.metrics.overlap:.2f} %, action cost {p.metrics.action_cost:.2f}"
     )
+    null_lowest, null_more_overlap, poses = section_4_5_over_start_poses(mm02, 40)
+    print(
+        f"over {poses} single-robot start poses (random free cells, headings 0 and 90 deg), weight 0.1: "
+        f"Null has the lowest action cost in {null_lowest}, more overlap than the best other "
+        f"heuristic in {null_more_overlap}"
+    )
+
+
+def section_4_5_over_start_poses(mm, count: int, seed: int = 1):
+    """How often the report's Table 4.4 finding holds beyond its one start pose."""
+    grid = mm.grid
+    free = np.argwhere(np.array(mm.free) == 1)
+    rng = np.random.default_rng(seed)
+    null_lowest = more_overlap = poses = 0
+    for y, x in free[rng.choice(len(free), size=count, replace=False)]:
+        for heading in (0.0, 90.0):
+            pose = (grid.xmin + (x + 0.5) * grid.cell_size, grid.ymin + (y + 0.5) * grid.cell_size, heading)
+            c = {k.heuristic: k for k in plan(divide(mm, [pose]), weights=[0.1]).robots[0].candidates}
+            others = [k for h, k in c.items() if h != "null"]
+            poses += 1
+            null_lowest += c["null"].action_cost <= min(k.action_cost for k in others)
+            more_overlap += c["null"].overlap > min(k.overlap for k in others)
+    return null_lowest, more_overlap, poses
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ from covcli.artefacts import to_text
 from covcli.divide import divide
 from covcli.divide.darp import DarpParams
 from covcli.grid import MOVE_DX, MOVE_DY
-from covcli.maps import load_map
+from covcli.maps import MapModel, load_map
 from covcli.movemap import movement_map
 from covcli.plan import plan
 from covcli.plan.greedy import candidate_stats, plan_path
@@ -37,7 +37,7 @@ def ref_turn(heading, angle):
 
 
 def ref_greedy(moves, nx, region, start, heading_deg, field, weight):
-    """The planner of section 4.2, written plainly: greedy step, Dijkstra escape at dead ends."""
+    """The planner of section 4.2, written plainly: greedy step, least-turning shortest escape."""
     angles = [math.atan2(MOVE_DY[k], MOVE_DX[k]) for k in range(8)]
     lengths = [math.hypot(MOVE_DX[k], MOVE_DY[k]) for k in range(8)]
     covered = {v for v in range(len(region)) if not region[v]}
@@ -61,37 +61,68 @@ def ref_greedy(moves, nx, region, start, heading_deg, field, weight):
             heading = angles[best_k]
             steps = [cur]
         else:
-            # Dijkstra with (distance, cell) keys until the first uncovered cell is taken
-            dist, prev, done = {cur: 0.0}, {cur: -1}, set()
+            # Dijkstra with (distance, cell) keys until the first uncovered cell is taken ...
+            # ... and every other uncovered cell as near (uncovered cells end a path)
+            dist, done, taken = {cur: 0.0}, set(), []
             heap = [(0.0, cur)]
-            target = -1
+            nearest = math.inf
             while heap:
                 d, v = heapq.heappop(heap)
+                if d > nearest * (1 + 1e-9):
+                    break
                 if v in done:
                     continue
                 done.add(v)
+                taken.append(v)
                 if v not in covered:
-                    target = v
-                    break
+                    nearest = min(nearest, d)
+                    continue
                 vy, vx = divmod(v, nx)
                 for k in range(8):
                     if (moves[v] >> k) & 1:
                         t = (vy + MOVE_DY[k]) * nx + vx + MOVE_DX[k]
-                        if t in done:
-                            continue
-                        if d + lengths[k] < dist.get(t, math.inf):
-                            dist[t], prev[t] = d + lengths[k], v
+                        if t not in done and d + lengths[k] < dist.get(t, math.inf):
+                            dist[t] = d + lengths[k]
                             heapq.heappush(heap, (dist[t], t))
-            assert target >= 0
-            steps = []
-            v = target
+            assert nearest < math.inf
+            # ... then the least turning over the shortest paths, per (cell, arriving move)
+            units = lambda h, k: ref_turn(h, angles[k]) / (math.pi / 4)  # noqa: E731
+            best = {}  # (cell, k) -> (turning, previous k or None)
+            for v in taken[1:]:
+                vy, vx = divmod(v, nx)
+                for k in range(8):
+                    u = (vy - MOVE_DY[k]) * nx + vx - MOVE_DX[k]
+                    if not (0 <= vx - MOVE_DX[k] < nx) or u not in dist or u not in done:
+                        continue
+                    if (
+                        u not in covered
+                        or not (moves[u] >> k) & 1
+                        or abs(dist[u] + lengths[k] - dist[v]) > 1e-9 * dist[v]
+                    ):
+                        continue
+                    if u == cur:
+                        best[v, k] = (units(heading, k), None)
+                        continue
+                    options = [(best[u, h][0] + units(angles[h], k), h) for h in range(8) if (u, h) in best]
+                    if options:
+                        best[v, k] = min(options, key=lambda o: o[0])  # min keeps the first of ties
+            # the target: the least turning of the nearest uncovered cells, ties to the first taken
+            ends = [
+                (best[v, k][0], v, k)
+                for v in taken[1:]
+                if v not in covered
+                for k in range(8)
+                if (v, k) in best
+            ]
+            _, target, k = min(ends, key=lambda e: e[0])
+            heading = angles[k]
+            steps, v = [], target
             while v != cur:
                 steps.append(v)
-                v = prev[v]
+                k_prev = best[v, k][1]
+                v = v - MOVE_DY[k] * nx - MOVE_DX[k]
+                k = k_prev
             steps.reverse()
-            a, b = prev[target], target
-            k = [k for k in range(8) if MOVE_DX[k] == b % nx - a % nx and MOVE_DY[k] == b // nx - a // nx][0]
-            heading = angles[k]
             cur = target
         for v in steps:
             path.append(v)
@@ -126,6 +157,33 @@ def test_greedy_kernel_matches_the_plain_planner(case, heuristic, weight, headin
         assert (n, revisits, turns) == (m["waypoints"], m["revisits"], m["turns"])
         assert math.isclose(length, m["length_m"]) and math.isclose(action, m["action_cost"])
         assert math.isclose(math.degrees(turning), m["turning_deg"], abs_tol=1e-6)
+
+
+def test_escape_takes_the_least_turning_of_the_shortest_paths():
+    # open 5 x 5 grid, everything covered but (3, 1); from (0, 2) facing east the shortest paths
+    # are two straight moves and one diagonal in any order; only "straight, straight, diagonal"
+    # turns once (45 degrees) -- a plain shortest-path search may take a zig-zag one
+    from covcli.plan.greedy import _DX, _DY, _LEN, MOVE_ANGLE, _turn, nearest_uncovered
+
+    nx = ny = 5
+    mm = movement_map(
+        MapModel(name="open", format="covcli-yaml", bounds=(0, 0, nx, ny)), cell_size=1.0, robot_radius=0.3
+    )
+    moves = np.array(mm.moves, np.uint8).ravel()
+    n = nx * ny
+    covered = np.ones(n, dtype=np.bool_)
+    covered[1 * nx + 3] = False
+    units = np.array([[_turn(a, b) / (math.pi / 4) for b in MOVE_ANGLE] for a in MOVE_ANGLE])
+    back = np.empty(n, dtype=np.int64)
+    target, steps, heading = nearest_uncovered(
+        moves, nx, _DX, _DY, _LEN, MOVE_ANGLE, units, 2 * nx + 0, 0.0, covered,
+        np.full(n, np.inf), np.zeros(n, np.bool_), np.empty(n, np.int64), np.full(n, -1, np.int64),
+        np.empty(n, np.int64), np.empty(8 * n), np.empty(8 * n, np.int64), np.empty(8 * n), np.empty(8 * n, np.int64), back,
+    )  # fmt: skip
+    path = [2 * nx] + back[:steps][::-1].tolist()
+    assert target == 1 * nx + 3 and path == [10, 11, 12, 8]
+    assert math.isclose(path_metrics(path, nx, 1.0, 0.0)["turning_deg"], 45.0)
+    assert math.isclose(heading, -math.pi / 4)
 
 
 def test_action_cost_uses_the_true_heading():
@@ -238,9 +296,8 @@ def test_section_4_5_behaviour_on_the_arena(arena_single):
     null = table[("null", 0.1)]
     # the Null heuristic: more overlap than the best directional heuristic ...
     assert null.overlap > min(c.overlap for c in directional)
-    # ... and, at the report's weight 0.1, a lower action cost than almost every directional one
-    at_01 = sorted(c.action_cost for c in directional if c.weight == 0.1)
-    assert null.action_cost <= at_01[1]
+    # ... and, at the report's weight 0.1 (Table 4.4), the lowest action cost of all heuristics
+    assert null.action_cost < min(c.action_cost for c in directional if c.weight == 0.1)
     # a higher action-cost weight lowers the number of turns (on average over the heuristics)
     turns = {w: np.mean([c.turns for c in directional if c.weight == w]) for w in WEIGHTS}
     assert turns[1.5] < turns[0.75] < turns[0.1]

@@ -30,7 +30,7 @@ from covcli.artefacts import (
 from covcli.grid import MOVE_DX, MOVE_DY
 
 #: Bumped whenever the plan of the same inputs changes (part of the `run` cache key).
-STAGE_VERSION = 1
+STAGE_VERSION = 2  # 2: least-turning escapes
 
 __all__ = ["plan", "STAGE_VERSION"]
 
