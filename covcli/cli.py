@@ -523,6 +523,153 @@ def render_command(
     _info(f"{output}: picture of {artefact.kind}", quiet)
 
 
+class _TrackProgress:
+    """One line per robot on a terminal: state, a progress bar, the tracking error."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled
+        self.last = 0.0
+        self.lines = 0
+
+    def __call__(self, host) -> None:
+        import time
+
+        if not self.enabled or time.monotonic() - self.last < 0.2:
+            return
+        self.last = time.monotonic()
+        rows = []
+        for i, r in sorted(host.robots.items()):
+            p = float(r.status.get("progress", 0.0))
+            bar = "#" * int(round(20 * p))
+            rows.append(f"robot {i} {r.state:<8} [{bar:<20}] {100 * p:5.1f} %  error "
+                        f"{100 * float(r.status.get('error', 0.0)):5.2f} cm")  # fmt: skip
+        sys.stderr.write(("\x1b[F" * self.lines) + "".join(f"\x1b[K{row}\n" for row in rows))
+        sys.stderr.flush()
+        self.lines = len(rows)
+
+
+def _robot_options(values: list[str]) -> dict[int, str]:
+    robots: dict[int, str] = {}
+    for text in values:
+        index, sep, url = text.partition("=")
+        if not sep or not index.strip().isdigit() or not url:
+            raise CovcliError(f"--robot {text!r}: expected INDEX=URL, e.g. 0=udp://127.0.0.1:9000")
+        if int(index) in robots:
+            raise CovcliError(f"--robot: robot {int(index)} is given twice")
+        robots[int(index)] = url
+    return robots
+
+
+@app.command("track")
+def track_command(
+    trajectory_file: Annotated[
+        str, typer.Argument(help="covcli.trajectory artefact ('-' for standard input).")
+    ],
+    robot: Annotated[
+        list[str],
+        typer.Option(
+            "--robot", help="INDEX=URL, one per robot: udp://HOST:PORT or serial:///dev/DEVICE?baud=N."
+        ),
+    ],
+    log: Annotated[str | None, typer.Option(help="MCAP log of every frame and pose (Foxglove).")] = None,
+    max_error: Annotated[
+        float | None, typer.Option(help="Stop every robot when one is this far (m) from its reference.")
+    ] = None,
+    connect_timeout: Annotated[
+        float, typer.Option(help="Seconds to wait for each robot's hello reply.")
+    ] = 3.0,
+    link_timeout: Annotated[float, typer.Option(help="Stop all when a robot is silent this long (s).")] = 1.0,
+    start_delay: Annotated[float, typer.Option(help="Seconds between the start order and the start.")] = 0.5,
+    json_out: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Drive robots along a trajectory: upload, verify, start together, watch, stop safely."""
+    import json
+    from dataclasses import asdict
+
+    from covcli.artefacts import load_artefact
+    from covcli.track.host import Host
+
+    robots = _robot_options(robot)
+    traj = load_artefact(trajectory_file, expect="covcli.trajectory")
+    if log is not None:
+        _check_output(log)
+    progress = _TrackProgress(enabled=not quiet and sys.stderr.isatty())
+    host = Host(traj, robots, log_path=log, max_error=max_error, connect_timeout=connect_timeout,
+                link_timeout=link_timeout, start_delay=start_delay, progress=progress)  # fmt: skip
+    result = host.run()
+    if json_out:
+        typer.echo(json.dumps(asdict(result), indent=2, sort_keys=True))
+    elif not quiet:
+        for r in result.robots:
+            typer.echo(f"robot {r.index} ({r.url}): {r.state}, {100 * r.completion:.1f} % of the trajectory, tracking "
+                       f"error RMS {100 * r.rms_error:.2f} cm, max {100 * r.max_error:.2f} cm "
+                       f"({r.samples} poses logged)")  # fmt: skip
+    if log is not None:
+        _info(f"{log}: MCAP log", quiet)
+    if not result.ok:
+        raise CovcliError(f"{result.reason} (every robot was told to stop)")
+
+
+@app.command("sim-robot")
+def sim_robot_command(
+    udp: Annotated[
+        str | None, typer.Option(help="Listen on HOST:PORT (port 0: any free one, printed).")
+    ] = None,
+    serial: Annotated[str | None, typer.Option(help="Serial device (e.g. one end of a pty pair).")] = None,
+    baud: Annotated[int, typer.Option(help="Serial baud rate.")] = 115200,
+    robot_id: Annotated[int | None, typer.Option("--id", help="Robot index (default: the host's).")] = None,
+    speedup: Annotated[float, typer.Option(help="Mission seconds per real second.")] = 1.0,
+    noise: Annotated[float, typer.Option(help="Pose noise, standard deviation in metres.")] = 0.0,
+    latency: Annotated[float, typer.Option(help="Motor command latency, mission seconds.")] = 0.0,
+    max_wheel_speed: Annotated[float, typer.Option(help="Wheel speed at motor value 1, m/s.")] = 0.3,
+    max_accel: Annotated[float, typer.Option(help="Wheel acceleration limit, m/s^2.")] = 2.0,
+    wheel_base: Annotated[float, typer.Option(help="Distance between the wheels, m.")] = 0.12,
+    watchdog: Annotated[
+        float, typer.Option(help="Stop when no valid frame came for this long (real s).")
+    ] = 0.5,
+    seed: Annotated[int, typer.Option(help="Noise seed.")] = 0,
+    duration: Annotated[float | None, typer.Option(help="Exit after this many real seconds.")] = None,
+    protocol_version: Annotated[int | None, typer.Option(hidden=True)] = None,
+    quiet: QuietOpt = False,
+) -> None:
+    """Run the robot agent on a simulated differential-drive robot (no hardware)."""
+    import math
+    import time
+
+    from covcli.track import robot_agent
+    from covcli.track.sim import sim_agent
+
+    if (udp is None) == (serial is None):
+        raise CovcliError("give exactly one of --udp HOST:PORT and --serial DEVICE")
+    for name, value in (("speedup", speedup), ("max-wheel-speed", max_wheel_speed), ("max-accel", max_accel),
+                        ("wheel-base", wheel_base), ("watchdog", watchdog)):  # fmt: skip
+        if not (math.isfinite(value) and value > 0):
+            raise CovcliError(f"--{name} must be a positive number, got {value:g}")
+    for name, value in (("noise", noise), ("latency", latency)):
+        if not (math.isfinite(value) and value >= 0):
+            raise CovcliError(f"--{name} must be zero or positive, got {value:g}")
+    try:
+        if udp is not None:
+            host, port = robot_agent._host_port(udp)
+            link = robot_agent.UdpLink(host, port)
+        else:
+            link = robot_agent.SerialLink(serial, baud)
+    except Exception as exc:  # noqa: BLE001 - argparse and OS errors alike
+        raise CovcliError(f"cannot open the robot's link: {exc}") from None
+    log = (lambda m: None) if quiet else (lambda m: typer.echo(f"sim-robot: {m}", err=True))
+    agent, _ = sim_agent(link, robot=robot_id, speedup=speedup, noise=noise, latency=latency,
+                         max_wheel_speed=max_wheel_speed, max_accel=max_accel, wheel_base=wheel_base,
+                         watchdog=watchdog, seed=seed, version=protocol_version, log=log)  # fmt: skip
+    where = f"udp://{link.address[0]}:{link.address[1]}" if udp is not None else f"serial://{serial}"
+    typer.echo(f"listening on {where}")
+    sys.stdout.flush()
+    try:
+        agent.run(deadline=None if duration is None else time.monotonic() + duration)
+    finally:
+        link.close()
+
+
 @app.command("schemas")
 def schemas_command(
     folder: Annotated[Path, typer.Argument(help="Folder to write schemas/<kind>.v<N>.json into.")] = Path(

@@ -154,21 +154,27 @@ def grid_message(plan: PlanV1, rgba: np.ndarray, extra_name: str, extra: np.ndar
 def paths_message(plan: PlanV1) -> dict:
     g = plan.grid
     step = g.cell_size / plan.subdivision
+    return lines_message({
+        r.index: ([(g.xmin + (ix + 0.5) * step, g.ymin + (iy + 0.5) * step) for ix, iy in r.waypoints],
+                  {"heuristic": r.heuristic})
+        for r in plan.robots
+    }, thickness=max(0.01, step / 10))  # fmt: skip
+
+
+def lines_message(paths: dict[int, tuple[list, dict]], thickness: float) -> dict:
+    """A foxglove.SceneUpdate with one line strip per robot: ``{robot: ([(x, y), ...], metadata)}``."""
     entities = []
-    for r in plan.robots:
-        red, green, blue = ROBOT_RGB[r.index % len(ROBOT_RGB)]
-        points = [
-            {"x": g.xmin + (ix + 0.5) * step, "y": g.ymin + (iy + 0.5) * step, "z": 0.01}
-            for ix, iy in r.waypoints
-        ]
+    for index, (xy, meta) in paths.items():
+        red, green, blue = ROBOT_RGB[index % len(ROBOT_RGB)]
+        points = [{"x": float(x), "y": float(y), "z": 0.01} for x, y in xy]
         entities.append({
-            "timestamp": _time(0.0), "frame_id": "map", "id": f"path_{r.index}", "lifetime": _time(0.0),
-            "frame_locked": False, "metadata": [{"key": "robot", "value": str(r.index)},
-                                                {"key": "heuristic", "value": r.heuristic}],
+            "timestamp": _time(0.0), "frame_id": "map", "id": f"path_{index}", "lifetime": _time(0.0),
+            "frame_locked": False, "metadata": [{"key": "robot", "value": str(index)}]
+            + [{"key": k, "value": str(v)} for k, v in meta.items()],
             "arrows": [], "cubes": [], "spheres": [], "cylinders": [], "triangles": [], "texts": [], "models": [],
             "lines": [{
                 "type": 0, "pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": _quat(0.0)},
-                "thickness": max(0.01, step / 10), "scale_invariant": False, "points": points,
+                "thickness": thickness, "scale_invariant": False, "points": points,
                 "color": {"r": red / 255, "g": green / 255, "b": blue / 255, "a": 1.0}, "colors": [], "indices": [],
             }],
         })  # fmt: skip
@@ -177,6 +183,75 @@ def paths_message(plan: PlanV1) -> dict:
 
 def _dumps(message: dict) -> bytes:
     return json.dumps(message, separators=(",", ":"), sort_keys=True).encode("utf-8")
+
+
+def pose_message(seconds: float, x: float, y: float, heading_deg: float) -> dict:
+    """A foxglove.PoseInFrame in the map frame."""
+    return {"timestamp": _time(seconds), "frame_id": "map",
+            "pose": {"position": {"x": x, "y": y, "z": 0.0}, "orientation": _quat(heading_deg)}}  # fmt: skip
+
+
+def transform_message(seconds: float, child: str, x: float, y: float, heading_deg: float) -> dict:
+    """A foxglove.FrameTransform map -> child."""
+    return {"timestamp": _time(seconds), "parent_frame_id": "map", "child_frame_id": child,
+            "translation": {"x": x, "y": y, "z": 0.0}, "rotation": _quat(heading_deg)}  # fmt: skip
+
+
+class McapStream:
+    """An MCAP file written while something runs (the log of ``covcli track``).
+
+    Messages go to a temporary file next to the target; :meth:`close` finishes the file (summary,
+    index) and renames it into place, so an interrupted run still leaves a complete, readable
+    log, and a crash before close leaves no half-written file under the target name. Schemas:
+    the Foxglove ones of this module, plus any given to :meth:`channel`.
+    """
+
+    def __init__(self, path: str | Path):
+        from mcap.writer import CompressionType, Writer
+
+        if str(path) == "-":
+            raise CovcliError("an MCAP file needs a real, seekable file: give a file name, not '-'")
+        self.target = Path(path)
+        parent = check_writable(self.target)
+        fd, self.tmp = tempfile.mkstemp(prefix=f".{self.target.name}.", suffix=".tmp", dir=parent)
+        self.stream = os.fdopen(fd, "wb")
+        self.writer = Writer(self.stream, compression=CompressionType.ZSTD)
+        self.writer.start(profile="", library=f"covcli {__version__}")
+        self.schema_ids: dict[str, int] = {}
+        self.sequence = 0
+        self.closed = False
+
+    def channel(self, topic: str, schema_name: str, schema: dict | None = None, **meta) -> int:
+        if schema_name not in self.schema_ids:
+            data = schema if schema is not None else SCHEMAS[schema_name]
+            self.schema_ids[schema_name] = self.writer.register_schema(
+                name=schema_name, encoding="jsonschema", data=_dumps(data)
+            )
+        return self.writer.register_channel(topic=topic, message_encoding="json", schema_id=self.schema_ids[schema_name],
+                                            metadata={k: str(v) for k, v in meta.items()})  # fmt: skip
+
+    def write(self, channel: int, seconds: float, message: dict) -> None:
+        ns = max(0, int(round(seconds * 1e9)))
+        self.sequence += 1
+        self.writer.add_message(
+            channel, log_time=ns, publish_time=ns, sequence=self.sequence, data=_dumps(message)
+        )
+
+    def metadata(self, name: str, values: dict[str, str]) -> None:
+        self.writer.add_metadata(name, values)
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        try:
+            self.writer.finish()
+            self.stream.close()
+            os.chmod(self.tmp, 0o666 & ~_umask())
+            os.replace(self.tmp, self.target)
+        except BaseException:
+            Path(self.tmp).unlink(missing_ok=True)
+            raise
 
 
 def write_mcap(path: str | Path, plan: PlanV1, traj: TrajectoryV1, sources: dict[str, Envelope]) -> None:
