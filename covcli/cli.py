@@ -605,10 +605,12 @@ def track_command(
             typer.echo(f"robot {r.index} ({r.url}): {r.state}, {100 * r.completion:.1f} % of the trajectory, tracking "
                        f"error RMS {100 * r.rms_error:.2f} cm, max {100 * r.max_error:.2f} cm "
                        f"({r.samples} poses logged)")  # fmt: skip
+    if not result.ok:
+        told = " (every robot was told to stop)" if result.connected else ""
+        kept = f"; log in {log}" if log is not None and result.connected else ""
+        raise CovcliError(f"{result.reason}{told}{kept}")
     if log is not None:
         _info(f"{log}: MCAP log", quiet)
-    if not result.ok:
-        raise CovcliError(f"{result.reason} (every robot was told to stop)")
 
 
 @app.command("sim-robot")

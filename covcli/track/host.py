@@ -29,7 +29,7 @@ from covcli.artefacts import TrajectoryV1, content_hash
 from covcli.track import protocol as P
 from covcli.track.transport import LinkAddress, open_link, parse_link_url
 
-HEARTBEAT_PERIOD = 0.1  # s
+HEARTBEAT_PERIOD = 0.04  # s: a dozen chances per 0.5 s robot watchdog, so a lossy link does not trip it
 RESEND_AFTER = 0.15  # s without an acknowledgement before a frame is sent again
 UPLOAD_WINDOW = 16  # chunks in flight per robot
 
@@ -58,6 +58,7 @@ class TrackResult:
     ok: bool
     reason: str
     duration: float
+    connected: bool = False  # whether any robot had answered (and so was told to stop on failure)
 
 
 class RobotLink:
@@ -513,7 +514,7 @@ class Host:
                 if r.link is not None:
                     r.link.close()
         result = TrackResult(robots=[self._result(r) for r in self.robots.values()], ok=ok, reason=reason,
-                             duration=self.now())  # fmt: skip
+                             duration=self.now(), connected=any(r.connected for r in self.robots.values()))  # fmt: skip
         if interrupted:
             raise KeyboardInterrupt
         return result

@@ -843,6 +843,12 @@ def build_parser():
         "--watchdog", type=float, default=0.5, help="stop when no valid frame came for this long, s"
     )
     p.add_argument("--control-rate", type=float, default=20.0, help="controller rate, Hz (mission time)")
+    p.add_argument(
+        "--speedup",
+        type=float,
+        default=1.0,
+        help="mission seconds per real second (dry runs with --motors none only)",
+    )
     p.add_argument("--quiet", action="store_true")
     return p  # fmt: skip
 
@@ -855,7 +861,9 @@ def make_link(args):
 
 def main(argv=None):
     args = build_parser().parse_args(argv)
-    for name in ("wheel_base", "max_wheel_speed", "watchdog", "control_rate"):
+    if args.speedup != 1.0 and args.motors != "none":
+        sys.exit("robot_agent.py: error: --speedup is for dry runs (--motors none)")
+    for name in ("wheel_base", "max_wheel_speed", "watchdog", "control_rate", "speedup"):
         if not getattr(args, name) > 0:
             sys.exit("robot_agent.py: error: --{} must be positive".format(name.replace("_", "-")))
     log = (lambda message: None) if args.quiet else (lambda message: print("robot_agent: " + message, file=sys.stderr, flush=True))  # fmt: skip
@@ -865,12 +873,12 @@ def main(argv=None):
         if args.mocap_udp:
             pose = MocapPose(args.mocap_udp, args.id if args.id is not None else 0)
         else:
-            pose = OdometryPose(args.wheel_base, time.monotonic)
+            pose = OdometryPose(args.wheel_base, lambda: time.monotonic() * args.speedup)
     except (OSError, ValueError, ImportError) as exc:
         sys.exit(f"robot_agent.py: error: {exc}")
     controller = TrackingController(wheel_base=args.wheel_base, max_wheel_speed=args.max_wheel_speed)
     agent = Agent(link, motors, pose, robot=args.id, controller=controller, control_rate=args.control_rate,
-                  watchdog=args.watchdog, log=log)  # fmt: skip
+                  watchdog=args.watchdog, speedup=args.speedup, log=log)  # fmt: skip
     log(f"listening on {link.address} (protocol {PROTOCOL_VERSION})")
     try:
         agent.run()
