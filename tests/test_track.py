@@ -515,3 +515,51 @@ def test_robot_agent_file_runs_a_mission_on_python_3_6(arena_one, tmp_path):
         proc.wait(10)
     assert result.ok, result.reason
     assert result.robots[0].state == "done" and result.robots[0].max_error < 0.02
+
+
+def test_ctrl_c_stops_every_robot_and_closes_the_log(tmp_path, arena_four):
+    import signal
+
+    two = arena_four.model_copy(update={"robots": arena_four.robots[:2]})
+    traj_file = tmp_path / "two.json"
+    save_artefact(two, traj_file)
+    robot0, url0 = udp_agent()
+    robot1, url1 = udp_agent()
+    log = tmp_path / "track.mcap"
+    with robot0, robot1:
+        proc = subprocess.Popen([sys.executable, "-m", "covcli", "track", str(traj_file), "--robot", f"0={url0}",
+                                 "--robot", f"1={url1}", "--log", str(log)],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not (robot0.agent.state == robot1.agent.state == A.RUNNING):
+            time.sleep(0.05)
+        assert robot0.agent.state == A.RUNNING
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=20)
+        states = robot0.agent.state, robot1.agent.state
+    assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err, err
+    assert states == (A.STOPPED, A.STOPPED)
+    assert read_summary(log)["topics"]["/robot_0/pose"]["messages"] > 0  # a complete, readable file
+
+
+def test_motion_capture_poses():
+    mocap = A.MocapPose(("127.0.0.1", 0), robot=1)
+    feed = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    address = mocap.sock.getsockname()
+    try:
+        assert mocap.read() is None  # nothing yet
+        feed.sendto(b'{"robot": 0, "x": 9, "y": 9, "heading": 0}', address)  # another robot
+        feed.sendto(b"not json", address)
+        feed.sendto(b'{"robot": 1, "x": 1.5, "y": -0.5, "heading": 90}', address)
+        deadline = time.monotonic() + 2
+        pose = None
+        while pose is None and time.monotonic() < deadline:
+            pose = mocap.read()
+            time.sleep(0.01)
+        assert pose == (1.5, -0.5, math.pi / 2)
+        mocap.stamp -= 1.0  # a pose older than max_age counts as lost
+        assert mocap.read() is None
+    finally:
+        feed.close()
+        mocap.sock.close()
