@@ -563,3 +563,25 @@ def test_motion_capture_poses():
     finally:
         feed.close()
         mocap.sock.close()
+
+
+def test_agent_serial_link_opens_a_device_by_path():
+    master, slave = os.openpty()
+    link = A.SerialLink(os.ttyname(slave), 115200)  # the robot side opens the device itself (termios)
+    try:
+        out = P.encode_frame(P.STATUS, 2, 7, b'{"state":"idle"}')
+        link.send(out)
+        ready, _, _ = select.select([master], [], [], 2)
+        assert ready
+        got = P.StreamDeframer().feed(os.read(master, 4096))
+        assert [P.decode_frame(g) for g in got] == [P.decode_frame(out)]
+        into = P.encode_frame(P.HEARTBEAT, 2, 8, b'{"state":"x"}')
+        os.write(master, b"\x00" + P.cobs_encode(into) + b"\x00")
+        ready, _, _ = select.select([link], [], [], 2)
+        assert ready and [d for d, _ in link.receive()] == [into]
+        with pytest.raises(ValueError, match="unsupported baud"):
+            A.SerialLink(os.ttyname(slave), 12345)
+    finally:
+        link.close()
+        os.close(slave)
+        os.close(master)

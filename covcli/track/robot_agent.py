@@ -478,14 +478,18 @@ class SerialLink:
             import termios
             import tty
 
-            fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
-            tty.setraw(fd)
-            attrs = termios.tcgetattr(fd)
             speed = getattr(termios, f"B{baud}", None)
             if speed is None:
                 raise ValueError(f"unsupported baud rate {baud}")
-            attrs[4] = attrs[5] = speed
-            termios.tcsetattr(fd, termios.TCSANOW, attrs)
+            fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+            try:
+                tty.setraw(fd)
+                attrs = termios.tcgetattr(fd)
+                attrs[4] = attrs[5] = speed
+                termios.tcsetattr(fd, termios.TCSANOW, attrs)
+            except BaseException:
+                os.close(fd)
+                raise
         else:
             os.set_blocking(fd, False)
         self.fd = fd
