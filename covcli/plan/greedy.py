@@ -13,7 +13,9 @@ From the start cell and the start heading, repeat until every cell of the region
    cell index) and continue from there; the cells on the way are revisits. Of the equally short
    paths, the one that turns least: a plain shortest path zig-zags between equally long mixes of
    straight and diagonal moves, and the robot pays every turn (eq. 4.3). Measured on the arena at
-   0.2 m (80 single-robot start poses): the chosen paths cost about 2 % less, overlap unchanged.
+   0.2 m (80 single-robot start poses, benchmarks/bench_plan.py's sample): the chosen paths' action
+   cost drops from 708.8 to 702.5 on average, overlap 10.48 % -> 10.52 %, and the Null heuristic
+   gets the lowest action cost at w = 0.1 far more often (the report's Table 4.4 finding).
 
 "Allowed moves" are the division's ``moves``: legal moves that stay inside the robot's region and
 do not cross another region's diagonal. The kernel is private; :func:`plan_path` validates.
