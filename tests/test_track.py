@@ -239,7 +239,9 @@ def test_full_mission_three_udp_robots_and_one_serial(tmp_path, run_cli, arena_f
     for r in summary["robots"]:
         assert r["state"] == "done" and r["completion"] == 1.0
         assert r["checksum"] == r["robot_checksum"]
-        assert r["rms_error"] < 0.01 and r["max_error"] < 0.02, r
+        # real time gives RMS 0.2 cm, max 1.1 cm (benchmarks/track_mission.py); at 10x speed a late
+        # control step (thread scheduling) can add a centimetre to the max
+        assert r["rms_error"] < 0.01 and r["max_error"] < 0.03, r
     topics = read_summary(log)["topics"]
     for i in range(4):
         assert topics[f"/robot_{i}/pose"]["messages"] >= 10
