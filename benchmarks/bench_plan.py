@@ -31,63 +31,40 @@ from covcli.plan.heuristics import HEURISTICS, WEIGHTS, candidates, heuristic_fi
 from tests.test_plan import ref_greedy  # noqa: E402  the plain-Python reference planner
 
 
-def report_style_greedy(moves, nx, region, start, heading_deg, field, weight):
-    """The planner as the report describes it, in plain Python: greedy step, and at a dead end a
-    plain shortest path (Dijkstra, the A* of an unknown target) to the nearest uncovered cell.
-    covcli's escape also picks the least-turning of the equally short paths, which costs more in
-    plain Python; this is the closer stand-in for the report's code."""
-    angles = [math.atan2(MOVE_DY[k], MOVE_DX[k]) for k in range(8)]
+def plain_escape(moves, nx, cur, heading, covered):
+    """The dead-end escape as the report describes it: a plain shortest path (Dijkstra, the A* of
+    an unknown target) to the nearest uncovered cell. covcli's escape also picks the
+    least-turning of the equally short paths, which costs more in plain Python; with this escape
+    the plain planner is the closer stand-in for the report's code."""
     lengths = [math.hypot(MOVE_DX[k], MOVE_DY[k]) for k in range(8)]
-    covered = {v for v in range(len(region)) if not region[v]}
-    covered.add(start)
-    todo = len(region) - len(covered)
-    heading = math.radians(heading_deg)
-    path, cur = [start], start
-    while todo:
-        y, x = divmod(cur, nx)
-        best, best_k = math.inf, -1
+    dist, prev, done, heap, target = {cur: 0.0}, {cur: -1}, set(), [(0.0, cur)], -1
+    while heap:
+        d, v = heapq.heappop(heap)
+        if v in done:
+            continue
+        done.add(v)
+        if v not in covered:
+            target = v
+            break
+        vy, vx = divmod(v, nx)
         for k in range(8):
-            if (moves[cur] >> k) & 1:
-                t = (y + MOVE_DY[k]) * nx + x + MOVE_DX[k]
-                if t not in covered:
-                    turn = abs((angles[k] - heading + math.pi) % (2 * math.pi) - math.pi)
-                    cost = weight * (lengths[k] + turn / (math.pi / 4)) + field[t]
-                    if cost < best:
-                        best, best_k = cost, k
-        if best_k >= 0:
-            cur = (y + MOVE_DY[best_k]) * nx + x + MOVE_DX[best_k]
-            heading, steps = angles[best_k], [cur]
-        else:
-            dist, prev, done, heap, target = {cur: 0.0}, {cur: -1}, set(), [(0.0, cur)], -1
-            while heap:
-                d, v = heapq.heappop(heap)
-                if v in done:
-                    continue
-                done.add(v)
-                if v not in covered:
-                    target = v
-                    break
-                vy, vx = divmod(v, nx)
-                for k in range(8):
-                    if (moves[v] >> k) & 1:
-                        t = (vy + MOVE_DY[k]) * nx + vx + MOVE_DX[k]
-                        if t not in done and d + lengths[k] < dist.get(t, math.inf):
-                            dist[t], prev[t] = d + lengths[k], v
-                            heapq.heappush(heap, (dist[t], t))
-            steps, v = [], target
-            while v != cur:
-                steps.append(v)
-                v = prev[v]
-            steps.reverse()
-            a, b = prev[target], target
-            heading = math.atan2(b // nx - a // nx, b % nx - a % nx)
-            cur = target
-        for v in steps:
-            path.append(v)
-            if v not in covered:
-                covered.add(v)
-                todo -= 1
-    return path
+            if (moves[v] >> k) & 1:
+                t = (vy + MOVE_DY[k]) * nx + vx + MOVE_DX[k]
+                if t not in done and d + lengths[k] < dist.get(t, math.inf):
+                    dist[t], prev[t] = d + lengths[k], v
+                    heapq.heappush(heap, (dist[t], t))
+    steps, v = [], target
+    while v != cur:
+        steps.append(v)
+        v = prev[v]
+    steps.reverse()
+    a, b = prev[target], target
+    return steps, math.atan2(b // nx - a // nx, b % nx - a % nx)
+
+
+def report_style_greedy(moves, nx, region, start, heading_deg, field, weight):
+    """The test's plain planner with the report's plain escape."""
+    return ref_greedy(moves, nx, region, start, heading_deg, field, weight, escape=plain_escape)
 
 
 def reference_all(division, planner=ref_greedy) -> float:

@@ -588,16 +588,15 @@ def track_command(
     from dataclasses import asdict
 
     from covcli.artefacts import load_artefact
-    from covcli.track.host import Host
+    from covcli.track.host import track
 
     robots = _robot_options(robot)
     traj = load_artefact(trajectory_file, expect="covcli.trajectory")
     if log is not None:
         _check_output(log)
     progress = _TrackProgress(enabled=not quiet and sys.stderr.isatty())
-    host = Host(traj, robots, log_path=log, max_error=max_error, connect_timeout=connect_timeout,
-                link_timeout=link_timeout, start_delay=start_delay, progress=progress)  # fmt: skip
-    result = host.run()
+    result = track(traj, robots, log_path=log, max_error=max_error, connect_timeout=connect_timeout,
+                   link_timeout=link_timeout, start_delay=start_delay, progress=progress)  # fmt: skip
     if json_out:
         typer.echo(json.dumps(asdict(result), indent=2, sort_keys=True))
     elif not quiet:

@@ -36,8 +36,73 @@ def ref_turn(heading, angle):
     return 2 * math.pi - d if d > math.pi else d
 
 
-def ref_greedy(moves, nx, region, start, heading_deg, field, weight):
-    """The planner of section 4.2, written plainly: greedy step, least-turning shortest escape."""
+def ref_escape(moves, nx, cur, heading, covered):
+    """The dead-end escape, written plainly: (cells after ``cur`` up to the target, heading there)."""
+    angles = [math.atan2(MOVE_DY[k], MOVE_DX[k]) for k in range(8)]
+    lengths = [math.hypot(MOVE_DX[k], MOVE_DY[k]) for k in range(8)]
+    # Dijkstra with (distance, cell) keys until the first uncovered cell is taken ...
+    # ... and every other uncovered cell as near (uncovered cells end a path)
+    dist, done, taken = {cur: 0.0}, set(), []
+    heap = [(0.0, cur)]
+    nearest = math.inf
+    while heap:
+        d, v = heapq.heappop(heap)
+        if d > nearest * (1 + 1e-9):
+            break
+        if v in done:
+            continue
+        done.add(v)
+        taken.append(v)
+        if v not in covered:
+            nearest = min(nearest, d)
+            continue
+        vy, vx = divmod(v, nx)
+        for k in range(8):
+            if (moves[v] >> k) & 1:
+                t = (vy + MOVE_DY[k]) * nx + vx + MOVE_DX[k]
+                if t not in done and d + lengths[k] < dist.get(t, math.inf):
+                    dist[t] = d + lengths[k]
+                    heapq.heappush(heap, (dist[t], t))
+    assert nearest < math.inf
+    # ... then the least turning over the shortest paths, per (cell, arriving move)
+    units = lambda h, k: ref_turn(h, angles[k]) / (math.pi / 4)  # noqa: E731
+    best = {}  # (cell, k) -> (turning, previous k or None)
+    for v in taken[1:]:
+        vy, vx = divmod(v, nx)
+        for k in range(8):
+            u = (vy - MOVE_DY[k]) * nx + vx - MOVE_DX[k]
+            if not (0 <= vx - MOVE_DX[k] < nx) or u not in dist or u not in done:
+                continue
+            if (
+                u not in covered
+                or not (moves[u] >> k) & 1
+                or abs(dist[u] + lengths[k] - dist[v]) > 1e-9 * dist[v]
+            ):
+                continue
+            if u == cur:
+                best[v, k] = (units(heading, k), None)
+                continue
+            options = [(best[u, h][0] + units(angles[h], k), h) for h in range(8) if (u, h) in best]
+            if options:
+                best[v, k] = min(options, key=lambda o: o[0])  # min keeps the first of ties
+    # the target: the least turning of the nearest uncovered cells, ties to the first taken
+    ends = [(best[v, k][0], v, k) for v in taken[1:] if v not in covered for k in range(8) if (v, k) in best]
+    _, target, k = min(ends, key=lambda e: e[0])
+    heading = angles[k]
+    steps, v = [], target
+    while v != cur:
+        steps.append(v)
+        k_prev = best[v, k][1]
+        v = v - MOVE_DY[k] * nx - MOVE_DX[k]
+        k = k_prev
+    steps.reverse()
+    return steps, heading
+
+
+def ref_greedy(moves, nx, region, start, heading_deg, field, weight, escape=None):
+    """The planner of section 4.2, written plainly: greedy step, and at a dead end ``escape``
+    (default :func:`ref_escape`, covcli's least-turning shortest escape)."""
+    escape = escape or ref_escape
     angles = [math.atan2(MOVE_DY[k], MOVE_DX[k]) for k in range(8)]
     lengths = [math.hypot(MOVE_DX[k], MOVE_DY[k]) for k in range(8)]
     covered = {v for v in range(len(region)) if not region[v]}
@@ -61,69 +126,8 @@ def ref_greedy(moves, nx, region, start, heading_deg, field, weight):
             heading = angles[best_k]
             steps = [cur]
         else:
-            # Dijkstra with (distance, cell) keys until the first uncovered cell is taken ...
-            # ... and every other uncovered cell as near (uncovered cells end a path)
-            dist, done, taken = {cur: 0.0}, set(), []
-            heap = [(0.0, cur)]
-            nearest = math.inf
-            while heap:
-                d, v = heapq.heappop(heap)
-                if d > nearest * (1 + 1e-9):
-                    break
-                if v in done:
-                    continue
-                done.add(v)
-                taken.append(v)
-                if v not in covered:
-                    nearest = min(nearest, d)
-                    continue
-                vy, vx = divmod(v, nx)
-                for k in range(8):
-                    if (moves[v] >> k) & 1:
-                        t = (vy + MOVE_DY[k]) * nx + vx + MOVE_DX[k]
-                        if t not in done and d + lengths[k] < dist.get(t, math.inf):
-                            dist[t] = d + lengths[k]
-                            heapq.heappush(heap, (dist[t], t))
-            assert nearest < math.inf
-            # ... then the least turning over the shortest paths, per (cell, arriving move)
-            units = lambda h, k: ref_turn(h, angles[k]) / (math.pi / 4)  # noqa: E731
-            best = {}  # (cell, k) -> (turning, previous k or None)
-            for v in taken[1:]:
-                vy, vx = divmod(v, nx)
-                for k in range(8):
-                    u = (vy - MOVE_DY[k]) * nx + vx - MOVE_DX[k]
-                    if not (0 <= vx - MOVE_DX[k] < nx) or u not in dist or u not in done:
-                        continue
-                    if (
-                        u not in covered
-                        or not (moves[u] >> k) & 1
-                        or abs(dist[u] + lengths[k] - dist[v]) > 1e-9 * dist[v]
-                    ):
-                        continue
-                    if u == cur:
-                        best[v, k] = (units(heading, k), None)
-                        continue
-                    options = [(best[u, h][0] + units(angles[h], k), h) for h in range(8) if (u, h) in best]
-                    if options:
-                        best[v, k] = min(options, key=lambda o: o[0])  # min keeps the first of ties
-            # the target: the least turning of the nearest uncovered cells, ties to the first taken
-            ends = [
-                (best[v, k][0], v, k)
-                for v in taken[1:]
-                if v not in covered
-                for k in range(8)
-                if (v, k) in best
-            ]
-            _, target, k = min(ends, key=lambda e: e[0])
-            heading = angles[k]
-            steps, v = [], target
-            while v != cur:
-                steps.append(v)
-                k_prev = best[v, k][1]
-                v = v - MOVE_DY[k] * nx - MOVE_DX[k]
-                k = k_prev
-            steps.reverse()
-            cur = target
+            steps, heading = escape(moves, nx, cur, heading, covered)
+            cur = steps[-1]
         for v in steps:
             path.append(v)
             if v not in covered:
