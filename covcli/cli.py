@@ -434,6 +434,94 @@ def run_command(
     )
 
 
+class _SweepProgress:
+    """Jobs done, failed and time left: a bar redrawn in place on a terminal, else one line per job."""
+
+    def __init__(self, quiet: bool):
+        self.quiet = quiet
+        self.tty = sys.stderr.isatty()
+
+    def __call__(self, info: dict) -> None:
+        if self.quiet:
+            return
+        row = info["row"]
+        left = info["seconds_left"]
+        eta = f"{int(left // 60)} min {int(left % 60):02d} s" if left >= 60 else f"{left:.0f} s"
+        head = f"{info['done']}/{info['total']} jobs, {info['failed']} failed, about {eta} left"
+        if self.tty:
+            width = 30
+            filled = int(width * info["done"] / max(info["total"], 1))
+            sys.stderr.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {head}   ")
+            sys.stderr.flush()
+        else:
+            what = "done" if row["status"] == "done" else f"FAILED: {row['error']}"
+            typer.echo(f"  {row['job']}: {what} ({head})", err=True)
+
+    def close(self) -> None:
+        if self.tty and not self.quiet:
+            sys.stderr.write("\n")
+
+
+@app.command("batch")
+def batch_command(
+    sweep_file: Annotated[
+        Path, typer.Argument(help="Sweep file (YAML): maps, starts, cell sizes, radii, params.")
+    ],
+    output: Annotated[
+        Path, typer.Option("-o", "--output", help="Results folder (results.csv, results.jsonl, jobs/).")
+    ],
+    jobs: Annotated[int, typer.Option("-j", "--jobs", help="Worker processes (local) or Dask workers.")] = 1,
+    executor: Annotated[str, typer.Option(help="local (processes on this machine) or dask.")] = "local",
+    scheduler: Annotated[
+        str | None, typer.Option(help="Dask scheduler address tcp://HOST:8786 (default: a local cluster).")
+    ] = None,
+    pictures: Annotated[
+        bool | None, typer.Option("--pictures/--no-pictures", help="Draw division.png and plan.png per job.")
+    ] = None,
+    artefacts: Annotated[
+        bool, typer.Option("--artefacts/--no-artefacts", help="Keep each job's JSON and MCAP files.")
+    ] = True,
+    retry_failed: Annotated[bool, typer.Option("--retry-failed", help="Run failed jobs again.")] = False,
+    dry_run: Annotated[
+        bool, typer.Option("--dry-run", help="Check the sweep and list its jobs; run nothing.")
+    ] = False,
+    cache_dir: Annotated[
+        Path | None, typer.Option(help="Cache folder (default $COVCLI_CACHE or ~/.cache/covcli).")
+    ] = None,
+    no_cache: Annotated[bool, typer.Option("--no-cache", help="Compute every stage, store nothing.")] = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Run a sweep of cached `covcli run` jobs; resumable; one row per job in results.csv/.jsonl."""
+    from covcli.batch import expand, load_sweep, run_sweep
+    from covcli.pipeline import default_cache_dir
+
+    if dry_run:
+        for job in expand(load_sweep(sweep_file), sweep_file.parent, str(sweep_file)):
+            coords = " ".join(f"{k}={v}" for k, v in job.swept.items())
+            typer.echo(f"{job.index}\t{job.id}\t{job.map_label}\t{job.starts_label}\t{coords}")
+        return
+    bar = _SweepProgress(quiet)
+    try:
+        result = run_sweep(
+            sweep_file, output, jobs=jobs, executor=executor, scheduler=scheduler,
+            cache_dir=None if no_cache else (cache_dir or default_cache_dir()), pictures=pictures,
+            artefacts=artefacts, retry_failed=retry_failed, progress=bar,
+        )  # fmt: skip
+    finally:
+        bar.close()
+    _info(
+        f"{output}: {result.jobs} jobs, {result.computed} run now, {result.already_done} done before, "
+        f"{result.failed} failed; results.csv and results.jsonl",
+        quiet,
+    )
+    if result.interrupted:
+        raise typer.Exit(130)
+    if result.failed:
+        raise CovcliError(
+            f"{result.failed} of {result.jobs} jobs failed (their errors are in {output}/results.csv)"
+        )
+
+
 @app.command("diff")
 def diff_command(
     a: Annotated[str, typer.Argument(help="First artefact.")],

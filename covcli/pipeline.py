@@ -16,13 +16,14 @@ half-written file.
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from covcli import CovcliError, __version__
+from covcli import CovcliError, __version__, _memory
 from covcli.artefacts import content_hash, parse_artefact, to_text, write_text_atomic
 from covcli.canonical import sha256_of_bytes, sha256_of_data
 
@@ -63,11 +64,94 @@ def merge_params(config: dict | None, overrides: dict[str, dict]) -> dict[str, d
     return params
 
 
+def check_params(params: dict[str, dict]) -> None:
+    """Refuse stage parameters no run could use (a negative cell size, an unknown heuristic, ...),
+    without any map: ``covcli batch`` checks every job this way before the first one starts."""
+    from covcli.divide.darp import DarpParams
+    from covcli.divide.darp import check_params as check_darp
+    from covcli.plan.heuristics import candidates
+    from covcli.trajectory import check_params as check_trajectory
+
+    def number(stage, name, value, lo, strict):
+        if value is None:
+            return
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        ok = ok and value == value and value not in (float("inf"), float("-inf"))
+        if not ok or (value <= lo if strict else value < lo):
+            raise CovcliError(
+                f"{stage}: {name} must be a number {'>' if strict else '>='} {lo}, got {value!r}"
+            )
+
+    mp = params["movemap"]
+    number("movemap", "cell_size", mp["cell_size"], 0, True)
+    number("movemap", "robot_radius", mp["robot_radius"], 0, False)
+    dp = params["divide"]
+    fields = {k: v for k, v in dp.items() if k not in ("shares", "ignore_unreachable")}
+    for name, value in fields.items():
+        default = getattr(DarpParams, name)
+        if isinstance(default, bool) and not isinstance(value, bool):
+            raise CovcliError(f"divide: {name} must be true or false, got {value!r}")
+        if isinstance(default, (int, float)) and not isinstance(default, bool):
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise CovcliError(f"divide: {name} must be a number, got {value!r}")
+            if isinstance(default, int) and not isinstance(default, float) and value != int(value):
+                raise CovcliError(f"divide: {name} must be a whole number, got {value!r}")
+        if isinstance(default, str) and not isinstance(value, str):
+            raise CovcliError(f"divide: {name} must be a word, got {value!r}")
+    darp = DarpParams(**fields)
+    for name, known in (("distance", ("geodesic", "euclidean")), ("connectivity", ("bfs", "euclidean")),
+                        ("update", ("offset", "darp"))):  # fmt: skip
+        if getattr(darp, name) not in known:
+            raise CovcliError(
+                f"divide: {name} must be {' or '.join(map(repr, known))}, not {getattr(darp, name)!r}"
+            )
+    try:
+        check_darp(darp)
+    except CovcliError as exc:
+        raise CovcliError(f"divide: {exc}") from None
+    shares = dp["shares"]
+    if shares is not None and (
+        not isinstance(shares, (list, tuple))
+        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in shares)
+    ):
+        raise CovcliError(f"divide: shares must be a list of positive numbers, got {shares!r}")
+    pp = params["plan"]
+    if pp["planner"] not in ("greedy", "stc"):
+        raise CovcliError(f"plan: planner must be 'greedy' or 'stc', not {pp['planner']!r}")
+    for name in ("heuristics", "weights"):
+        if pp[name] is not None and not isinstance(pp[name], (list, tuple)):
+            raise CovcliError(f"plan: {name} must be a list, got {pp[name]!r}")
+    if pp["weights"] is not None and not all(
+        isinstance(w, (int, float)) and not isinstance(w, bool) for w in pp["weights"]
+    ):
+        raise CovcliError(f"plan: weights must be numbers, got {pp['weights']!r}")
+    try:
+        candidates(pp["heuristics"], pp["weights"])
+    except CovcliError as exc:
+        raise CovcliError(f"plan: {exc}") from None
+    tp = params["trajectory"]
+    for name in ("speed", "dt", "max_turn_rate", "smooth"):
+        value = tp[name]
+        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
+            raise CovcliError(f"trajectory: {name} must be a number, got {value!r}")
+    try:
+        check_trajectory(tp["speed"], tp["dt"], tp["max_turn_rate"], tp["smooth"])
+    except CovcliError as exc:
+        raise CovcliError(f"trajectory: {exc}") from None
+
+
 @dataclass
 class RunReport:
     outputs: dict[str, Path] = field(default_factory=dict)
     cached: dict[str, bool] = field(default_factory=dict)
     seconds: dict[str, float] = field(default_factory=dict)
+    #: seconds the stage took when it was computed (this run, or the run that filled the cache)
+    compute_seconds: dict[str, float] = field(default_factory=dict)
+    #: peak resident memory of the process while the stage was computed (bytes; see covcli._memory)
+    peak_bytes: dict[str, int] = field(default_factory=dict)
+    keys: dict[str, str] = field(default_factory=dict)
+    artefacts: dict[str, object] = field(default_factory=dict)
+    starts: list = field(default_factory=list)
 
 
 class _Cache:
@@ -95,13 +179,26 @@ class _Cache:
             return None
         return blob
 
-    def put(self, key: str, ext: str, blob: bytes) -> None:
+    def put(self, key: str, ext: str, blob: bytes, meta: dict | None = None) -> None:
         if self.folder is None:
             return
         p = self.path(key, ext)
         p.parent.mkdir(parents=True, exist_ok=True)
+        if meta is not None:  # before the entry: an entry without its meta is still usable
+            write_text_atomic(p.with_name(p.name + ".meta.json"), json.dumps(meta, sort_keys=True) + "\n")
         write_text_atomic(p, blob)
         write_text_atomic(p.with_name(p.name + ".sha256"), sha256_of_bytes(blob) + "\n")
+
+    def meta(self, key: str, ext: str) -> dict:
+        """How the entry was computed (seconds, peak memory), or {} when not recorded."""
+        if self.folder is None:
+            return {}
+        p = self.path(key, ext)
+        try:
+            data = json.loads(p.with_name(p.name + ".meta.json").read_text())
+        except (OSError, ValueError):
+            return {}
+        return data if isinstance(data, dict) else {}
 
 
 def stage_key(stage: str, version: int, params: dict, inputs: dict) -> str:
@@ -114,12 +211,19 @@ def run(
     out_dir: str | Path,
     starts: list | None = None,
     start_set: str | None = None,
+    random_starts: tuple[int, int] | None = None,
     params: dict[str, dict] | None = None,
     cache_dir: Path | None = None,
     pictures: bool = True,
     log: Callable[[str], None] | None = None,
 ) -> RunReport:
-    """Run movemap, divide, plan and trajectory (plus MCAP and pictures) into ``out_dir``."""
+    """Run movemap, divide, plan and trajectory (plus MCAP and pictures) into ``out_dir``.
+
+    The robots start at ``starts`` (poses), at the map's start set ``start_set``, or at
+    ``random_starts = (n, seed)``: n random joined free cells of the movement map
+    (:func:`covcli.divide.random_starts`). The report says, per stage, whether it came from the
+    cache, how long it took and its peak memory when computed.
+    """
     from covcli import divide as divide_stage
     from covcli import movemap as movemap_stage
     from covcli import plan as plan_stage
@@ -144,11 +248,20 @@ def run(
         hit = blob is not None
         if cache.damaged:
             say(f"{name}: cache entry {cache.damaged.pop()} was damaged; recomputing")
-        if not hit:
+        if hit:
+            meta = cache.meta(key, ext)
+        else:
+            _memory.reset_peak()
             blob = compute()
-            cache.put(key, ext, blob)
+            meta = {"seconds": time.perf_counter() - t0, "peak_bytes": _memory.peak_bytes()}
+            cache.put(key, ext, blob, meta)
         report.cached[name] = hit
         report.seconds[name] = time.perf_counter() - t0
+        report.keys[name] = key
+        if "seconds" in meta:
+            report.compute_seconds[name] = float(meta["seconds"])
+        if "peak_bytes" in meta:
+            report.peak_bytes[name] = int(meta["peak_bytes"])
         say(f"{name}: {'cached' if hit else f'computed in {report.seconds[name]:.2f} s'}")
         return key, blob
 
@@ -158,8 +271,10 @@ def run(
                        lambda: to_text(movemap_stage.movement_map(map_model, mp["cell_size"], mp["robot_radius"])).encode())  # fmt: skip
     movemap = parse_artefact(mm_blob, "movemap")
 
-    if (starts is None) == (start_set is None):
+    if sum(v is not None for v in (starts, start_set, random_starts)) != 1:
         raise CovcliError("give exactly one of --starts, --start-set (or 'starts'/'start_set' in the config)")
+    if random_starts is not None:
+        starts = divide_stage.random_starts(movemap, *random_starts)
     if start_set is not None:
         if start_set not in movemap.start_sets:
             known = ", ".join(sorted(movemap.start_sets)) or "none"
@@ -179,6 +294,7 @@ def run(
         "divide", divide_stage.STAGE_VERSION, d_params, {"movemap": content_hash(movemap)}, compute_division
     )
     division = parse_artefact(d_blob, "division")
+    report.starts = [list(map(float, s)) for s in starts]
 
     pp = params["plan"]
     _, p_blob = stage("plan", plan_stage.STAGE_VERSION, pp, {"division": content_hash(division)},
@@ -190,6 +306,7 @@ def run(
     t_key, t_blob = stage("trajectory", trajectory_stage.STAGE_VERSION, tp, {"plan": content_hash(plan)},
                           lambda: to_text(trajectory_stage.trajectory(plan, tp["speed"], tp["dt"], tp["max_turn_rate"], tp["smooth"])).encode())  # fmt: skip
     traj = parse_artefact(t_blob, "trajectory")
+    report.artefacts.update({"movemap": movemap, "division": division, "plan": plan, "trajectory": traj})
 
     def compute_mcap():
         import tempfile

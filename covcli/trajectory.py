@@ -189,6 +189,19 @@ def _safety_checks(plan: PlanV1):
     return for_robot
 
 
+def check_params(speed: float, dt: float, max_turn_rate: float | None, smooth: float | None) -> None:
+    """Refuse speeds, steps, turn rates and radii that are not positive finite numbers."""
+    for name, value in (("speed", speed), ("dt", dt)):
+        if not (math.isfinite(value) and value > 0):
+            raise CovcliError(f"{name} must be a positive number, got {value:g}")
+    if max_turn_rate is not None and not (math.isfinite(max_turn_rate) and max_turn_rate > 0):
+        raise CovcliError(
+            f"max turn rate must be a positive number (degrees per second), got {max_turn_rate:g}"
+        )
+    if smooth is not None and not (math.isfinite(smooth) and smooth > 0):
+        raise CovcliError(f"smoothing radius must be a positive number (metres), got {smooth:g}")
+
+
 def trajectory(
     plan: PlanV1,
     speed: float = 0.1,
@@ -202,15 +215,7 @@ def trajectory(
     them safe: every point of the arc inside the robot's own region, and the arc clear of every
     obstacle by the robot radius (the movement map's own test, covcli.movemap.segments_clear).
     """
-    for name, value in (("speed", speed), ("dt", dt)):
-        if not (math.isfinite(value) and value > 0):
-            raise CovcliError(f"{name} must be a positive number, got {value:g}")
-    if max_turn_rate is not None and not (math.isfinite(max_turn_rate) and max_turn_rate > 0):
-        raise CovcliError(
-            f"max turn rate must be a positive number (degrees per second), got {max_turn_rate:g}"
-        )
-    if smooth is not None and not (math.isfinite(smooth) and smooth > 0):
-        raise CovcliError(f"smoothing radius must be a positive number (metres), got {smooth:g}")
+    check_params(speed, dt, max_turn_rate, smooth)
     knots, corners = [], []
     safety = _safety_checks(plan) if smooth is not None else None
     for r in plan.robots:

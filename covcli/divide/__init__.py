@@ -27,7 +27,7 @@ from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, GridGeometry
 #: Bumped whenever the division of the same inputs changes (part of the `run` cache key).
 STAGE_VERSION = 1
 
-__all__ = ["divide", "parse_starts", "parse_shares", "STAGE_VERSION"]
+__all__ = ["divide", "parse_starts", "parse_shares", "random_starts", "STAGE_VERSION"]
 
 
 def parse_starts(text: str) -> list[tuple[float, float, float]]:
@@ -72,6 +72,55 @@ def _reachable(free: np.ndarray, moves: np.ndarray, start_cells: list[int]) -> n
         np.asarray(start_cells, dtype=np.int64), np.ascontiguousarray(free.ravel()),
     )  # fmt: skip
     return np.isfinite(dist)
+
+
+def random_starts(mm: MovemapV1, n: int, seed: int) -> list[tuple[float, float, float]]:
+    """``n`` start poses at distinct random cells of the largest set of free cells joined by legal
+    moves (so every robot can reach every other's start), headings a random multiple of 45 degrees.
+
+    The same movement map, ``n`` and ``seed`` always give the same poses.
+    """
+    from collections import deque
+
+    if not (isinstance(n, int) and n >= 1):
+        raise CovcliError(f"the number of random starts must be an integer >= 1, got {n!r}")
+    free = np.array(mm.free, dtype=bool)
+    moves = np.array(mm.moves, dtype=np.uint8)
+    ny, nx = free.shape
+    label = np.full(free.shape, -1, dtype=np.int64)
+    sizes: list[int] = []
+    for iy0, ix0 in zip(*np.nonzero(free)):
+        if label[iy0, ix0] >= 0:
+            continue
+        comp = len(sizes)
+        label[iy0, ix0] = comp
+        queue, count = deque([(iy0, ix0)]), 0
+        while queue:
+            iy, ix = queue.popleft()
+            count += 1
+            m = int(moves[iy, ix])
+            for k in range(8):
+                if (m >> k) & 1:
+                    ty, tx = iy + int(MOVE_DY[k]), ix + int(MOVE_DX[k])
+                    if label[ty, tx] < 0:
+                        label[ty, tx] = comp
+                        queue.append((ty, tx))
+        sizes.append(count)
+    if not sizes or max(sizes) < n:
+        raise CovcliError(
+            f"{n} random starts need {n} joined free cells; the largest set of joined free cells has {max(sizes, default=0)}"
+        )
+    cells = np.argwhere(label == int(np.argmax(sizes)))  # (iy, ix), row-major: stable order
+    rng = np.random.default_rng(seed)
+    chosen = rng.choice(len(cells), size=n, replace=False)
+    headings = rng.integers(0, 8, size=n) * 45.0
+    grid = _grid(mm)
+    poses = []
+    for c, h in zip(chosen, headings):
+        iy, ix = (int(v) for v in cells[c])
+        x, y = grid.centre(ix, iy)
+        poses.append((round(float(x), 9), round(float(y), 9), float(h if h <= 180 else h - 360)))
+    return poses
 
 
 def region_moves(assignment: np.ndarray, moves: np.ndarray) -> np.ndarray:
