@@ -17,8 +17,8 @@ test-slow:
 	$(BIN)/python -m pytest -q -m slow
 
 lint:
-	$(BIN)/ruff check covcli tests benchmarks
-	$(BIN)/ruff format --check covcli tests benchmarks
+	$(BIN)/ruff check covcli tests benchmarks experiments
+	$(BIN)/ruff format --check covcli tests benchmarks experiments
 
 schemas:
 	$(BIN)/covcli schemas schemas

@@ -58,6 +58,7 @@ from covcli.artefacts import write_text_atomic
 from covcli.canonical import sha256_of_data
 
 STAGES = ("movemap", "divide", "plan", "trajectory")
+ARTEFACT_NAMES = ("movemap", "division", "plan", "trajectory")  # what each stage makes
 #: Files of a job, in the order ``covcli run`` writes them; pictures only on request.
 ARTEFACT_FILES = ("movemap.json", "division.json", "plan.json", "trajectory.json", "trajectory.mcap")
 PICTURE_FILES = ("division.png", "plan.png")
@@ -307,49 +308,73 @@ def expand(sweep: SweepFile, base_dir: Path, sweep_name: str = "sweep") -> list[
 
 def run_job(spec: dict, cache_dir: str | None, pictures: bool, artefacts: bool) -> dict:
     """Run one job; never raises. Returns ``{"row": ..., "files": {name: bytes}}``: the row of
-    results.jsonl and the files to write into the job's folder."""
-    from covcli.pipeline import run
+    results.jsonl and the files to write into the job's folder. A failed job's row keeps the
+    metrics of the stages that finished before the one that failed (``failed_stage``)."""
+    from covcli.artefacts import content_hash, to_text
+    from covcli.pipeline import RunReport, run
     from covcli.report import metrics_of
 
     t0 = time.perf_counter()
     row = _row_head(spec)
     files: dict[str, bytes] = {}
+    report = RunReport()
     try:
         with tempfile.TemporaryDirectory(prefix="covcli-job-") as tmp:
-            report = run(
+            run(
                 spec["map_path"], tmp, starts=spec["starts"], start_set=spec["start_set"],
                 random_starts=tuple(spec["random_starts"]) if spec["random_starts"] else None,
                 params=spec["params"], cache_dir=Path(cache_dir) if cache_dir else None, pictures=pictures,
+                report=report,
             )  # fmt: skip
             for name in (ARTEFACT_FILES if artefacts else ()) + (PICTURE_FILES if pictures else ()):
                 if name in report.outputs:
                     files[name] = Path(report.outputs[name]).read_bytes()
-        from covcli.artefacts import content_hash
-
         row["status"] = "done"
+    except Exception as exc:  # noqa: BLE001 - a failing job is recorded, the sweep goes on
+        row["status"] = "failed"
+        message = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        row["error"] = message if isinstance(exc, CovcliError) else f"{type(exc).__name__}: {message}"
+        row["failed_stage"] = next((s for s in STAGES if s not in report.cached), "pictures")
+        if artefacts:  # what the finished stages made, to look at why the next one failed
+            for name, artefact in report.artefacts.items():
+                files[f"{name}.json"] = to_text(artefact).encode()
+        if pictures:
+            files.update(_pictures(report.artefacts))
+    if report.starts:
         row["starts"] = report.starts
         row["robots"] = len(report.starts)
-        row["hashes"] = {name: content_hash(a) for name, a in report.artefacts.items()}
-        for stage, artefact in zip(STAGES, ("movemap", "division", "plan", "trajectory")):
-            metrics = metrics_of(report.artefacts[artefact])
+    row["hashes"] = {name: content_hash(a) for name, a in report.artefacts.items()}
+    for stage, name in zip(STAGES, ARTEFACT_NAMES):
+        if name in report.artefacts:
+            metrics = metrics_of(report.artefacts[name])
             metrics.pop("kind", None)
             metrics.pop("version", None)
             row[stage] = metrics
-        row["run"] = {
-            "cached": {s: report.cached.get(s) for s in STAGES},
-            "seconds": {s: _round(report.compute_seconds.get(s)) for s in STAGES},
-            "peak_mib": {s: _mib(report.peak_bytes.get(s)) for s in STAGES},
-        }
-    except Exception as exc:  # noqa: BLE001 - a failing job is recorded, the sweep goes on
-        from covcli import CovcliError as Known
-
-        row["status"] = "failed"
-        message = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-        row["error"] = message if isinstance(exc, Known) else f"{type(exc).__name__}: {message}"
-        row["run"] = {}
-    row["run"]["wall_seconds"] = _round(time.perf_counter() - t0)
-    row["run"]["worker"] = f"{socket.gethostname()}:{os.getpid()}"
+    row["run"] = {
+        "cached": {s: report.cached[s] for s in STAGES if s in report.cached},
+        "seconds": {s: _round(report.compute_seconds[s]) for s in STAGES if s in report.compute_seconds},
+        "peak_mib": {s: _mib(report.peak_bytes[s]) for s in STAGES if s in report.peak_bytes},
+        "wall_seconds": _round(time.perf_counter() - t0),
+        "worker": f"{socket.gethostname()}:{os.getpid()}",
+    }
     return {"row": row, "files": files}
+
+
+def _pictures(artefacts: dict) -> dict[str, bytes]:
+    """division.png and plan.png of the stages that finished (a failed job's pictures)."""
+    from covcli.render import render_file
+
+    files = {}
+    with tempfile.TemporaryDirectory(prefix="covcli-pictures-") as tmp:
+        for name in ("division", "plan"):
+            if name in artefacts:
+                path = Path(tmp) / f"{name}.png"
+                try:
+                    render_file(artefacts[name], str(path))
+                except Exception:  # noqa: BLE001 - a picture is a courtesy; the row has the error
+                    continue
+                files[path.name] = path.read_bytes()
+    return files
 
 
 def _round(value: float | None) -> float | None:
@@ -366,7 +391,7 @@ def _row_head(spec: dict) -> dict:
         "map": spec["map_label"], "map_sha256": spec["map_sha256"], "starts_label": spec["starts_label"],
         "start_set": spec["start_set"], "random_starts": spec["random_starts"],
         "starts": spec["starts"], "robots": len(spec["starts"]) if spec["starts"] else None,
-        "sweep": spec["swept"], "params": spec["params"],
+        "failed_stage": None, "sweep": spec["swept"], "params": spec["params"],
     }  # fmt: skip
 
 
@@ -550,7 +575,7 @@ def _write_tables(out: Path, rows: dict[int, dict]) -> tuple[Path, Path]:
     return out / "results.csv", out / "results.jsonl"
 
 
-FIRST_COLUMNS = ("index", "job", "status", "error", "map", "starts_label", "robots")
+FIRST_COLUMNS = ("index", "job", "status", "error", "failed_stage", "map", "starts_label", "robots")
 
 
 def flatten(row: dict, prefix: str = "") -> dict:

@@ -482,6 +482,12 @@ def batch_command(
         bool, typer.Option("--artefacts/--no-artefacts", help="Keep each job's JSON and MCAP files.")
     ] = True,
     retry_failed: Annotated[bool, typer.Option("--retry-failed", help="Run failed jobs again.")] = False,
+    allow_failures: Annotated[
+        bool,
+        typer.Option(
+            "--allow-failures", help="Exit 0 even when some jobs failed (they stay in the results)."
+        ),
+    ] = False,
     dry_run: Annotated[
         bool, typer.Option("--dry-run", help="Check the sweep and list its jobs; run nothing.")
     ] = False,
@@ -516,7 +522,7 @@ def batch_command(
     )
     if result.interrupted:
         raise typer.Exit(130)
-    if result.failed:
+    if result.failed and not allow_failures:
         raise CovcliError(
             f"{result.failed} of {result.jobs} jobs failed (their errors are in {output}/results.csv)"
         )

@@ -216,13 +216,15 @@ def run(
     cache_dir: Path | None = None,
     pictures: bool = True,
     log: Callable[[str], None] | None = None,
+    report: RunReport | None = None,
 ) -> RunReport:
     """Run movemap, divide, plan and trajectory (plus MCAP and pictures) into ``out_dir``.
 
     The robots start at ``starts`` (poses), at the map's start set ``start_set``, or at
     ``random_starts = (n, seed)``: n random joined free cells of the movement map
     (:func:`covcli.divide.random_starts`). The report says, per stage, whether it came from the
-    cache, how long it took and its peak memory when computed.
+    cache, how long it took and its peak memory when computed; pass ``report`` to keep what the
+    finished stages produced when a later one fails.
     """
     from covcli import divide as divide_stage
     from covcli import movemap as movemap_stage
@@ -236,7 +238,7 @@ def run(
         raise CovcliError(f"{out} exists and is not a folder")
     out.mkdir(parents=True, exist_ok=True)
     cache = _Cache(cache_dir)
-    report = RunReport()
+    report = RunReport() if report is None else report
     say = log or (lambda _msg: None)
 
     def stage(
@@ -270,6 +272,7 @@ def run(
     _, mm_blob = stage("movemap", movemap_stage.STAGE_VERSION, mp, map_model.source_hashes,
                        lambda: to_text(movemap_stage.movement_map(map_model, mp["cell_size"], mp["robot_radius"])).encode())  # fmt: skip
     movemap = parse_artefact(mm_blob, "movemap")
+    report.artefacts["movemap"] = movemap
 
     if sum(v is not None for v in (starts, start_set, random_starts)) != 1:
         raise CovcliError("give exactly one of --starts, --start-set (or 'starts'/'start_set' in the config)")
@@ -294,6 +297,7 @@ def run(
         "divide", divide_stage.STAGE_VERSION, d_params, {"movemap": content_hash(movemap)}, compute_division
     )
     division = parse_artefact(d_blob, "division")
+    report.artefacts["division"] = division
     report.starts = [list(map(float, s)) for s in starts]
 
     pp = params["plan"]
@@ -301,12 +305,13 @@ def run(
                       lambda: to_text(plan_stage.plan(division, planner=pp["planner"], heuristics=pp["heuristics"],
                                                       weights=pp["weights"])).encode())  # fmt: skip
     plan = parse_artefact(p_blob, "plan")
+    report.artefacts["plan"] = plan
 
     tp = params["trajectory"]
     t_key, t_blob = stage("trajectory", trajectory_stage.STAGE_VERSION, tp, {"plan": content_hash(plan)},
                           lambda: to_text(trajectory_stage.trajectory(plan, tp["speed"], tp["dt"], tp["max_turn_rate"], tp["smooth"])).encode())  # fmt: skip
     traj = parse_artefact(t_blob, "trajectory")
-    report.artefacts.update({"movemap": movemap, "division": division, "plan": plan, "trajectory": traj})
+    report.artefacts["trajectory"] = traj
 
     def compute_mcap():
         import tempfile
