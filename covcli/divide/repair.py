@@ -19,11 +19,15 @@ from covcli.divide import kernels
 #: Connectivity checks one repair may spend (each is one search over a region): bounds its time,
 #: deterministically, when the division is far from fair or the map leaves few ways to trade.
 MAX_CHECKS = 100_000
+#: ... and grid cells those checks may scan (each scans the whole grid once): on large grids the
+#: checks are dearer, and without this bound a 256 x 256 map spent many minutes in the repair.
+MAX_SCANNED = 200_000_000
 
 
 class _Work:
-    def __init__(self, checks: int):
+    def __init__(self, checks: int, scanned: int):
         self.left = checks
+        self.scanned = scanned
 
 
 def repair_sizes(assignment, problem, allowed: float, max_transfers: int) -> tuple[np.ndarray, int, bool]:
@@ -39,7 +43,7 @@ def repair_sizes(assignment, problem, allowed: float, max_transfers: int) -> tup
     is_start = np.zeros(problem.n, dtype=bool)
     is_start[problem.starts] = True
     moved = 0
-    work = _Work(MAX_CHECKS)
+    work = _Work(MAX_CHECKS, MAX_SCANNED)
     while True:
         dev = sizes - targets
         if dev.max() - dev.min() <= allowed + 1e-9:
@@ -139,10 +143,11 @@ def _transferable_cell(a, problem, src: int, dst: int, is_start, work) -> int | 
     ordered = sorted(cand, key=lambda c: (-((c // problem.nx - sy) ** 2 + (c % problem.nx - sx) ** 2), c))
     for cell in ordered:
         a[cell] = dst
-        if work.left <= 0:
+        if work.left <= 0 or work.scanned <= 0:
             return None
         affected = _affected(a, problem, cell, src, dst)
         work.left -= len(affected)
+        work.scanned -= len(affected) * problem.n
         ok = all(_connected(a, problem, r) for r in affected)
         a[cell] = src
         if ok:
