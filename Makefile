@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup test test-slow lint schemas bench clean
+.PHONY: setup test test-slow lint schemas bench golden clean
 
 setup:
 	$(PYTHON) -m venv $(VENV)
@@ -23,10 +23,16 @@ lint:
 schemas:
 	$(BIN)/covcli schemas schemas
 
+# every stage's time and peak memory, scaling tables and plot, then the ratio benchmarks
 bench:
+	$(BIN)/python benchmarks/bench_pipeline.py
 	$(BIN)/python benchmarks/bench_movemap.py
 	$(BIN)/python benchmarks/bench_divide.py
 	$(BIN)/python benchmarks/bench_plan.py
+
+# rewrite the golden artefacts of tests/golden/ (after a deliberate change of results)
+golden:
+	$(BIN)/python -m tests.golden_scenarios
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache
