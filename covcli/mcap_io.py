@@ -185,6 +185,21 @@ def _dumps(message: dict) -> bytes:
     return json.dumps(message, separators=(",", ":"), sort_keys=True).encode("utf-8")
 
 
+def _setpoint_messages(ns: int, index: int, x: float, y: float, heading_deg: float) -> tuple[bytes, bytes]:
+    """The /tf and /robot_i/pose messages of one setpoint: the bytes ``_dumps`` makes of
+    transform_message and pose_message, formatted directly (the MCAP stage spent most of its time in
+    json.dumps; tests/test_trajectory.py checks the two agree)."""
+    q = _quat(heading_deg)
+    x, y = float(x), float(y)
+    stamp = f'{{"nsec":{ns % 1_000_000_000},"sec":{ns // 1_000_000_000}}}'
+    rot = f'{{"w":{q["w"]!r},"x":0.0,"y":0.0,"z":{q["z"]!r}}}'
+    pos = f'{{"x":{x!r},"y":{y!r},"z":0.0}}'
+    tf = (f'{{"child_frame_id":"robot_{index}","parent_frame_id":"map","rotation":{rot},'
+          f'"timestamp":{stamp},"translation":{pos}}}')  # fmt: skip
+    pose = f'{{"frame_id":"map","pose":{{"orientation":{rot},"position":{pos}}},"timestamp":{stamp}}}'
+    return tf.encode(), pose.encode()
+
+
 def pose_message(seconds: float, x: float, y: float, heading_deg: float) -> dict:
     """A foxglove.PoseInFrame in the map frame."""
     return {"timestamp": _time(seconds), "frame_id": "map",
@@ -304,14 +319,9 @@ def write_mcap(path: str | Path, plan: PlanV1, traj: TrajectoryV1, sources: dict
             by_index = {r.index: r for r in traj.robots}
             for seq, (ns, index, k) in enumerate(events):
                 r = by_index[index]
-                stamp = {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
-                position = {"x": r.x[k], "y": r.y[k], "z": 0.0}
-                rotation = _quat(r.heading[k])
-                writer.add_message(ch_tf, log_time=ns, publish_time=ns, sequence=seq, data=_dumps({
-                    "timestamp": stamp, "parent_frame_id": "map", "child_frame_id": f"robot_{index}",
-                    "translation": position, "rotation": rotation}))  # fmt: skip
-                writer.add_message(ch_pose[index], log_time=ns, publish_time=ns, sequence=seq, data=_dumps({
-                    "timestamp": stamp, "frame_id": "map", "pose": {"position": position, "orientation": rotation}}))  # fmt: skip
+                tf, pose = _setpoint_messages(ns, index, r.x[k], r.y[k], r.heading[k])
+                writer.add_message(ch_tf, log_time=ns, publish_time=ns, sequence=seq, data=tf)
+                writer.add_message(ch_pose[index], log_time=ns, publish_time=ns, sequence=seq, data=pose)
             writer.add_metadata("covcli", {
                 "version": __version__,
                 "inputs": json.dumps(traj.inputs, sort_keys=True),
@@ -319,8 +329,9 @@ def write_mcap(path: str | Path, plan: PlanV1, traj: TrajectoryV1, sources: dict
                 "plan_inputs": json.dumps(plan.inputs, sort_keys=True),
             })  # fmt: skip
             for name, artefact in sources.items():
+                text = artefact if isinstance(artefact, bytes) else to_text(artefact).encode("utf-8")
                 writer.add_attachment(create_time=0, log_time=0, name=name, media_type="application/json",
-                                      data=to_text(artefact).encode("utf-8"))  # fmt: skip
+                                      data=text)  # fmt: skip
             writer.finish()
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, target)

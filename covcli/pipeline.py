@@ -320,7 +320,7 @@ def run(
 
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / "t.mcap"
-            write_mcap(path, plan, traj, {"plan.json": plan, "trajectory.json": traj})
+            write_mcap(path, plan, traj, {"plan.json": p_blob, "trajectory.json": t_blob})
             return path.read_bytes()
 
     _, mcap_blob = stage("mcap", 1, {}, {"trajectory": t_key}, compute_mcap, ext="mcap")

@@ -9,6 +9,8 @@ import math
 import jsonschema
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from covcli import CovcliError
 from covcli.divide import divide
@@ -190,3 +192,25 @@ def test_smoothing_keeps_unsafe_corners_sharp():
     assert done == 0 and sharp == 1
     out, _, done, sharp = smooth_corners(pts, 0.3, lambda p: True, 10.0, 0.1)  # 0.1/0.3 rad/s = 19 deg/s > 10
     assert done == 0 and sharp == 1
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    ns=st.integers(0, 10**13),
+    index=st.integers(0, 63),
+    x=st.floats(-1e4, 1e4, allow_nan=False),
+    y=st.floats(-1e4, 1e4, allow_nan=False),
+    heading=st.floats(-360, 360, allow_nan=False),
+)
+def test_fast_setpoint_messages_are_the_json_of_the_plain_ones(ns, index, x, y, heading):
+    """The MCAP writer formats its per-setpoint messages directly; they must be byte for byte the
+    json.dumps (sorted keys, compact) of the Foxglove messages built as dicts."""
+    from covcli.mcap_io import _dumps, _quat, _setpoint_messages
+
+    stamp = {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+    position = {"x": x, "y": y, "z": 0.0}
+    rotation = _quat(heading)
+    tf = {"timestamp": stamp, "parent_frame_id": "map", "child_frame_id": f"robot_{index}",
+          "translation": position, "rotation": rotation}  # fmt: skip
+    pose = {"timestamp": stamp, "frame_id": "map", "pose": {"position": position, "orientation": rotation}}
+    assert _setpoint_messages(ns, index, x, y, heading) == (_dumps(tf), _dumps(pose))
