@@ -293,3 +293,18 @@ def test_cached_runs_report_the_compute_time_and_memory(tmp_path):
     assert not any(first.cached.values()) and all(second.cached.values())
     assert second.compute_seconds == first.compute_seconds
     assert second.peak_bytes == first.peak_bytes and first.peak_bytes["divide"] > 20 * 2**20
+
+
+def test_the_readme_sweep_and_the_experiment_sweeps_are_valid(tmp_path):
+    from covcli.batch import expand, load_sweep
+
+    from .conftest import ROOT
+
+    readme = (ROOT / "README.md").read_text()
+    block = readme.split("## Sweeps", 1)[1].split("```yaml", 1)[1].split("```", 1)[0]
+    sweep = _write(tmp_path, block.replace("maps/jetbot-arena.yaml", str(ARENA)))
+    assert len(expand(load_sweep(sweep), tmp_path)) == 24
+    counts = {}
+    for path in sorted((ROOT / "experiments" / "sweeps").glob("*.yaml")):
+        counts[path.stem] = len(expand(load_sweep(path), path.parent))
+    assert counts == {"cell_size": 4, "heuristics": 10, "initial_positions": 9, "robots": 6, "weights": 6}
