@@ -9,9 +9,10 @@ warm-up run on a tiny map in that process (so numba's compile or cache load is n
    maps of ``../shared/maps`` (when present), 4 robots at random joined cells;
 3. robot count: 2 ... 32 robots on a generated 128 x 128 map.
 
-Peak memory is the process's resident set size at its highest during the stage (covcli._memory);
-it includes the interpreter, numpy, numba and the earlier stages' artefacts (the baseline is
-printed). On the generated and Moving AI maps the division's iterations are capped
+Peak memory is the process's resident set size at its highest during each stage, in the order
+movemap/divide/plan/trajectory/mcap (covcli._memory); it includes the interpreter, numpy, numba
+and the earlier stages' artefacts (the baseline, after imports and the warm-up, is printed). ms
+per iteration of the division includes the size repair's attempts. On the generated and Moving AI maps the division's iterations are capped
 (``max_iter`` 100, ``second_run_iter`` 50, ``final_iter`` 100) so that a division that does not
 converge costs a bounded time; the tables give the iterations and the final cell difference, and
 ms per iteration is the figure that scales. The trajectory uses 1 m/s and 0.5 s steps there (cells
@@ -112,14 +113,14 @@ def fmt_row(name: str, r: dict) -> str:
         return f"| {name} | failed: {r['error']} |"
     cells = [name, f"{r['cells']:,}", f"{r['free']:,}", str(r["robots"])]
     cells += [f"{r['seconds'][s]:.3f}" if r["seconds"][s] is not None else "-" for s in STAGES]
-    cells += [f"{max(r['peak_mib'].values()):.0f}", f"{r['baseline_mib']:.0f}"]
+    cells += ["/".join(f"{r['peak_mib'][s]:.0f}" for s in STAGES), f"{r['baseline_mib']:.0f}"]
     it = r["iterations"]
     cells += [str(it), f"{1000 * r['seconds']['divide'] / max(it, 1):.2f}", f"{r['cell_difference']:g}"]
     return "| " + " | ".join(cells) + " |"
 
 
 HEADER = ("| case | cells | free | robots | " + " | ".join(f"{s} s" for s in STAGES)
-          + " | peak MiB | baseline MiB | divide iter | ms/iter | cell diff |")  # fmt: skip
+          + " | peak MiB per stage | baseline MiB | divide iter | ms/iter | cell diff |")  # fmt: skip
 RULE = "|" + "---|" * (HEADER.count("|") - 1)
 
 
@@ -158,7 +159,7 @@ def svg_plot(series: list[tuple[str, list[tuple[float, dict]]]], path: Path) -> 
                 f'<line x1="{px(x):.1f}" y1="{height - pad}" x2="{px(x):.1f}" y2="{pad * 0.6}" stroke="#eee"/>'
             )
             g.append(
-                f'<text x="{px(x):.1f}" y="{height - pad + 16}" text-anchor="middle" font-size="11">{x:g}</text>'
+                f'<text x="{px(x):.1f}" y="{height - pad + 16}" text-anchor="middle" font-size="11">{x:,.0f}</text>'
             )
         for s in STAGES:
             pts = [(px(x), py(r["seconds"][s])) for x, r in ok if r["seconds"][s]]
@@ -245,6 +246,9 @@ def main() -> None:
             say()
             say(f"log-log slope from {xa:g} to {xb:g} {title} (1 = linear): " + ", ".join(slopes))
     (OUT / "scaling.md").write_text("\n".join(lines) + "\n")
+    (OUT / "scaling.json").write_text(
+        json.dumps({"grid": grid_series, "robots": robots_series}, indent=1) + "\n"
+    )
     print(f"\nwrote {OUT / 'scaling.md'} and {OUT / 'scaling.svg'}")
 
 

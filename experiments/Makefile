@@ -10,6 +10,7 @@ OUT ?= results
 SWEEPS := initial_positions cell_size robots heuristics weights
 
 .PHONY: all readme clean $(SWEEPS)
+.DELETE_ON_ERROR:
 
 all: $(OUT)/tables.md
 
