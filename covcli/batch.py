@@ -526,7 +526,9 @@ def run_sweep(
     for job in all_jobs:
         old = _read_result(out / "jobs" / job.id / RESULT_FILE)
         if old is not None and not (retry_failed and old["status"] == "failed"):
-            old["index"] = job.index  # the same run may sit elsewhere in an edited sweep
+            # the same run may sit elsewhere, or under other names, in an edited sweep
+            head = _row_head(job.spec())
+            old.update({k: head[k] for k in ("index", "map", "starts_label", "sweep")})
             rows[job.index] = old
             result.already_done += 1
             result.failed += old["status"] == "failed"
