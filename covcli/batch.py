@@ -137,7 +137,7 @@ class Job:
     """One ``covcli run``: everything that determines its result, as JSON-ready data."""
 
     index: int
-    id: str
+    id: str  # readable prefix + the first 12 hex digits of the hash of what decides the result
     map_path: str  # absolute
     map_label: str  # as written in the sweep file
     map_sha256: str
@@ -295,9 +295,9 @@ def expand(sweep: SweepFile, base_dir: Path, sweep_name: str = "sweep") -> list[
             starts_label=starts_label, starts=start.get("starts"), start_set=start.get("start_set"),
             random_starts=start.get("random_starts"), params=params, swept=swept,
         ))  # fmt: skip
-    ids = [j.id for j in jobs]
-    if len(set(ids)) != len(ids):
-        dup = next(i for i in ids if ids.count(i) > 1)
+    keys = [j.id.rsplit("-", 1)[1] for j in jobs]
+    if len(set(keys)) != len(keys):
+        dup = next(j.id for j, k in zip(jobs, keys) if keys.count(k) > 1)
         fail(f"two jobs of the sweep are the same run ({dup}); remove the repeated values")
     return jobs
 
@@ -524,7 +524,12 @@ def run_sweep(
     rows: dict[int, dict] = {}
     todo = []
     for job in all_jobs:
-        old = _read_result(out / "jobs" / job.id / RESULT_FILE)
+        folder = out / "jobs" / job.id
+        if not folder.exists():  # the same run under an older name (a renamed map or start entry)
+            moved = sorted((out / "jobs").glob(f"*-{job.id.rsplit('-', 1)[1]}"))
+            if moved:
+                os.replace(moved[0], folder)
+        old = _read_result(folder / RESULT_FILE)
         if old is not None and not (retry_failed and old["status"] == "failed"):
             # the same run may sit elsewhere, or under other names, in an edited sweep
             head = _row_head(job.spec())

@@ -308,3 +308,20 @@ def test_the_readme_sweep_and_the_experiment_sweeps_are_valid(tmp_path):
     for path in sorted((ROOT / "experiments" / "sweeps").glob("*.yaml")):
         counts[path.stem] = len(expand(load_sweep(path), path.parent))
     assert counts == {"cell_size": 4, "heuristics": 10, "initial_positions": 9, "robots": 6, "weights": 6}
+
+
+def test_an_edited_sweep_reuses_its_jobs_under_the_new_names(tmp_path):
+    from covcli.batch import run_sweep
+
+    text = (
+        f"maps: [{ARENA}]\nstarts: [{{set: good}}]\ncell_sizes: [0.6]\nparams: {{trajectory: {{dt: 0.5}}}}\n"
+    )
+    first = _write(tmp_path, text + "sweep: {plan: {weights: [[0.1], [0.5]]}}\n")
+    run_sweep(first, tmp_path / "r", cache_dir=tmp_path / "c")
+    edited = _write(tmp_path, text.replace("{set: good}", "{set: good, name: fair}")
+                    + "sweep: {plan: {weights: [[0.5], [0.1], [1.0]]}}\n", "edited.yaml")  # fmt: skip
+    result = run_sweep(edited, tmp_path / "r", cache_dir=tmp_path / "c")
+    assert (result.already_done, result.computed) == (2, 1)
+    rows = _table(tmp_path / "r" / "results.csv")
+    assert [r["sweep.plan.weights"] for r in rows] == ["[0.5]", "[0.1]", "[1.0]"]
+    assert [r["index"] for r in rows] == ["0", "1", "2"] and {r["starts_label"] for r in rows} == {"fair"}
