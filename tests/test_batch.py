@@ -325,3 +325,23 @@ def test_an_edited_sweep_reuses_its_jobs_under_the_new_names(tmp_path):
     rows = _table(tmp_path / "r" / "results.csv")
     assert [r["sweep.plan.weights"] for r in rows] == ["[0.5]", "[0.1]", "[1.0]"]
     assert [r["index"] for r in rows] == ["0", "1", "2"] and {r["starts_label"] for r in rows} == {"fair"}
+
+
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_ctrl_c_keeps_the_finished_jobs_and_exits_130(tmp_path, workers):
+    sweep = _write(tmp_path, SMALL)
+    out = tmp_path / "results"
+    env = {**os.environ, "COVCLI_CACHE": str(tmp_path / "cache")}
+    proc = subprocess.Popen([sys.executable, "-m", "covcli", "batch", str(sweep), "-o", str(out), "-j", workers],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    deadline = time.monotonic() + 120
+    while len(list(out.glob("jobs/*/result.json"))) < 3:
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines()[-1] == "covcli: interrupted"
+    done = len(list(out.glob("jobs/*/result.json")))
+    assert 3 <= done < 20
+    assert len(_table(out / "results.csv")) == done  # the tables hold every finished job
