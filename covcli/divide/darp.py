@@ -47,7 +47,7 @@ import numpy as np
 from covcli import CovcliError
 from covcli.divide import kernels
 from covcli.divide.metrics import gini, size_spread
-from covcli.divide.repair import repair_sizes
+from covcli.divide.repair import RepairBudget, repair_sizes
 from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, MOVE_LENGTH, OPPOSITE
 
 
@@ -207,9 +207,13 @@ class _Problem:
         return (raw - lo) * (2.0 * cc / (hi - lo)) + (1.0 - cc)
 
 
-def _repaired(assignment, problem: _Problem, stage: Stage, spread: float, total: int) -> DarpResult | None:
+def _repaired(
+    assignment, problem: _Problem, stage: Stage, spread: float, total: int, budget: RepairBudget
+) -> DarpResult | None:
     """The repaired division when the repair reaches the stage's allowed difference."""
-    a, moved, done = repair_sizes(assignment, problem, stage.allowed, _transfer_budget(problem, spread))
+    a, moved, done = repair_sizes(
+        assignment, problem, stage.allowed, _transfer_budget(problem, spread), budget
+    )
     if not done:
         return None
     sizes = np.bincount(a[a >= 0], minlength=problem.n_robots).astype(float)
@@ -353,6 +357,7 @@ def run_darp(
     d0 = 0 if integral else 1
     plan = stages(params, d0)
     e0 = problem.distance_matrices()
+    budget = RepairBudget()  # shared by the repairs tried along the way; the last one gets its own
 
     total = 0
     best: tuple[float, np.ndarray, float] | None = None  # lowest-Gini connected division: (gini, a, spread)
@@ -401,7 +406,7 @@ def run_darp(
                     # a new best that is close enough, or the update has stopped making progress:
                     # finish by moving cells (once per best: the repair of the same start fails alike)
                     tried = True
-                    done = _repaired(stage_best[1], problem, stage, stage_best[0], total)
+                    done = _repaired(stage_best[1], problem, stage, stage_best[0], total, budget)
                     if done is not None:
                         return done
             # an update that no longer changes the assignment will not change it later either
@@ -422,7 +427,7 @@ def run_darp(
             sizes = np.bincount(a[a >= 0], minlength=problem.n_robots).astype(float)
             return DarpResult(a, sizes, total, True, size_spread(sizes, problem.targets), stage, True, moved)
         if not math.isinf(stage.allowed) and params.repair and stage_best is not None:
-            done = _repaired(stage_best[1], problem, stage, stage_best[0], total)
+            done = _repaired(stage_best[1], problem, stage, stage_best[0], total, budget)
             if done is not None:
                 return done
     assignment, sizes, connected, spread = last

@@ -19,18 +19,38 @@ from covcli.divide import kernels
 #: Connectivity checks one repair may spend (each is one search over a region): bounds its time,
 #: deterministically, when the division is far from fair or the map leaves few ways to trade.
 MAX_CHECKS = 100_000
-#: ... and grid cells those checks may scan (each scans the whole grid once): on large grids the
-#: checks are dearer, and without this bound a 256 x 256 map spent many minutes in the repair.
-MAX_SCANNED = 200_000_000
+#: ... and work units that all the repairs of one division share (a ``RepairBudget``): a check
+#: scans the grid (one unit per cell) and searches a region (ten units per cell reached). On
+#: large grids each check is dearer and a division that stalls far from fair tries a repair after
+#: every new best; with the check bound alone a 256 x 256 map with 4 robots spent many minutes
+#: there. On small grids the check bound binds first, as before this bound existed.
+MAX_VISITS = 2_000_000_000
+
+
+class RepairBudget:
+    """Work units left for the repairs of one division (see MAX_VISITS)."""
+
+    def __init__(self, units: int = MAX_VISITS):
+        self.visits = units
 
 
 class _Work:
-    def __init__(self, checks: int, scanned: int):
+    def __init__(self, checks: int, budget: RepairBudget):
         self.left = checks
-        self.scanned = scanned
+        self.budget = budget
+
+    @property
+    def visits(self) -> int:
+        return self.budget.visits
+
+    @visits.setter
+    def visits(self, value: int) -> None:
+        self.budget.visits = value
 
 
-def repair_sizes(assignment, problem, allowed: float, max_transfers: int) -> tuple[np.ndarray, int, bool]:
+def repair_sizes(
+    assignment, problem, allowed: float, max_transfers: int, budget: RepairBudget | None = None
+) -> tuple[np.ndarray, int, bool]:
     """Move cells until the size spread is at most ``allowed`` (or no chain is left, or
     ``max_transfers`` cells have moved). Returns (assignment, cells moved, spread reached?).
 
@@ -43,7 +63,7 @@ def repair_sizes(assignment, problem, allowed: float, max_transfers: int) -> tup
     is_start = np.zeros(problem.n, dtype=bool)
     is_start[problem.starts] = True
     moved = 0
-    work = _Work(MAX_CHECKS, MAX_SCANNED)
+    work = _Work(MAX_CHECKS, budget if budget is not None else RepairBudget())
     while True:
         dev = sizes - targets
         if dev.max() - dev.min() <= allowed + 1e-9:
@@ -143,12 +163,11 @@ def _transferable_cell(a, problem, src: int, dst: int, is_start, work) -> int | 
     ordered = sorted(cand, key=lambda c: (-((c // problem.nx - sy) ** 2 + (c % problem.nx - sx) ** 2), c))
     for cell in ordered:
         a[cell] = dst
-        if work.left <= 0 or work.scanned <= 0:
+        if work.left <= 0 or work.visits <= 0:
             return None
         affected = _affected(a, problem, cell, src, dst)
         work.left -= len(affected)
-        work.scanned -= len(affected) * problem.n
-        ok = all(_connected(a, problem, r) for r in affected)
+        ok = all(_connected(a, problem, r, work) for r in affected)
         a[cell] = src
         if ok:
             return cell
@@ -169,7 +188,9 @@ def _affected(a, problem, cell: int, src: int, dst: int) -> set[int]:
     return out
 
 
-def _connected(a, problem, r: int) -> bool:
+def _connected(a, problem, r: int, work) -> bool:
     mask = kernels.region_reached(a, problem.moves, problem.nx, problem.dx, problem.dy, problem.diagonal, r,
                                   int(problem.starts[r]))  # fmt: skip
-    return int(np.count_nonzero(mask)) == int(np.count_nonzero(a == r))
+    reached = int(np.count_nonzero(mask))
+    work.visits -= problem.n + 10 * reached
+    return reached == int(np.count_nonzero(a == r))
