@@ -345,3 +345,29 @@ def test_ctrl_c_keeps_the_finished_jobs_and_exits_130(tmp_path, workers):
     done = len(list(out.glob("jobs/*/result.json")))
     assert 3 <= done < 20
     assert len(_table(out / "results.csv")) == done  # the tables hold every finished job
+
+
+def test_progress_bar_on_a_terminal_and_lines_otherwise(monkeypatch):
+    from covcli.cli import _SweepProgress
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    row = {"job": "arena-good-abc", "status": "failed", "error": "start 0 is on a blocked cell"}
+    info = {"done": 3, "failed": 1, "total": 12, "row": row, "seconds_left": 75.0}
+    screen = Terminal()
+    monkeypatch.setattr(sys, "stderr", screen)
+    bar = _SweepProgress(quiet=False)
+    bar(info)
+    bar.close()
+    assert (
+        screen.getvalue()
+        == "\r[#######.......................] 3/12 jobs, 1 failed, about 1 min 15 s left   \n"
+    )
+    piped = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", piped)
+    _SweepProgress(quiet=False)(info)
+    assert piped.getvalue() == (
+        "  arena-good-abc: FAILED: start 0 is on a blocked cell (3/12 jobs, 1 failed, about 1 min 15 s left)\n"
+    )
