@@ -70,7 +70,8 @@ RESULT_FILE = "result.json"
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # strict: a YAML `true` is not a cell size of 1, nor "0.5" a number
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
 
 class StartSpec(_Strict):
@@ -173,9 +174,24 @@ def load_sweep(path: str | Path) -> SweepFile:
     """Read and check a sweep file; a :class:`CovcliError` of one line for anything wrong in it."""
     import yaml
 
+    class _UniqueKeys(yaml.SafeLoader):
+        """A mapping that names a key twice is refused (plain YAML keeps the last silently)."""
+
+    def _mapping(loader, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = loader.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise CovcliError(
+                    f"{path}: line {key_node.start_mark.line + 1}: the key {key!r} is given twice"
+                )
+            seen.add(key)
+        return yaml.SafeLoader.construct_mapping(loader, node, deep)
+
+    _UniqueKeys.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping)
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.load(path.read_text(), Loader=_UniqueKeys)  # noqa: S506 - a SafeLoader subclass
     except FileNotFoundError:
         raise CovcliError(f"{path}: no such file") from None
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
@@ -334,7 +350,7 @@ def run_job(spec: dict, cache_dir: str | None, pictures: bool, artefacts: bool) 
         row["status"] = "failed"
         message = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
         row["error"] = message if isinstance(exc, CovcliError) else f"{type(exc).__name__}: {message}"
-        row["failed_stage"] = next((s for s in STAGES if s not in report.cached), "pictures")
+        row["failed_stage"] = next((s for s in (*STAGES, "mcap") if s not in report.cached), "pictures")
         if artefacts:  # what the finished stages made, to look at why the next one failed
             for name, artefact in report.artefacts.items():
                 files[f"{name}.json"] = to_text(artefact).encode()
@@ -408,39 +424,54 @@ def _local(specs: list[dict], args: tuple, jobs: int) -> Iterator[tuple[dict, di
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
-    # spawn, not fork: numba's threads and the parent's state do not survive a fork reliably
-    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+    def pool_of(n):
+        # spawn, not fork: numba's threads and the parent's state do not survive a fork reliably
+        return ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
+
+    # When a worker dies (out of memory, killed) the pool fails every job it still held; those
+    # are run again one at a time, each in its own process, so that only the job that kills its
+    # worker is recorded as failed.
+    orphans = []
+    pool = pool_of(jobs)
     try:
         futures = {pool.submit(run_job, spec, *args): spec for spec in specs}
         for future in as_completed(futures):
-            spec = futures[future]
             try:
-                outcome = future.result()
+                yield futures[future], future.result()
             except BrokenProcessPool:
-                outcome = _died(spec, "the worker process died (out of memory or killed)")
-            yield spec, outcome
+                orphans.append(futures[future])
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
+    for spec in sorted(orphans, key=lambda s: s["index"]):
+        pool = pool_of(1)
+        try:
+            outcome = pool.submit(run_job, spec, *args).result()
+        except BrokenProcessPool:
+            outcome = _died(spec, "the worker process died (out of memory or killed)")
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+        yield spec, outcome
 
 
-def _dask(specs: list[dict], args: tuple, jobs: int, scheduler: str | None) -> Iterator[tuple[dict, dict]]:
+def _dask_connect(scheduler: str | None, jobs: int):
+    """(client, cluster): a client of the given scheduler, or of a LocalCluster started here."""
     try:
-        from distributed import Client, LocalCluster, as_completed
+        from distributed import Client, LocalCluster
     except ImportError:
         raise CovcliError("the Dask executor needs Dask distributed: pip install 'covcli[dask]'") from None
-    cluster = None
-    try:
-        if scheduler:
-            try:
-                client = Client(scheduler, timeout="10s")
-            except (OSError, TimeoutError) as exc:
-                raise CovcliError(f"cannot reach the Dask scheduler {scheduler}: {exc}") from None
-        else:
-            cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   dashboard_address=None)  # fmt: skip
-            client = Client(cluster)
-    except CovcliError:
-        raise
+    if scheduler:
+        try:
+            return Client(scheduler, timeout="10s"), None
+        except (OSError, TimeoutError) as exc:
+            raise CovcliError(f"cannot reach the Dask scheduler {scheduler}: {exc}") from None
+    cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, host="127.0.0.1",
+                           dashboard_address=None)  # fmt: skip
+    return Client(cluster), cluster
+
+
+def _dask(specs: list[dict], args: tuple, client, cluster) -> Iterator[tuple[dict, dict]]:
+    from distributed import as_completed
+
     try:
         futures = {
             client.submit(run_job, spec, *args, key=f"covcli-{spec['id']}-{os.getpid()}", pure=False): spec
@@ -508,16 +539,12 @@ def run_sweep(
     sweep_path = Path(sweep_path)
     sweep = load_sweep(sweep_path)
     all_jobs = expand(sweep, sweep_path.parent, str(sweep_path))
-    if executor not in ("local", "dask"):
-        raise CovcliError(f"executor must be 'local' or 'dask', not {executor!r}")
-    if not (isinstance(jobs, int) and jobs >= 1):
-        raise CovcliError(f"--jobs must be >= 1, got {jobs}")
-    if scheduler and executor != "dask":
-        raise CovcliError("--scheduler goes with --executor dask")
+    check_options(jobs, executor, scheduler)
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise CovcliError(f"{out} exists and is not a folder")
-    (out / "jobs").mkdir(parents=True, exist_ok=True)
+    if cache_dir is not None and Path(cache_dir).exists() and not Path(cache_dir).is_dir():
+        raise CovcliError(f"cache folder {cache_dir} exists and is not a folder")
     pictures = sweep.pictures if pictures is None else pictures
 
     result = SweepResult(jobs=len(all_jobs))
@@ -525,26 +552,39 @@ def run_sweep(
     todo = []
     for job in all_jobs:
         folder = out / "jobs" / job.id
-        if not folder.exists():  # the same run under an older name (a renamed map or start entry)
+        old = _read_result(folder / RESULT_FILE)
+        if old is None and (out / "jobs").is_dir():  # the same run under an older name?
             moved = sorted((out / "jobs").glob(f"*-{job.id.rsplit('-', 1)[1]}"))
             if moved:
-                os.replace(moved[0], folder)
-        old = _read_result(folder / RESULT_FILE)
-        if old is not None and not (retry_failed and old["status"] == "failed"):
+                old = _read_result(moved[0] / RESULT_FILE)
+                if old is not None:
+                    os.replace(moved[0], folder)
+        wanted = (ARTEFACT_FILES if artefacts else ()) + (PICTURE_FILES if pictures else ())
+        missing = (
+            old is not None and old["status"] == "done" and not all((folder / f).is_file() for f in wanted)
+        )
+        if old is not None and not missing and not (retry_failed and old["status"] == "failed"):
             # the same run may sit elsewhere, or under other names, in an edited sweep
             head = _row_head(job.spec())
-            old.update({k: head[k] for k in ("index", "map", "starts_label", "sweep")})
+            old.update({k: head[k] for k in ("index", "job", "map", "starts_label", "sweep")})
             rows[job.index] = old
             result.already_done += 1
             result.failed += old["status"] == "failed"
         else:
             todo.append(job.spec())
+    client = cluster = None
+    if executor == "dask" and todo:  # before anything is written: an unreachable scheduler leaves no trace
+        client, cluster = _dask_connect(scheduler, jobs)
+    try:
+        (out / "jobs").mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CovcliError(f"cannot make the results folder {out}: {exc.strerror}") from None
     write_text_atomic(out / "sweep.json", json.dumps({"sweep": str(sweep_path), "covcli": __version__,
                                                       "jobs": [j.spec() for j in all_jobs]}, indent=1) + "\n")  # fmt: skip
     args = (str(cache_dir) if cache_dir else None, pictures, artefacts)
     t_start = time.monotonic()
     last_write = t_start
-    stream = _dask(todo, args, jobs, scheduler) if executor == "dask" else _local(todo, args, jobs)
+    stream = _dask(todo, args, client, cluster) if client is not None else _local(todo, args, jobs)
     try:
         for spec, outcome in stream:
             row = outcome["row"]
@@ -552,7 +592,8 @@ def run_sweep(
             folder.mkdir(parents=True, exist_ok=True)
             for name, blob in outcome["files"].items():
                 write_text_atomic(folder / name, blob)
-            write_text_atomic(folder / RESULT_FILE, json.dumps(row, indent=1, sort_keys=True) + "\n")
+            # in the row's own key order, so that a resumed sweep's tables have a fresh one's columns
+            write_text_atomic(folder / RESULT_FILE, json.dumps(row, indent=1) + "\n")
             rows[spec["index"]] = row
             result.computed += 1
             result.failed += row["status"] == "failed"
@@ -572,6 +613,16 @@ def run_sweep(
     result.rows = [rows[i] for i in sorted(rows)]
     result.results_csv, result.results_jsonl = _write_tables(out, rows)
     return result
+
+
+def check_options(jobs: int, executor: str, scheduler: str | None) -> None:
+    """The executor options, checked before anything runs (also by ``--dry-run``)."""
+    if executor not in ("local", "dask"):
+        raise CovcliError(f"executor must be 'local' or 'dask', not {executor!r}")
+    if not (isinstance(jobs, int) and jobs >= 1):
+        raise CovcliError(f"--jobs must be >= 1, got {jobs}")
+    if scheduler and executor != "dask":
+        raise CovcliError("--scheduler goes with --executor dask")
 
 
 def _write_tables(out: Path, rows: dict[int, dict]) -> tuple[Path, Path]:

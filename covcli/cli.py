@@ -498,10 +498,11 @@ def batch_command(
     quiet: QuietOpt = False,
 ) -> None:
     """Run a sweep of cached `covcli run` jobs; resumable; one row per job in results.csv/.jsonl."""
-    from covcli.batch import expand, load_sweep, run_sweep
+    from covcli.batch import check_options, expand, load_sweep, run_sweep
     from covcli.pipeline import default_cache_dir
 
     if dry_run:
+        check_options(jobs, executor, scheduler)
         for job in expand(load_sweep(sweep_file), sweep_file.parent, str(sweep_file)):
             coords = " ".join(f"{k}={v}" for k, v in job.swept.items())
             typer.echo(f"{job.index}\t{job.id}\t{job.map_label}\t{job.starts_label}\t{coords}")

@@ -109,10 +109,16 @@ def check_params(params: dict[str, dict]) -> None:
         check_darp(darp)
     except CovcliError as exc:
         raise CovcliError(f"divide: {exc}") from None
+    if not isinstance(dp["ignore_unreachable"], bool):
+        raise CovcliError(
+            f"divide: ignore_unreachable must be true or false, got {dp['ignore_unreachable']!r}"
+        )
     shares = dp["shares"]
     if shares is not None and (
         not isinstance(shares, (list, tuple))
-        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in shares)
+        or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v < float("inf") for v in shares
+        )
     ):
         raise CovcliError(f"divide: shares must be a list of positive numbers, got {shares!r}")
     pp = params["plan"]

@@ -78,7 +78,7 @@ def test_expansion_order_ids_and_checks(tmp_path):
         (SMALL.replace("[[0.1], [0.5]]", "[[0.1], [-1]]"), "weights must be positive"),
         (SMALL + "  divide: {max_iter: [0]}\n", "max iter must be >= 1"),
         (SMALL + "  divide: {update: [sideways]}\n", "update must be"),
-        (SMALL + "  plan: {heuristics: [[up]]}\n", "unknown heuristic 'up'"),
+        (SMALL.replace("{dt: 0.1}", "{dt: 0.1}\n  plan: {heuristics: [up]}"), "unknown heuristic 'up'"),
         (SMALL.replace("sweep:\n  plan", "sweep:\n  plam"), "sweep: unknown stage 'plam'"),
         (SMALL.replace("{weights:", "{weight:"), "unknown plan parameter 'weight'"),
         (SMALL.replace("set: [good, bad]", "set: [good, nowhere]"), "no start set 'nowhere'"),
@@ -371,3 +371,116 @@ def test_progress_bar_on_a_terminal_and_lines_otherwise(monkeypatch):
     assert piped.getvalue() == (
         "  arena-good-abc: FAILED: start 0 is on a blocked cell (3/12 jobs, 1 failed, about 1 min 15 s left)\n"
     )
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        (SMALL.replace("[0.6, 0.5]", "[0.6, true]"), "cell_sizes.1: Input should be a valid number"),
+        (SMALL.replace("[0.6, 0.5]", "[0.6, '0.5']"), "cell_sizes.1: Input should be a valid number"),
+        (SMALL.replace("random: 3", "random: true"), "starts.2.random: Input should be a valid integer"),
+        (SMALL + "pictures: 'yes'\n", "pictures: Input should be a valid boolean"),
+        (SMALL + "cell_sizes: [0.3]\n", "line 14: the key 'cell_sizes' is given twice"),
+        (SMALL + "  divide: {ignore_unreachable: [maybe]}\n", "ignore_unreachable must be true or false"),
+        (
+            SMALL.replace("{dt: 0.1}", "{dt: 0.1}\n  divide: {shares: [1, .inf, 1]}"),
+            "shares must be a list of positive",
+        ),
+    ],
+)
+def test_wrong_types_are_refused_not_converted(run_cli, tmp_path, text, message):
+    sweep = _write(tmp_path, text)
+    result = run_cli("batch", sweep, "-o", tmp_path / "r", "--dry-run")
+    assert result.exit_code == 1 and message in result.stderr, result.stderr
+    assert result.stderr.count("\n") == 1
+
+
+def test_bad_output_and_cache_folders_and_options(run_cli, tmp_path):
+    sweep = _write(tmp_path, SMALL)
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    for args, message in (
+        (["-o", afile / "sub"], "cannot make the results folder"),
+        (["-o", afile], "exists and is not a folder"),
+        (["-o", tmp_path / "r", "--cache-dir", afile], "exists and is not a folder"),
+        (["-o", tmp_path / "r", "--dry-run", "--jobs", "0"], "--jobs must be >= 1"),
+        (["-o", tmp_path / "r", "--dry-run", "--executor", "ray"], "executor must be 'local' or 'dask'"),
+    ):
+        result = run_cli("batch", sweep, *args)
+        assert result.exit_code == 1 and message in result.stderr, (args, result.stderr)
+        assert result.stderr.count("\n") == 1
+    assert not (tmp_path / "r").exists()
+
+
+def test_resumed_tables_equal_fresh_ones_and_requested_files_appear(tmp_path):
+    from covcli.batch import run_sweep
+
+    sweep = _write(tmp_path, SMALL.replace("seed: [4, 5]", "seed: [4]"))
+    run_sweep(sweep, tmp_path / "fresh", cache_dir=tmp_path / "c")
+    part = run_sweep(sweep, tmp_path / "part", cache_dir=tmp_path / "c", artefacts=False)
+    assert part.computed == 16
+    for folder in list((tmp_path / "part" / "jobs").iterdir())[::3]:  # forget some jobs
+        (folder / "result.json").unlink()
+    again = run_sweep(sweep, tmp_path / "part", cache_dir=tmp_path / "c", pictures=True)
+    assert again.computed == 16 and again.already_done == 0  # every job lacked its files
+    assert (tmp_path / "part" / "results.csv").read_text().splitlines()[0] == (
+        tmp_path / "fresh" / "results.csv"
+    ).read_text().splitlines()[0]  # the same columns in the same order
+    assert _without_run_columns(tmp_path / "part" / "results.csv") == _without_run_columns(
+        tmp_path / "fresh" / "results.csv"
+    )
+    for folder in (tmp_path / "part" / "jobs").iterdir():
+        assert (folder / "plan.png").is_file() and (folder / "trajectory.mcap").is_file()
+    third = run_sweep(sweep, tmp_path / "part", cache_dir=tmp_path / "c")
+    assert (
+        third.computed == 0
+        and (tmp_path / "part" / "results.csv").read_text().splitlines()[0]
+        == (tmp_path / "fresh" / "results.csv").read_text().splitlines()[0]
+    )
+
+
+def test_a_renamed_job_gets_its_new_id_in_the_tables(tmp_path):
+    from covcli.batch import run_sweep
+
+    text = f"maps: [{ARENA}]\nstarts: [{{name: two, poses: [[-2.1, -1, 90], [2.6, -1.2, 180]]}}]\ncell_sizes: [0.6]\n"
+    run_sweep(_write(tmp_path, text), tmp_path / "r", cache_dir=tmp_path / "c")
+    result = run_sweep(
+        _write(tmp_path, text.replace("name: two", "name: pair")), tmp_path / "r", cache_dir=tmp_path / "c"
+    )
+    assert result.already_done == 1
+    (row,) = _table(tmp_path / "r" / "results.csv")
+    assert row["job"].startswith("jetbot-arena-pair-") and (tmp_path / "r" / "jobs" / row["job"]).is_dir()
+    assert [p.name for p in (tmp_path / "r" / "jobs").iterdir()] == [row["job"]]
+
+
+def test_a_dead_worker_fails_only_its_own_job(tmp_path):
+    """A job that kills its worker process (as the kernel's OOM killer would) is recorded as
+    failed; the other jobs the broken pool held run again and succeed."""
+    shim = tmp_path / "shim"
+    shim.mkdir()
+    (shim / "sitecustomize.py").write_text(
+        "import os\n"
+        "if os.environ.get('COVCLI_TEST_KILL'):\n"
+        "    import covcli.pipeline as p\n"
+        "    real = p.run\n"
+        "    def run(*a, **k):\n"
+        "        if k['params']['movemap']['cell_size'] == 0.6 and k.get('start_set') == 'bad':\n"
+        "            os._exit(9)\n"
+        "        return real(*a, **k)\n"
+        "    p.run = run\n"
+    )
+    sweep = _write(tmp_path, SMALL)
+    env = {
+        **os.environ,
+        "COVCLI_TEST_KILL": "1",
+        "PYTHONPATH": str(shim),
+        "COVCLI_CACHE": str(tmp_path / "c"),
+    }
+    proc = subprocess.run([sys.executable, "-m", "covcli", "batch", str(sweep), "-o", str(tmp_path / "r"), "-j", "2"],
+                          env=env, capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert proc.returncode == 1
+    rows = _table(tmp_path / "r" / "results.csv")
+    failed = [(r["starts_label"], r["sweep.movemap.cell_size"]) for r in rows if r["status"] == "failed"]
+    assert failed == [("bad", "0.6"), ("bad", "0.6")]  # the two weights of that one run
+    assert all("worker process died" in r["error"] for r in rows if r["status"] == "failed")
+    assert sum(r["status"] == "done" for r in rows) == 18
