@@ -210,9 +210,13 @@ def _slug(text: str) -> str:
 
 def expand(sweep: SweepFile, base_dir: Path, sweep_name: str = "sweep") -> list[Job]:
     """Every job of the sweep, in order (maps, starts, cell sizes, radii, then ``sweep`` entries),
-    each checked: the map exists and reads, a named start set is in it, explicit poses lie in its
-    bounds, every parameter is one a run can use. Nothing is computed."""
+    each checked: the map exists and reads, a named start set is in it, every parameter is one a
+    run can use, and on the movement map (computed here, once per map, cell size and radius) the
+    starts are on free cells, one per cell, reach every free cell (unless ``ignore_unreachable``)
+    and match the shares; random starts are drawn and checked the same way."""
+    from covcli.divide import check_starts, random_starts
     from covcli.maps import load_map
+    from covcli.movemap import movement_map
     from covcli.pipeline import check_params, merge_params
 
     def fail(msg: str):
@@ -272,6 +276,7 @@ def expand(sweep: SweepFile, base_dir: Path, sweep_name: str = "sweep") -> list[
         fail(f"starts: the name {dupes[0]!r} is used twice; give each entry its own 'name'")
 
     jobs: list[Job] = []
+    movemaps: dict[tuple, object] = {}
     combos = list(itertools.product(*(values for _, _, values in axes))) if axes else [()]
     for (map_label, map_path, model), (starts_label, start), combo in itertools.product(maps, starts, combos):
         params = {stage: dict(values) for stage, values in base.items()}
@@ -287,20 +292,22 @@ def expand(sweep: SweepFile, base_dir: Path, sweep_name: str = "sweep") -> list[
         if "start_set" in start and start["start_set"] not in model.start_sets:
             known = ", ".join(sorted(model.start_sets)) or "none"
             fail(f"map {map_label} has no start set {start['start_set']!r} (known: {known})")
-        poses = start.get("starts") or model.start_sets.get(start.get("start_set"), None)
-        if poses is not None:
-            xmin, ymin, xmax, ymax = model.bounds
-            for i, p in enumerate(poses):
-                if not (xmin <= p[0] <= xmax and ymin <= p[1] <= ymax):
-                    fail(f"{where}: start {i} ({p[0]:g}, {p[1]:g}) lies outside the map")
-            shares = params["divide"]["shares"]
-            if shares is not None and len(shares) != len(poses):
-                fail(f"{where}: {len(shares)} shares for {len(poses)} robots")
-        elif (
-            params["divide"]["shares"] is not None
-            and len(params["divide"]["shares"]) != start["random_starts"][0]
-        ):
-            fail(f"{where}: {len(params['divide']['shares'])} shares for {start['random_starts'][0]} robots")
+        # the movement map (the first stage, cheap next to the others) decides what the starts can be
+        mp = params["movemap"]
+        mm_key = (str(map_path), mp["cell_size"], mp["robot_radius"])
+        if mm_key not in movemaps:
+            try:
+                movemaps[mm_key] = movement_map(model, mp["cell_size"], mp["robot_radius"])
+            except CovcliError as exc:
+                fail(f"{where}: movemap: {exc}")
+        mm = movemaps[mm_key]
+        try:
+            poses = start.get("starts") or model.start_sets.get(start.get("start_set"))
+            if poses is None:
+                poses = random_starts(mm, *start["random_starts"])
+            check_starts(mm, poses, params["divide"]["shares"], params["divide"]["ignore_unreachable"])
+        except CovcliError as exc:
+            fail(f"{where}: {exc}")
         map_sha = sha256_of_data(model.source_hashes)
         key = sha256_of_data({"covcli": __version__, "map": map_sha,
                               "start": {k: list(v) if isinstance(v, tuple) else v for k, v in start.items()},

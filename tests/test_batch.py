@@ -87,6 +87,11 @@ def test_expansion_order_ids_and_checks(tmp_path):
         (SMALL.replace("- name: two", "- name: good"), "the name 'good' is used twice"),
         (SMALL + "  movemap: {cell_size: [0.3]}\n", "given twice"),
         ("maps: []\nstarts: [{set: good}]\n", "maps: must not be empty"),
+        # decided on the movement map, still before any job
+        (SMALL.replace("random: 3", "random: 1000"), "the largest set of joined free cells has 39"),
+        (SMALL.replace("[2.6, -1.2, 180]", "[-2.05, -1.05, 180]"), "are in the same cell"),
+        (SMALL.replace("[2.6, -1.2, 180]", "[0.8, -0.6, 0]"), "start 1 (0.8, -0.6) is on a blocked cell"),
+        (SMALL.replace("[0.6, 0.5]", "[0.6, 100]"), "movemap.cell_size=100"),
         ("- just\n- a list\n", "expected a mapping"),
         ("maps: [\n", "not a readable YAML file"),
     ],
@@ -141,20 +146,24 @@ def test_random_starts_are_valid_and_repeatable(tmp_path):
 
 
 def test_sweep_results_failures_and_second_run(run_cli, tmp_path):
-    text = SMALL + "  divide: {seed: [0]}\n"
-    text = text.replace("- name: two", "- name: on-a-wall\n    poses: [[0.8, -0.6, 0]]\n  - name: two")
-    sweep = _write(tmp_path, text)
+    # a step of 1 microsecond makes every trajectory too long: those jobs fail at their last stage
+    text = SMALL.replace("{dt: 0.1}", "{max_turn_rate: 90}") + "  trajectory: {dt: [0.1, 0.000001]}\n"
+    sweep = _write(tmp_path, text.replace("seed: [4, 5]", "seed: [4]"))
     out = tmp_path / "results"
     first = run_cli("batch", sweep, "-o", out, "--cache-dir", tmp_path / "cache", "--pictures")
     assert first.exit_code == 1
     assert first.stderr.strip().splitlines()[-1] == (
-        f"covcli: error: 4 of 24 jobs failed (their errors are in {out}/results.csv)"
+        f"covcli: error: 16 of 32 jobs failed (their errors are in {out}/results.csv)"
     )
     rows = _table(out / "results.csv")
-    assert len(rows) == 24 and [int(r["index"]) for r in rows] == list(range(24))
+    assert len(rows) == 32 and [int(r["index"]) for r in rows] == list(range(32))
     failed = [r for r in rows if r["status"] == "failed"]
-    assert {r["starts_label"] for r in failed} == {"on-a-wall"} and len(failed) == 4
-    assert all("on-a-wall" in r["job"] and r["error"] for r in failed)
+    assert {r["sweep.trajectory.dt"] for r in failed} == {"1e-06"} and len(failed) == 16
+    for r in failed:
+        assert r["failed_stage"] == "trajectory" and "choose a larger --dt" in r["error"]
+        assert float(r["plan.overlap"]) >= 0 and r["trajectory.makespan"] == ""  # earlier stages kept
+        assert {p.name for p in (out / "jobs" / r["job"]).iterdir()} == {
+            "movemap.json", "division.json", "plan.json", "division.png", "plan.png", "result.json"}  # fmt: skip
     done = [r for r in rows if r["status"] == "done"]
     assert all(float(r["plan.overlap"]) >= 0 and r["plan.uncovered_cells"] == "0" for r in done)
     assert all(
@@ -174,10 +183,10 @@ def test_sweep_results_failures_and_second_run(run_cli, tmp_path):
     lines = (out / "results.jsonl").read_text().splitlines()
     assert [json.loads(x)["job"] for x in lines] == [r["job"] for r in rows]
     # the sweep's job list says what each job is
-    assert len(json.loads((out / "sweep.json").read_text())["jobs"]) == 24
+    assert len(json.loads((out / "sweep.json").read_text())["jobs"]) == 32
 
-    second = run_cli("batch", sweep, "-o", out, "--cache-dir", tmp_path / "cache")
-    assert "0 run now, 24 done before, 4 failed" in second.stderr
+    second = run_cli("batch", sweep, "-o", out, "--cache-dir", tmp_path / "cache", "--pictures")
+    assert "0 run now, 32 done before, 16 failed" in second.stderr
     assert _table(out / "results.csv") == rows
     retry = run_cli("batch", sweep, "-o", out, "--cache-dir", tmp_path / "cache", "--retry-failed", "-q")
     assert retry.exit_code == 1 and retry.stderr.count("\n") == 1
@@ -307,7 +316,7 @@ def test_the_readme_sweep_and_the_experiment_sweeps_are_valid(tmp_path):
     counts = {}
     for path in sorted((ROOT / "experiments" / "sweeps").glob("*.yaml")):
         counts[path.stem] = len(expand(load_sweep(path), path.parent))
-    assert counts == {"cell_size": 4, "heuristics": 10, "initial_positions": 9, "robots": 6, "weights": 6}
+    assert counts == {"cell_size": 4, "heuristics": 10, "initial_positions": 7, "robots": 6, "weights": 6}
 
 
 def test_an_edited_sweep_reuses_its_jobs_under_the_new_names(tmp_path):

@@ -27,7 +27,7 @@ from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, GridGeometry
 #: Bumped whenever the division of the same inputs changes (part of the `run` cache key).
 STAGE_VERSION = 1
 
-__all__ = ["divide", "parse_starts", "parse_shares", "random_starts", "STAGE_VERSION"]
+__all__ = ["divide", "check_starts", "parse_starts", "parse_shares", "random_starts", "STAGE_VERSION"]
 
 
 def parse_starts(text: str) -> list[tuple[float, float, float]]:
@@ -152,28 +152,24 @@ _ROW_TEXT = {
 }
 
 
-def divide(
+def check_starts(
     movemap: MovemapV1,
-    starts: Sequence[tuple[float, float, float]],
+    starts: Sequence,
     shares: Sequence[float] | None = None,
-    params=None,
     ignore_unreachable: bool = False,
-    progress: Callable | None = None,
-    warn: Callable[[str], None] | None = None,
-) -> DivisionV1:
-    """Split the free cells of a movement map among robots starting at ``starts`` ([x, y, heading]).
-
-    ``shares`` (default equal) are the wanted fractions of the cells, summing to 1; ``params`` a
-    :class:`covcli.divide.darp.DarpParams`. Free cells that no robot can reach are an error unless
-    ``ignore_unreachable``, which leaves them out (and reports how many through ``warn``).
-    """
-    from covcli.divide.darp import DarpParams, run_darp
-    from covcli.divide.metrics import summary
-
-    params = params or DarpParams()
-    grid = _grid(movemap)
+) -> None:
+    """Raise the error :func:`divide` would raise for these starts and shares, without dividing:
+    a start outside the grid or on a blocked cell, two starts in one cell, shares that do not fit,
+    free cells no robot can reach (unless ``ignore_unreachable``)."""
     free = np.array(movemap.free, dtype=bool)
     moves = np.array(movemap.moves, dtype=np.uint8)
+    _checked_starts(movemap, free, moves, starts, shares, ignore_unreachable, None)
+
+
+def _checked_starts(movemap, free, moves, starts, shares, ignore_unreachable, warn):
+    """(start cells, flat start cells, reachable mask, shares, unreachable count) after the checks
+    of :func:`check_starts`."""
+    grid = _grid(movemap)
     n = len(starts)
     if n == 0:
         raise CovcliError("no robots: give at least one start pose")
@@ -216,6 +212,34 @@ def divide(
             warn(
                 f"leaving out {unreachable} free cell{'s' if unreachable != 1 else ''} that no robot can reach"
             )
+    return cells, start_flat, reachable, shares, unreachable
+
+
+def divide(
+    movemap: MovemapV1,
+    starts: Sequence[tuple[float, float, float]],
+    shares: Sequence[float] | None = None,
+    params=None,
+    ignore_unreachable: bool = False,
+    progress: Callable | None = None,
+    warn: Callable[[str], None] | None = None,
+) -> DivisionV1:
+    """Split the free cells of a movement map among robots starting at ``starts`` ([x, y, heading]).
+
+    ``shares`` (default equal) are the wanted fractions of the cells, summing to 1; ``params`` a
+    :class:`covcli.divide.darp.DarpParams`. Free cells that no robot can reach are an error unless
+    ``ignore_unreachable``, which leaves them out (and reports how many through ``warn``).
+    """
+    from covcli.divide.darp import DarpParams, run_darp
+    from covcli.divide.metrics import summary
+
+    params = params or DarpParams()
+    free = np.array(movemap.free, dtype=bool)
+    moves = np.array(movemap.moves, dtype=np.uint8)
+    cells, start_flat, reachable, shares, unreachable = _checked_starts(
+        movemap, free, moves, starts, shares, ignore_unreachable, warn
+    )
+    n = len(starts)
     usable = free & reachable
     usable_moves = moves.copy()
     usable_moves[~usable] = 0

@@ -3,7 +3,8 @@ description: >
   from every three-robot start set of the map. ip1 to ip6 are matched to start sets in tables.py.
 maps: [../../maps/jetbot-arena.yaml]
 starts:
-  - set: [good, good-overlapping, two-left-one-right, all-middle, all-right, bad, all-middle-down,
-          middle-cluster, bad-for-0.2]
+  # every three-robot start set of the map that fits at 0.6 m: good-overlapping puts two robots
+  # in one cell and middle-cluster one on a blocked cell there (the sweep would be refused)
+  - set: [good, two-left-one-right, all-middle, all-right, bad, all-middle-down, bad-for-0.2]
 cell_sizes: [0.6]
 pictures: true
