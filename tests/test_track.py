@@ -239,9 +239,12 @@ def test_full_mission_three_udp_robots_and_one_serial(tmp_path, run_cli, arena_f
     for r in summary["robots"]:
         assert r["state"] == "done" and r["completion"] == 1.0
         assert r["checksum"] == r["robot_checksum"]
-        # real time gives RMS 0.2 cm, max 1.1 cm (benchmarks/track_mission.py); at 10x speed a late
-        # control step (thread scheduling) can add a centimetre to the max
-        assert r["rms_error"] < 0.01 and r["max_error"] < 0.03, r
+        # real time gives RMS 0.2 cm, max 1.1 cm (benchmarks/track_mission.py). At 10x speed a
+        # control step that comes s seconds late (thread scheduling on a loaded machine, the host
+        # and one agent share this process) adds about 0.1 m/s * 10 * s to the max: a 50 ms stall in
+        # a full CI run gave 5.1 cm once (RMS 0.40 cm). The RMS is the tracking check; the max
+        # bound only catches a controller that loses the path
+        assert r["rms_error"] < 0.01 and r["max_error"] < 0.08, r
     topics = read_summary(log)["topics"]
     for i in range(4):
         assert topics[f"/robot_{i}/pose"]["messages"] >= 10
