@@ -208,16 +208,18 @@ def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "-", text).strip("-")[:40] or "x"
 
 
-def expand(sweep: SweepFile, base_dir: Path, sweep_name: str = "sweep") -> list[Job]:
+def expand(
+    sweep: SweepFile, base_dir: Path, sweep_name: str = "sweep", cache_dir: Path | None = None
+) -> list[Job]:
     """Every job of the sweep, in order (maps, starts, cell sizes, radii, then ``sweep`` entries),
     each checked: the map exists and reads, a named start set is in it, every parameter is one a
-    run can use, and on the movement map (computed here, once per map, cell size and radius) the
+    run can use, and on the movement map (made here once per map, cell size and radius, and put
+    into the stage cache ``cache_dir`` when every check has passed, so the jobs find it there) the
     starts are on free cells, one per cell, reach every free cell (unless ``ignore_unreachable``)
     and match the shares; random starts are drawn and checked the same way."""
     from covcli.divide import check_starts, random_starts
     from covcli.maps import load_map
-    from covcli.movemap import movement_map
-    from covcli.pipeline import check_params, merge_params
+    from covcli.pipeline import cached_movemap, check_params, merge_params
 
     def fail(msg: str):
         raise CovcliError(f"{sweep_name}: {msg}")
@@ -276,7 +278,8 @@ def expand(sweep: SweepFile, base_dir: Path, sweep_name: str = "sweep") -> list[
         fail(f"starts: the name {dupes[0]!r} is used twice; give each entry its own 'name'")
 
     jobs: list[Job] = []
-    movemaps: dict[tuple, object] = {}
+    movemaps: dict[tuple, tuple] = {}
+    stores = []
     combos = list(itertools.product(*(values for _, _, values in axes))) if axes else [()]
     for (map_label, map_path, model), (starts_label, start), combo in itertools.product(maps, starts, combos):
         params = {stage: dict(values) for stage, values in base.items()}
@@ -297,10 +300,11 @@ def expand(sweep: SweepFile, base_dir: Path, sweep_name: str = "sweep") -> list[
         mm_key = (str(map_path), mp["cell_size"], mp["robot_radius"])
         if mm_key not in movemaps:
             try:
-                movemaps[mm_key] = movement_map(model, mp["cell_size"], mp["robot_radius"])
+                movemaps[mm_key] = cached_movemap(model, mp, cache_dir)
+                stores.append(movemaps[mm_key][1])
             except CovcliError as exc:
                 fail(f"{where}: movemap: {exc}")
-        mm = movemaps[mm_key]
+        mm = movemaps[mm_key][0]
         try:
             poses = start.get("starts") or model.start_sets.get(start.get("start_set"))
             if poses is None:
@@ -322,6 +326,8 @@ def expand(sweep: SweepFile, base_dir: Path, sweep_name: str = "sweep") -> list[
     if len(set(keys)) != len(keys):
         dup = next(j.id for j, k in zip(jobs, keys) if keys.count(k) > 1)
         fail(f"two jobs of the sweep are the same run ({dup}); remove the repeated values")
+    for store in stores:  # every check passed: the jobs find these movement maps in the cache
+        store()
     return jobs
 
 
@@ -385,18 +391,15 @@ def run_job(spec: dict, cache_dir: str | None, pictures: bool, artefacts: bool) 
 
 def _pictures(artefacts: dict) -> dict[str, bytes]:
     """division.png and plan.png of the stages that finished (a failed job's pictures)."""
-    from covcli.render import render_file
+    from covcli.render import png_bytes
 
     files = {}
-    with tempfile.TemporaryDirectory(prefix="covcli-pictures-") as tmp:
-        for name in ("division", "plan"):
-            if name in artefacts:
-                path = Path(tmp) / f"{name}.png"
-                try:
-                    render_file(artefacts[name], str(path))
-                except Exception:  # noqa: BLE001 - a picture is a courtesy; the row has the error
-                    continue
-                files[path.name] = path.read_bytes()
+    for name in ("division", "plan"):
+        if name in artefacts:
+            try:
+                files[f"{name}.png"] = png_bytes(artefacts[name])
+            except Exception:  # noqa: BLE001 - a picture is a courtesy; the row has the error
+                continue
     return files
 
 
@@ -545,13 +548,13 @@ def run_sweep(
     """
     sweep_path = Path(sweep_path)
     sweep = load_sweep(sweep_path)
-    all_jobs = expand(sweep, sweep_path.parent, str(sweep_path))
     check_options(jobs, executor, scheduler)
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise CovcliError(f"{out} exists and is not a folder")
     if cache_dir is not None and Path(cache_dir).exists() and not Path(cache_dir).is_dir():
         raise CovcliError(f"cache folder {cache_dir} exists and is not a folder")
+    all_jobs = expand(sweep, sweep_path.parent, str(sweep_path), cache_dir)
     pictures = sweep.pictures if pictures is None else pictures
 
     result = SweepResult(jobs=len(all_jobs))

@@ -503,7 +503,8 @@ def batch_command(
 
     if dry_run:
         check_options(jobs, executor, scheduler)
-        for job in expand(load_sweep(sweep_file), sweep_file.parent, str(sweep_file)):
+        cache = None if no_cache else (cache_dir or default_cache_dir())
+        for job in expand(load_sweep(sweep_file), sweep_file.parent, str(sweep_file), cache):
             coords = " ".join(f"{k}={v}" for k, v in job.swept.items())
             typer.echo(f"{job.index}\t{job.id}\t{job.map_label}\t{job.starts_label}\t{coords}")
         return

@@ -212,6 +212,31 @@ def stage_key(stage: str, version: int, params: dict, inputs: dict) -> str:
                            "params": params, "inputs": inputs})  # fmt: skip
 
 
+def _movemap_text(map_model, mp: dict) -> bytes:
+    from covcli.movemap import movement_map
+
+    return to_text(movement_map(map_model, mp["cell_size"], mp["robot_radius"])).encode()
+
+
+def cached_movemap(map_model, movemap_params: dict, cache_dir: Path | None):
+    """(movement map, store): the movement map ``run`` would make from this map and these movemap
+    parameters, read from the cache when it is there; ``store()`` puts a freshly computed one into
+    the cache entry ``run`` will look for (``covcli batch`` calls it once its checks have passed, so
+    a refused sweep writes nothing and the jobs do not compute the map again)."""
+    from covcli import movemap as movemap_stage
+
+    cache = _Cache(cache_dir)
+    key = stage_key("movemap", movemap_stage.STAGE_VERSION, movemap_params, map_model.source_hashes)
+    blob = cache.get(key, "json")
+    if blob is not None:
+        return parse_artefact(blob, "movemap"), lambda: None
+    t0 = time.perf_counter()
+    _memory.reset_peak()
+    blob = _movemap_text(map_model, movemap_params)
+    meta = {"seconds": time.perf_counter() - t0, "peak_bytes": _memory.peak_bytes()}
+    return parse_artefact(blob, "movemap"), lambda: cache.put(key, "json", blob, meta)
+
+
 def run(
     map_path: str | Path,
     out_dir: str | Path,
@@ -276,7 +301,7 @@ def run(
     map_model = load_map(map_path)
     mp = params["movemap"]
     _, mm_blob = stage("movemap", movemap_stage.STAGE_VERSION, mp, map_model.source_hashes,
-                       lambda: to_text(movemap_stage.movement_map(map_model, mp["cell_size"], mp["robot_radius"])).encode())  # fmt: skip
+                       lambda: _movemap_text(map_model, mp))  # fmt: skip
     movemap = parse_artefact(mm_blob, "movemap")
     report.artefacts["movemap"] = movemap
 
@@ -336,19 +361,11 @@ def run(
         write_text_atomic(out / name, blob)
         report.outputs[name] = out / name
     if pictures:
+        from covcli.render import png_bytes
+
         for name, artefact in (("division.png", division), ("plan.png", plan)):
-
-            def picture(artefact=artefact):
-                import tempfile
-
-                from covcli.render import render_file
-
-                with tempfile.TemporaryDirectory() as tmp:
-                    path = Path(tmp) / "p.png"
-                    render_file(artefact, str(path))
-                    return path.read_bytes()
-
-            _, blob = stage(name, 1, {}, {"artefact": content_hash(artefact)}, picture, ext="png")
+            _, blob = stage(name, 1, {}, {"artefact": content_hash(artefact)},
+                            lambda artefact=artefact: png_bytes(artefact), ext="png")  # fmt: skip
             write_text_atomic(out / name, blob)
             report.outputs[name] = out / name
     return report

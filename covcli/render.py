@@ -375,3 +375,14 @@ def render_file(artefact: Envelope, path: str, start_set: str | None = None, mov
         render_plan(artefact, path, longest_side)
         return
     raise CovcliError(f"cannot draw a {artefact.kind} artefact yet")
+
+
+def png_bytes(artefact: Envelope) -> bytes:
+    """The PNG :func:`render_file` draws of an artefact, as bytes (for caches and result folders)."""
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory(prefix="covcli-picture-") as tmp:
+        path = Path(tmp) / "picture.png"
+        render_file(artefact, str(path))
+        return path.read_bytes()
