@@ -186,6 +186,24 @@ class DivisionEnding(_Strict):
     description: str
 
 
+class DivisionStep(_Strict):
+    """One step of the division: DARP's iterations, or one of covcli's steps after them."""
+
+    name: str = Field(description="darp (the report's iterations) or balance (covcli.divide.balance)")
+    start: str = Field(description="what the step started from")
+    iterations: int = Field(ge=0, description="DARP iterations, or transfers between regions")
+    cells_moved: int = Field(ge=0)
+    cell_difference: float | None = Field(description="after the step; null = regions not connected")
+
+
+class DivisionBound(_Strict):
+    """No connected division of these cells among these starts has a smaller cell difference."""
+
+    cell_difference: float
+    reasons: list[str] = Field(description="why fairness is impossible, when the bound says so")
+    robots: list[int] = Field(description="robots the reasons name")
+
+
 class DivisionMetrics(_Strict):
     iterations: int = Field(ge=0)
     average: float = Field(description="mean cells per robot")
@@ -193,8 +211,16 @@ class DivisionMetrics(_Strict):
     gini: float = Field(ge=0, description="Gini coefficient of the sizes relative to the shares (eq. 3.13)")
     connected: bool
     cell_difference: float = Field(description="max minus min of (cells - target) over the robots")
-    repaired_cells: int = Field(ge=0, description="cells moved by the size repair after the iterations")
+    repaired_cells: int = Field(ge=0, description="cells moved by covcli's steps after the iterations")
     ending: DivisionEnding
+    fair: bool | None = Field(
+        default=None, description="cell difference within Table 3.2's largest finite allowed difference"
+    )
+    bound: DivisionBound | None = None
+    strategy: str | None = Field(
+        default=None, description="the division the result came from: darp, or '<start> + balance'"
+    )
+    steps: list[DivisionStep] | None = None
 
 
 class DivisionV1(Envelope):

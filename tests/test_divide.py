@@ -610,39 +610,6 @@ def test_robots_in_a_row_end_connected_and_in_bounded_time():
     assert sizes.sum() == 900
 
 
-def test_size_repair_and_its_work_bound():
-    """The repair makes a lopsided connected division fairer, keeping both regions connected; a
-    spent work bound stops it at once, and the bound is shared: what one repair spends, the next
-    one cannot."""
-    from covcli.divide.darp import DarpParams, _Problem
-    from covcli.divide.repair import RepairBudget, repair_sizes
-
-    mm = movement_map(load_map(ARENA), cell_size=0.5)
-    free = np.array(mm.free, bool)
-    moves = np.array(mm.moves, np.uint8)
-    g = mm.grid
-    flat = np.flatnonzero(free.ravel())
-    starts = [int(flat[0]), int(flat[-1])]
-    problem = _Problem(free, moves, starts, np.array([len(flat) / 2] * 2), DarpParams())
-    lopsided = np.where(free.ravel(), 0, -1)
-    lopsided[starts[1]] = 1  # robot 1 holds its start cell only
-    budget = RepairBudget()
-    a, moved, done = repair_sizes(lopsided, problem, 1.0, 10_000, budget)
-    sizes = np.bincount(a[a >= 0], minlength=2)
-    # on this map the repair finds no further transfer after 21 cells (42/22)
-    assert not done and moved == 21 and list(sizes) == [42, 22]
-    for r in range(2):  # both regions still connected
-        assert region_reached_count(a, problem, r) == sizes[r]
-    spent = RepairBudget().visits - budget.visits
-    assert spent > 0
-    again = RepairBudget(spent // 2)
-    a2, moved2, done2 = repair_sizes(lopsided, problem, 1.0, 10_000, again)
-    assert not done2 and 0 < moved2 < moved and again.visits <= 0
-    a3, moved3, done3 = repair_sizes(lopsided, problem, 1.0, 10_000, again)  # the same, spent bound
-    assert (moved3, done3) == (0, False) and np.array_equal(a3, lopsided)
-    assert g.nx * g.ny == problem.n
-
-
 def region_reached_count(a, problem, r):
     from covcli.divide import kernels
 

@@ -2,7 +2,7 @@
 
 :func:`divide` validates the robots' starts and shares against a movement map, runs the loop of
 ``darp.py`` and returns a ``covcli.division`` artefact. ``metrics.py`` holds the fairness measures,
-``repair.py`` the size repair, ``kernels.py`` the numba searches.
+``balance.py``, ``bound.py`` and ``portfolio.py`` covcli's steps after the iterations (a balance of the cells, the bound on fairness, restarts), ``kernels.py`` the numba searches.
 """
 
 from __future__ import annotations
@@ -15,7 +15,9 @@ import numpy as np
 from covcli import CovcliError
 from covcli.artefacts import (
     PRODUCER,
+    DivisionBound,
     DivisionEnding,
+    DivisionStep,
     DivisionMetrics,
     DivisionV1,
     MovemapV1,
@@ -25,7 +27,7 @@ from covcli.artefacts import (
 from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, GridGeometry
 
 #: Bumped whenever the division of the same inputs changes (part of the `run` cache key).
-STAGE_VERSION = 1
+STAGE_VERSION = 2
 
 __all__ = ["divide", "check_starts", "parse_starts", "parse_shares", "random_starts", "STAGE_VERSION"]
 
@@ -230,7 +232,7 @@ def divide(
     :class:`covcli.divide.darp.DarpParams`. Free cells that no robot can reach are an error unless
     ``ignore_unreachable``, which leaves them out (and reports how many through ``warn``).
     """
-    from covcli.divide.darp import DarpParams, run_darp
+    from covcli.divide.darp import DarpParams, run_darp, stages
     from covcli.divide.metrics import summary
 
     params = params or DarpParams()
@@ -255,26 +257,46 @@ def divide(
     stats = summary(result.sizes)
     whole = bool(np.all(np.abs(targets - np.round(targets)) < 1e-9))  # as darp.run_darp decides d0
     relaxed = not math.isinf(result.stage.allowed) and result.stage.allowed > (0 if whole else 1)
+    by_covcli = result.strategy != "darp"
     if math.isinf(result.stage.allowed):
-        text = f"{'first' if result.stage.run == 1 else 'second'} run, lowest Gini coefficient kept"
+        if by_covcli:
+            text = "no row's cell difference reached: the fairest division covcli found"
+        else:
+            text = f"{'first' if result.stage.run == 1 else 'second'} run, lowest Gini coefficient kept"
     else:
         text = _ROW_TEXT[(result.stage.run, relaxed)]
+        if by_covcli:
+            text = f"cell difference {'relaxed' if relaxed else 'within the initial limit'}, reached by covcli's balance"
     ending = DivisionEnding(
         row=result.stage.row,
         run=result.stage.run,
         allowed_cell_difference=None if math.isinf(result.stage.allowed) else result.stage.allowed,
         description=text,
     )
+    spread = float(np.round(result.spread, 9))
+    fair_limit = max(st.allowed for st in stages(params, 0 if whole else 1) if not math.isinf(st.allowed))
+    fair = spread <= fair_limit + 1e-9
+    bound = result.bound
     metrics = DivisionMetrics(
         iterations=result.iterations,
         average=stats["average"],
         std=stats["std"],
         gini=float(np.round(_relative_gini(result.sizes, targets), 12)),
         connected=True,
-        cell_difference=float(np.round(result.spread, 9)),
+        cell_difference=spread,
         repaired_cells=result.repaired_cells,
         ending=ending,
+        fair=fair,
+        bound=DivisionBound(cell_difference=float(bound.spread), reasons=list(bound.reasons), robots=list(bound.robots)),
+        strategy=result.strategy,
+        steps=[
+            DivisionStep(name=st.name, start=st.start, iterations=st.iterations, cells_moved=st.cells_moved,
+                         cell_difference=None if not math.isfinite(st.cell_difference) else float(np.round(st.cell_difference, 9)))
+            for st in result.steps
+        ],  # fmt: skip
     )
+    if not fair and warn is not None:
+        warn(_unfair_line(result.sizes, targets, spread, bound))
     robots = [
         RobotRegion(
             index=i,
@@ -307,6 +329,22 @@ def divide(
         assignment=assignment.astype(int).tolist(),
         moves=region_moves(assignment, moves).astype(int).tolist(),
     )
+
+
+def _unfair_line(sizes, targets, spread: float, bound) -> str:
+    """One line for stderr: how unfair, which robots, and whether the map forces it."""
+    dev = np.asarray(sizes, float) - np.asarray(targets, float)
+    hi, lo = int(np.argmax(dev)), int(np.argmin(dev))
+    head = (
+        f"the division is not fair: cell difference {spread:g} (robot {hi} has {int(sizes[hi])} cells, "
+        f"robot {lo} {int(sizes[lo])})"
+    )
+    if spread <= bound.spread + 1e-9:
+        why = "; ".join(bound.reasons[:2]) or "the map and starts allow no fairer connected division"
+        return f"{head}; no connected division can do better: {why}"
+    if bound.spread > 0:
+        return f"{head}; no connected division can do better than {bound.spread:g}, covcli found none that reaches it"
+    return f"{head}; a fairer connected division may exist, covcli found none"
 
 
 def _relative_gini(sizes, targets) -> float:

@@ -40,14 +40,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from covcli import CovcliError
 from covcli.divide import kernels
 from covcli.divide.metrics import gini, size_spread
-from covcli.divide.repair import RepairBudget, repair_sizes
 from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, MOVE_LENGTH, OPPOSITE
 
 
@@ -64,10 +63,12 @@ class DarpParams:
     cc_variation: float = 0.01  # range of the scaled connectivity matrix
     random_level: float = 0.0001
     seed: int = 0
-    repair: bool = True  # finish nearly fair connected divisions with covcli.divide.repair
-    repair_from: float = 8.0  # try the repair once the spread is at most this many cells above the allowed
+    repair: bool = True  # covcli's steps after the iterations (covcli.divide.portfolio); False = the report's loop
+    repair_from: float = 8.0  # hand over once the spread is at most this many cells above the allowed
     patience: int = 200  # end a stage early once the assignment has not changed for this many iterations
-    stall: int = 50  # try the repair once the most nearly fair division has not improved for this long
+    stall: int = 20  # hand over once the most nearly fair division has not improved for this long
+    handover: int = 60  # ... or after this many iterations of a run without an ending condition met
+    restarts: int = 6  # other starting divisions the balance may try when it misses the bound
 
 
 @dataclass
@@ -87,7 +88,10 @@ class DarpResult:
     spread: float
     stage: Stage
     found: bool  # False when no connected division was ever seen (the last one is returned)
-    repaired_cells: int = 0  # cells moved by the size repair
+    repaired_cells: int = 0  # cells moved by covcli's steps after the iterations
+    steps: list = field(default_factory=list)  # what ran: covcli.divide.portfolio.Step records
+    strategy: str = "darp"  # which starting division the result came from
+    bound: object = None  # covcli.divide.bound.SpreadBound
 
 
 def stages(params: DarpParams, d0: int) -> list[Stage]:
@@ -147,8 +151,12 @@ class _Problem:
         iy, ix = np.divmod(np.arange(self.n), self.nx)
         self.cell_y, self.cell_x = iy.astype(float), ix.astype(float)
 
-    def distance_matrices(self) -> np.ndarray:
-        """E0: one row per robot; inf where the robot cannot go."""
+    def distance_matrices(self, seed: int | None = None) -> np.ndarray:
+        """E0: one row per robot; inf where the robot cannot go. ``seed`` perturbs the move
+        lengths with another seed (covcli.divide.portfolio's restarts)."""
+        weights = self.weights
+        if seed is not None and self.params.distance == "geodesic":
+            weights = move_weights(self.moves.reshape(self.ny, self.nx), self.params.random_level, seed)
         e0 = np.empty((self.n_robots, self.n))
         for r, s in enumerate(self.starts):
             if self.params.distance == "geodesic":
@@ -156,7 +164,7 @@ class _Problem:
                 passable[self.starts] = False
                 passable[s] = True
                 e0[r] = kernels.geodesic_distances(
-                    self.moves, self.nx, self.dx, self.dy, self.weights, np.array([s]), passable
+                    self.moves, self.nx, self.dx, self.dy, weights, np.array([s]), passable
                 )
             else:
                 sy, sx = divmod(int(s), self.nx)
@@ -205,24 +213,6 @@ class _Problem:
         if not hi > lo:  # a flat matrix carries no information (and would divide by zero)
             return None
         return (raw - lo) * (2.0 * cc / (hi - lo)) + (1.0 - cc)
-
-
-def _repaired(
-    assignment, problem: _Problem, stage: Stage, spread: float, total: int, budget: RepairBudget
-) -> DarpResult | None:
-    """The repaired division when the repair reaches the stage's allowed difference."""
-    a, moved, done = repair_sizes(
-        assignment, problem, stage.allowed, _transfer_budget(problem, spread), budget
-    )
-    if not done:
-        return None
-    sizes = np.bincount(a[a >= 0], minlength=problem.n_robots).astype(float)
-    return DarpResult(a, sizes, total, True, size_spread(sizes, problem.targets), stage, True, moved)
-
-
-def _transfer_budget(problem: _Problem, spread: float) -> int:
-    """Cells the repair may move: a chain through every region for every cell of spread, twice."""
-    return int(2 * problem.n_robots * problem.n_robots * (spread + 1))
 
 
 def _finite(d: np.ndarray) -> np.ndarray:
@@ -323,7 +313,7 @@ def check_params(params: DarpParams) -> None:
     finite("c", params.c, 0, lo_open=True)
     finite("random level", params.random_level, 0, 1)
     finite("cc variation", params.cc_variation, 0, 1)
-    for name in ("max_iter", "second_run_iter", "final_iter", "patience", "stall"):
+    for name in ("max_iter", "second_run_iter", "final_iter", "patience", "stall", "handover"):
         if getattr(params, name) < 1:
             raise CovcliError(f"{name.replace('_', ' ')} must be >= 1")
     if not (0 <= params.dcells <= 1000):
@@ -331,6 +321,8 @@ def check_params(params: DarpParams) -> None:
     if params.seed < 0:
         raise CovcliError(f"seed must be >= 0, got {params.seed}")
     finite("repair_from", params.repair_from, 0)
+    if not (0 <= params.restarts <= 100):
+        raise CovcliError(f"restarts must be between 0 and 100, got {params.restarts}")
 
 
 def run_darp(
@@ -343,8 +335,13 @@ def run_darp(
 ) -> DarpResult:
     """Divide the free cells (``free`` True, reachable) among the robots; see the module docstring.
 
-    ``start_cells`` are flat indices, ``targets`` the wanted number of cells per robot.
+    ``start_cells`` are flat indices, ``targets`` the wanted number of cells per robot. With
+    ``params.repair`` the loop hands its most nearly fair connected division over to covcli's
+    steps (:mod:`covcli.divide.portfolio`) once it stalls, instead of running Table 3.2 to its end.
     """
+    from covcli.divide import portfolio
+    from covcli.divide.bound import spread_bound
+
     if params.distance not in ("geodesic", "euclidean"):
         raise CovcliError(f"distance must be 'geodesic' or 'euclidean', not {params.distance!r}")
     if params.connectivity not in ("bfs", "euclidean"):
@@ -357,7 +354,9 @@ def run_darp(
     d0 = 0 if integral else 1
     plan = stages(params, d0)
     e0 = problem.distance_matrices()
-    budget = RepairBudget()  # shared by the repairs tried along the way; the last one gets its own
+    bound = spread_bound(problem.free, problem.moves, problem.nx, problem.dx, problem.dy, problem.starts,
+                         problem.targets)  # fmt: skip
+    finisher = portfolio.Finisher(problem, e0, plan, d0, bound) if params.repair else None
 
     total = 0
     best: tuple[float, np.ndarray, float] | None = None  # lowest-Gini connected division: (gini, a, spread)
@@ -366,6 +365,7 @@ def run_darp(
     for stage in plan:
         if stage.run != run:  # a new run starts from scratch (section 3.2.5)
             run = stage.run
+            run_iterations = 0
             rng = np.random.default_rng([params.seed, run])
             updater = (
                 _DarpUpdate(problem, e0.copy(), rng)
@@ -373,13 +373,14 @@ def run_darp(
                 else _OffsetUpdate(problem, e0)
             )
         stage_best: tuple[float, np.ndarray] | None = None  # most nearly fair connected division of the stage
-        previous, unchanged, since_better, tried = None, 0, 0, False
+        previous, unchanged, since_better = None, 0, 0
         for _ in range(stage.iterations):
             assignment = updater.assign()
             reached, connected = problem.regions(assignment)
             sizes = np.bincount(assignment[assignment >= 0], minlength=problem.n_robots).astype(float)
             spread = size_spread(sizes, problem.targets)
             total += 1
+            run_iterations += 1
             last = (assignment, sizes, connected, spread)
             if progress is not None:
                 progress(total, spread, connected, stage)
@@ -388,27 +389,22 @@ def run_darp(
             if connected:
                 if stage_best is None or spread < stage_best[0]:
                     stage_best = (spread, assignment.copy())
-                    since_better, tried, improved = 0, False, True
+                    since_better, improved = 0, True
                 if math.isinf(stage.allowed):
                     g = gini(sizes / np.maximum(problem.targets, 1e-12))
                     if best is None or g < best[0] - 1e-15:
                         best = (g, assignment.copy(), spread)
                 elif spread <= stage.allowed + 1e-9:
-                    return DarpResult(assignment, sizes, total, True, spread, stage, True)
-                elif (
-                    params.repair
-                    and not tried
-                    and (
-                        (improved and spread <= stage.allowed + params.repair_from)
-                        or since_better >= params.stall
-                    )
-                ):
-                    # a new best that is close enough, or the update has stopped making progress:
-                    # finish by moving cells (once per best: the repair of the same start fails alike)
-                    tried = True
-                    done = _repaired(stage_best[1], problem, stage, stage_best[0], total, budget)
-                    if done is not None:
-                        return done
+                    return DarpResult(assignment, sizes, total, True, spread, stage, True, bound=bound,
+                                      steps=[portfolio.darp_step(total, spread)])  # fmt: skip
+            if finisher is not None and (
+                (improved and spread <= stage.allowed + params.repair_from)
+                or since_better >= params.stall
+                or run_iterations >= params.handover
+            ):
+                # the iterations have done what they can: covcli's steps take the best division on
+                candidate = stage_best[1] if stage_best is not None else (best[1] if best is not None else None)
+                return finisher.finish(candidate, total, params)
             # an update that no longer changes the assignment will not change it later either
             unchanged = unchanged + 1 if previous is not None and np.array_equal(previous, assignment) else 0
             if unchanged >= params.patience:
@@ -419,16 +415,13 @@ def run_darp(
                 updater.assignment = assignment
             updater.step(sizes, conn)
         if math.isinf(stage.allowed) and best is not None:
-            a, moved = best[1], 0
-            if params.repair:  # make the fairest division seen fairer still, as far as the map allows
-                a, moved, _ = repair_sizes(
-                    a, problem, 0.0 if d0 == 0 else 1.0, _transfer_budget(problem, best[2])
-                )
+            a = best[1]
             sizes = np.bincount(a[a >= 0], minlength=problem.n_robots).astype(float)
-            return DarpResult(a, sizes, total, True, size_spread(sizes, problem.targets), stage, True, moved)
-        if not math.isinf(stage.allowed) and params.repair and stage_best is not None:
-            done = _repaired(stage_best[1], problem, stage, stage_best[0], total, budget)
-            if done is not None:
-                return done
+            spread = size_spread(sizes, problem.targets)
+            return DarpResult(a, sizes, total, True, spread, stage, True, bound=bound,
+                              steps=[portfolio.darp_step(total, spread)])  # fmt: skip
+    if finisher is not None:
+        return finisher.finish(None, total, params)
     assignment, sizes, connected, spread = last
-    return DarpResult(assignment, sizes, total, connected, spread, plan[-1], False)
+    return DarpResult(assignment, sizes, total, connected, spread, plan[-1], False, bound=bound,
+                      steps=[portfolio.darp_step(total, spread)])  # fmt: skip

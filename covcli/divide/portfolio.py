@@ -1,0 +1,123 @@
+"""covcli's steps after DARP's iterations: balance, and a portfolio of starting divisions.
+
+The A*-DARP loop (darp.py) runs as the report describes until it meets an ending condition of
+Table 3.2 by itself. When it stalls instead, :class:`Finisher` takes over:
+
+1. **bound** (bound.py): the smallest size spread any connected division can have, and why;
+2. **balance** (balance.py) of the most nearly fair connected division the iterations found,
+   aiming at Table 3.2's first allowed difference, or at the bound when that is higher;
+3. **restarts** while the result misses that aim: the same balance from other starting
+   divisions, the geodesic Voronoi division of the evaluation matrices (iteration 1 of the
+   offset update) and then the same with the move lengths perturbed by other seeds, within a
+   budget that shrinks with the grid's size. The fairest result is kept (ties: the first).
+
+Every step is recorded (:class:`Step`), with what it started from, and the artefact names the
+starting division that won. ``--no-repair`` switches all of this off: the report's loop alone.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from covcli.divide import kernels
+from covcli.divide.balance import balance, join_strays
+from covcli.divide.metrics import size_spread
+
+#: Restarts stop once this many cells have been balanced in all (about 2 s of work here), so
+#: large grids get fewer of them; at least one restart always runs when the first try misses.
+RESTART_CELLS = 3_000_000
+
+
+@dataclass
+class Step:
+    name: str  # "darp" (the iterations), "balance"
+    start: str  # what the step started from
+    iterations: int  # DARP iterations (darp), transfers between regions (balance)
+    cells_moved: int
+    cell_difference: float  # after the step; nan when it ended without connected regions
+
+
+def darp_step(iterations: int, spread: float) -> Step:
+    return Step("darp", "evaluation matrices", iterations, 0, spread)
+
+
+class Finisher:
+    """Runs the steps of the module docstring for one division problem (a darp._Problem)."""
+
+    def __init__(self, problem, e0, plan, d0: int, bound):
+        self.p = problem
+        self.e0 = e0
+        self.plan = plan
+        self.d0 = d0
+        self.bound = bound
+
+    def finish(self, candidate, iterations: int, params):
+        from covcli.divide.darp import DarpResult
+
+        p = self.p
+        aim = max(float(self.d0), self.bound.spread)
+        steps = [darp_step(iterations, self._spread(candidate) if candidate is not None else math.nan)]
+        best = None  # (spread, sum of squared deviations, assignment, start name)
+        balanced_cells = 0
+        moved_total = 0
+        restarts = 0
+        for name, start, e0 in self._starts(candidate, params):
+            if name.startswith("voronoi") and name != "voronoi":
+                restarts += 1
+                if restarts > params.restarts or (restarts > 1 and balanced_cells >= RESTART_CELLS):
+                    break
+            a = join_strays(start, p.moves, p.nx, p.starts)
+            if a is None:
+                continue
+            result = balance(a, p.moves, p.nx, p.starts, p.targets, e0, aim)
+            balanced_cells += int(np.count_nonzero(a >= 0))
+            moved_total += result.moved
+            steps.append(Step("balance", name, result.transfers, result.moved, result.spread))
+            sizes = np.bincount(result.assignment[result.assignment >= 0], minlength=p.n_robots)
+            score = (round(result.spread, 9), float(np.sum((sizes - p.targets) ** 2)))
+            if best is None or score < best[0]:
+                best = (score, result.assignment, name)
+            if result.spread <= aim + 1e-9:
+                break
+        if best is None:  # no starting division could be made connected (not seen in practice)
+            return DarpResult(candidate, np.zeros(p.n_robots), iterations, False, math.nan, self.plan[-1], False,
+                              bound=self.bound, steps=steps)  # fmt: skip
+        a = best[1]
+        reached, connected = p.regions(a)
+        sizes = np.bincount(a[a >= 0], minlength=p.n_robots).astype(float)
+        spread = size_spread(sizes, p.targets)
+        return DarpResult(a, sizes, iterations, connected, spread, self._stage_for(spread), True,
+                          repaired_cells=moved_total, steps=steps, strategy=f"{best[2]} + balance",
+                          bound=self.bound)  # fmt: skip
+
+    def _starts(self, candidate, params):
+        """(name, assignment, distances that order the balance's cells), lazily."""
+        if candidate is not None:
+            yield "darp", candidate, self.e0
+        yield "voronoi", self._voronoi(self.e0), self.e0
+        if params.distance != "geodesic":
+            return  # straight-line distances have no move lengths to perturb
+        for j in range(1, params.restarts + 1):
+            e0 = self.p.distance_matrices(seed=params.seed + j)
+            yield f"voronoi (seed {params.seed + j})", self._voronoi(e0), e0
+
+    def _voronoi(self, e0) -> np.ndarray:
+        """Each cell to the robot with the nearest start (the offset update's first assignment)."""
+        p = self.p
+        a = kernels.assign_offsets(e0, np.zeros(p.n_robots), np.ones((1, 1)), False, p.candidates)
+        a[p.starts] = np.arange(p.n_robots)
+        return a
+
+    def _spread(self, a) -> float:
+        sizes = np.bincount(a[a >= 0], minlength=self.p.n_robots)
+        return size_spread(sizes, self.p.targets)
+
+    def _stage_for(self, spread: float):
+        """The first row of Table 3.2 whose ending condition the division meets."""
+        for stage in self.plan:
+            if not math.isinf(stage.allowed) and spread <= stage.allowed + 1e-9:
+                return stage
+        return next(s for s in self.plan if math.isinf(s.allowed))
