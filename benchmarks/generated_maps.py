@@ -112,16 +112,54 @@ def largest_component(mm) -> np.ndarray:
 
 
 def dock_starts(mm, k: int, seed: int) -> list[tuple[float, float, float]]:
-    """k robots side by side: a line of k joined free cells, grown from a random free cell of the
-    largest component along a row (then onwards to any unused neighbour when the row ends),
-    all facing the same way."""
+    """k robots side by side, all facing the same way: k consecutive cells of a row (or, if no
+    row has room, of a column) of the largest component, joined by legal moves, chosen at random
+    among all such placements; where no straight line of k cells exists (a maze with short
+    corridors), a chain of k joined cells grown from a random cell (see :func:`_chain_starts`)."""
+    from covcli.grid import MOVE_NAMES
+
+    moves = np.array(mm.moves, dtype=np.uint8)
+    ny, nx = moves.shape
+    in_comp = np.zeros(ny * nx, dtype=bool)
+    in_comp[largest_component(mm)] = True
+    in_comp = in_comp.reshape(ny, nx)
+    rng = np.random.default_rng([seed, 4])
+    g = mm.grid
+
+    def pose(ix, iy, heading):
+        return (g.xmin + (ix + 0.5) * g.cell_size, g.ymin + (iy + 0.5) * g.cell_size, heading)
+
+    for axis in ("row", "column"):
+        # run[iy, ix] = length of the line of joined component cells ending at (ix, iy)
+        bit = MOVE_NAMES.index("right" if axis == "row" else "up")
+        run = np.zeros((ny, nx), dtype=np.int64)
+        for i in range(nx if axis == "row" else ny):
+            if axis == "row":
+                prev = run[:, i - 1] if i > 0 else np.zeros(ny, dtype=np.int64)
+                joined = (moves[:, i - 1] >> bit) & 1 if i > 0 else np.zeros(ny, dtype=np.uint8)
+                run[:, i] = np.where(in_comp[:, i], np.where(joined == 1, prev + 1, 1), 0)
+            else:
+                prev = run[i - 1, :] if i > 0 else np.zeros(nx, dtype=np.int64)
+                joined = (moves[i - 1, :] >> bit) & 1 if i > 0 else np.zeros(nx, dtype=np.uint8)
+                run[i, :] = np.where(in_comp[i, :], np.where(joined == 1, prev + 1, 1), 0)
+        ends = np.argwhere(run >= k)  # (iy, ix) of the last cell of a line of k
+        if len(ends):
+            iy, ix = (int(v) for v in ends[rng.integers(len(ends))])
+            if axis == "row":
+                return [pose(ix - k + 1 + i, iy, 90.0) for i in range(k)]
+            return [pose(ix, iy - k + 1 + i, 0.0) for i in range(k)]
+    return _chain_starts(mm, k, rng)
+
+
+def _chain_starts(mm, k: int, rng) -> list[tuple[float, float, float]]:
+    """k joined cells in a chain grown from a random free cell of the largest component,
+    each next cell a neighbour of the last (right, left, up, down first, then the diagonals)."""
     from covcli.grid import MOVE_DX, MOVE_DY
 
     moves = np.array(mm.moves, dtype=np.uint8).ravel()
     nx = mm.grid.nx
     comp = largest_component(mm)
-    rng = np.random.default_rng([seed, 4])
-    order = [1, 0, 2, 3, 4, 5, 6, 7]  # right, left, up, down, then the diagonals
+    order = [1, 0, 2, 3, 4, 5, 6, 7]  # covcli.grid's bits: right, left, up, down, then the diagonals
     for _attempt in range(200):
         cell = int(comp[rng.integers(comp.size)])
         line = [cell]

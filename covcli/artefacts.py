@@ -189,7 +189,9 @@ class DivisionEnding(_Strict):
 class DivisionStep(_Strict):
     """One step of the division: DARP's iterations, or one of covcli's steps after them."""
 
-    name: str = Field(description="darp (the report's iterations) or balance (covcli.divide.balance)")
+    name: str = Field(
+        description="darp (the report's iterations), repair (covcli.divide.repair) or balance (covcli.divide.balance)"
+    )
     start: str = Field(description="what the step started from")
     iterations: int = Field(ge=0, description="DARP iterations, or transfers between regions")
     cells_moved: int = Field(ge=0)
@@ -218,7 +220,7 @@ class DivisionMetrics(_Strict):
     )
     bound: DivisionBound | None = None
     strategy: str | None = Field(
-        default=None, description="the division the result came from: darp, or '<start> + balance'"
+        default=None, description="how the result came about: darp, darp + repair, or '<start> + balance'"
     )
     steps: list[DivisionStep] | None = None
 

@@ -219,7 +219,7 @@ def divide_command(
 ) -> None:
     """Divide the free cells among the robots: connected, fair regions (A*-DARP with BFS connectivity)."""
     from covcli.artefacts import load_artefact, save_artefact
-    from covcli.divide import divide, parse_shares
+    from covcli.divide import divide, parse_shares, unfair_warning
     from covcli.divide.darp import DarpParams
 
     for name, value, allowed in (("distance", distance, ("geodesic", "euclidean")),
@@ -245,6 +245,9 @@ def divide_command(
     finally:
         progress.close()
     save_artefact(division, output)
+    unfair = unfair_warning(division)
+    if unfair:
+        typer.echo(f"covcli: warning: {unfair}", err=True)
     m = division.metrics
     sizes = ", ".join(str(r.cells) for r in division.robots)
     _info(
@@ -427,6 +430,7 @@ def run_command(
         map_file, output, starts=pose_list, start_set=start_set, params=params,
         cache_dir=None if no_cache else (cache_dir or default_cache_dir()), pictures=pictures,
         log=None if quiet else (lambda msg: typer.echo(f"  {msg}", err=True)),
+        warn=lambda msg: typer.echo(f"covcli: warning: {msg}", err=True),
     )  # fmt: skip
     hits = sum(report.cached.values())
     _info(

@@ -248,6 +248,7 @@ def run(
     pictures: bool = True,
     log: Callable[[str], None] | None = None,
     report: RunReport | None = None,
+    warn: Callable[[str], None] | None = None,
 ) -> RunReport:
     """Run movemap, divide, plan and trajectory (plus MCAP and pictures) into ``out_dir``.
 
@@ -329,6 +330,9 @@ def run(
     )
     division = parse_artefact(d_blob, "division")
     report.artefacts["division"] = division
+    unfair = divide_stage.unfair_warning(division)
+    if unfair and warn is not None:  # also when the division came from the cache
+        warn(unfair)
     report.starts = [list(map(float, s)) for s in starts]
 
     pp = params["plan"]

@@ -17,7 +17,10 @@ def metrics_of(artefact: Envelope, with_candidates: bool = False) -> dict:
         out.update({"nx": g.nx, "ny": g.ny, "cell_size": g.cell_size, "robot_radius": artefact.robot_radius})
     elif isinstance(artefact, DivisionV1):
         m = artefact.metrics
-        out.update({k: v for k, v in m.model_dump().items() if k != "ending"})
+        out.update({k: v for k, v in m.model_dump().items() if k not in ("ending", "bound", "steps")})
+        out["bound"] = m.bound.cell_difference if m.bound is not None else None
+        out["bound_reasons"] = "; ".join(m.bound.reasons) if m.bound is not None else ""
+        out["steps"] = ", ".join(f"{s.name} ({s.start})" for s in m.steps) if m.steps else ""
         out["ending_row"] = m.ending.row
         out["ending"] = m.ending.description
         out["robots"] = len(artefact.robots)

@@ -17,8 +17,8 @@ from covcli.artefacts import (
     PRODUCER,
     DivisionBound,
     DivisionEnding,
-    DivisionStep,
     DivisionMetrics,
+    DivisionStep,
     DivisionV1,
     MovemapV1,
     RobotRegion,
@@ -29,7 +29,15 @@ from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, GridGeometry
 #: Bumped whenever the division of the same inputs changes (part of the `run` cache key).
 STAGE_VERSION = 2
 
-__all__ = ["divide", "check_starts", "parse_starts", "parse_shares", "random_starts", "STAGE_VERSION"]
+__all__ = [
+    "divide",
+    "check_starts",
+    "parse_starts",
+    "parse_shares",
+    "random_starts",
+    "unfair_warning",
+    "STAGE_VERSION",
+]
 
 
 def parse_starts(text: str) -> list[tuple[float, float, float]]:
@@ -257,7 +265,7 @@ def divide(
     stats = summary(result.sizes)
     whole = bool(np.all(np.abs(targets - np.round(targets)) < 1e-9))  # as darp.run_darp decides d0
     relaxed = not math.isinf(result.stage.allowed) and result.stage.allowed > (0 if whole else 1)
-    by_covcli = result.strategy != "darp"
+    by_covcli = result.strategy not in ("darp", "darp + repair")  # the loop's own endings (and its repair)
     if math.isinf(result.stage.allowed):
         if by_covcli:
             text = "no row's cell difference reached: the fairest division covcli found"
@@ -287,16 +295,23 @@ def divide(
         repaired_cells=result.repaired_cells,
         ending=ending,
         fair=fair,
-        bound=DivisionBound(cell_difference=float(bound.spread), reasons=list(bound.reasons), robots=list(bound.robots)),
+        bound=DivisionBound(
+            cell_difference=float(bound.spread), reasons=list(bound.reasons), robots=list(bound.robots)
+        ),
         strategy=result.strategy,
         steps=[
-            DivisionStep(name=st.name, start=st.start, iterations=st.iterations, cells_moved=st.cells_moved,
-                         cell_difference=None if not math.isfinite(st.cell_difference) else float(np.round(st.cell_difference, 9)))
+            DivisionStep(
+                name=st.name,
+                start=st.start,
+                iterations=st.iterations,
+                cells_moved=st.cells_moved,
+                cell_difference=None
+                if not math.isfinite(st.cell_difference)
+                else float(np.round(st.cell_difference, 9)),
+            )
             for st in result.steps
         ],  # fmt: skip
     )
-    if not fair and warn is not None:
-        warn(_unfair_line(result.sizes, targets, spread, bound))
     robots = [
         RobotRegion(
             index=i,
@@ -331,19 +346,29 @@ def divide(
     )
 
 
-def _unfair_line(sizes, targets, spread: float, bound) -> str:
-    """One line for stderr: how unfair, which robots, and whether the map forces it."""
-    dev = np.asarray(sizes, float) - np.asarray(targets, float)
-    hi, lo = int(np.argmax(dev)), int(np.argmin(dev))
+def unfair_warning(division: DivisionV1) -> str | None:
+    """One line for a user when the division is not fair: how unfair, which robots, and whether
+    the map and starts force it (the bound) or covcli found nothing better; None when it is fair."""
+    m = division.metrics
+    if m.fair is None or m.fair:
+        return None
+    dev = [r.cells - r.target for r in division.robots]
+    hi = max(range(len(dev)), key=lambda i: (dev[i], -i))
+    lo = min(range(len(dev)), key=lambda i: (dev[i], i))
+    cells = {r.index: r.cells for r in division.robots}
     head = (
-        f"the division is not fair: cell difference {spread:g} (robot {hi} has {int(sizes[hi])} cells, "
-        f"robot {lo} {int(sizes[lo])})"
+        f"the division is not fair: cell difference {m.cell_difference:g} (robot {hi} has {cells[hi]} cells, "
+        f"robot {lo} {cells[lo]})"
     )
-    if spread <= bound.spread + 1e-9:
+    bound = m.bound
+    if bound is not None and m.cell_difference <= bound.cell_difference + 1e-9:
         why = "; ".join(bound.reasons[:2]) or "the map and starts allow no fairer connected division"
         return f"{head}; no connected division can do better: {why}"
-    if bound.spread > 0:
-        return f"{head}; no connected division can do better than {bound.spread:g}, covcli found none that reaches it"
+    if bound is not None and bound.cell_difference > 0:
+        return (
+            f"{head}; no connected division can do better than {bound.cell_difference:g}, "
+            "covcli found none that reaches it"
+        )
     return f"{head}; a fairer connected division may exist, covcli found none"
 
 

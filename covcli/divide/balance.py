@@ -576,15 +576,16 @@ def region_adjacency(assign, moves, nx, dx, dy, n_robots):
 
 
 @njit(cache=True)
-def _join_strays(assign, moves, nx, dx, dy, diagonal, starts):
-    """Give every cell that is cut off from its own robot's start to a neighbouring region it
-    is joined to; repeat while that changes something. Returns True when all are joined."""
-    for _round in range(32):
+def _join_strays(assign, moves, nx, dx, dy, diagonal, starts, usable):
+    """Give every usable cell that is not joined to its own robot's start (or has no robot) to a
+    neighbouring region it is joined to; repeat while that changes something. Returns True when
+    every usable cell is joined."""
+    for _round in range(64):
         reached = kernels.reached_from_starts(assign, moves, nx, dx, dy, diagonal, starts)
         changed = False
         stray = False
         for v in range(assign.shape[0]):
-            if assign[v] < 0 or reached[v]:
+            if not usable[v] or reached[v]:
                 continue
             stray = True
             m = moves[v]
@@ -604,12 +605,15 @@ def _join_strays(assign, moves, nx, dx, dy, diagonal, starts):
     return False
 
 
-def join_strays(assignment, moves, nx, starts) -> np.ndarray | None:
-    """A copy of the assignment in which cells cut off from their robot's start (under the
-    crossing rule) have joined a neighbouring region; None if that does not settle."""
+def join_strays(assignment, moves, nx, starts, usable=None) -> np.ndarray | None:
+    """A copy of the assignment in which usable cells cut off from their robot's start (under
+    the crossing rule), or without a robot, have joined a neighbouring region; None if that does
+    not settle. ``usable`` defaults to the assigned cells."""
     a = np.ascontiguousarray(assignment, dtype=np.int64).copy()
+    if usable is None:
+        usable = a >= 0
     ok = _join_strays(a, np.ascontiguousarray(moves, dtype=np.uint8), nx, _DX, _DY, _DIAGONAL,
-                      np.asarray(starts, dtype=np.int64))  # fmt: skip
+                      np.asarray(starts, dtype=np.int64), np.ascontiguousarray(usable, dtype=np.bool_))  # fmt: skip
     return a if ok else None
 
 

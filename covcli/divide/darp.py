@@ -63,10 +63,12 @@ class DarpParams:
     cc_variation: float = 0.01  # range of the scaled connectivity matrix
     random_level: float = 0.0001
     seed: int = 0
-    repair: bool = True  # covcli's steps after the iterations (covcli.divide.portfolio); False = the report's loop
+    repair: bool = (
+        True  # covcli's steps after the iterations (covcli.divide.portfolio); False = the report's loop
+    )
     repair_from: float = 8.0  # hand over once the spread is at most this many cells above the allowed
     patience: int = 200  # end a stage early once the assignment has not changed for this many iterations
-    stall: int = 20  # hand over once the most nearly fair division has not improved for this long
+    stall: int = 50  # hand over once the most nearly fair division has not improved for this long
     handover: int = 60  # ... or after this many iterations of a run without an ending condition met
     restarts: int = 6  # other starting divisions the balance may try when it misses the bound
 
@@ -403,8 +405,10 @@ def run_darp(
                 or run_iterations >= params.handover
             ):
                 # the iterations have done what they can: covcli's steps take the best division on
-                candidate = stage_best[1] if stage_best is not None else (best[1] if best is not None else None)
-                return finisher.finish(candidate, total, params)
+                candidate = (
+                    stage_best[1] if stage_best is not None else (best[1] if best is not None else None)
+                )
+                return finisher.finish(candidate, total, params, stage if stage_best is not None else None)
             # an update that no longer changes the assignment will not change it later either
             unchanged = unchanged + 1 if previous is not None and np.array_equal(previous, assignment) else 0
             if unchanged >= params.patience:

@@ -4,9 +4,13 @@ The A*-DARP loop (darp.py) runs as the report describes until it meets an ending
 Table 3.2 by itself. When it stalls instead, :class:`Finisher` takes over:
 
 1. **bound** (bound.py): the smallest size spread any connected division can have, and why;
-2. **balance** (balance.py) of the most nearly fair connected division the iterations found,
+2. **repair** (repair.py) when the most nearly fair connected division the iterations found is
+   within ``repair_from`` cells of the stage's allowed difference: single cells along chains of
+   regions, as covcli has done since its first version; it ends the division when it reaches
+   the allowed difference;
+3. **balance** (balance.py) of the most nearly fair connected division the iterations found,
    aiming at Table 3.2's first allowed difference, or at the bound when that is higher;
-3. **restarts** while the result misses that aim: the same balance from other starting
+4. **restarts** while the result misses that aim: the same balance from other starting
    divisions, the geodesic Voronoi division of the evaluation matrices (iteration 1 of the
    offset update) and then the same with the move lengths perturbed by other seeds, within a
    budget that shrinks with the grid's size. The fairest result is kept (ties: the first).
@@ -24,7 +28,10 @@ import numpy as np
 
 from covcli.divide import kernels
 from covcli.divide.balance import balance, join_strays
+from covcli.divide.growth import balanced_growth
 from covcli.divide.metrics import size_spread
+from covcli.divide.power import power_division, travel_times
+from covcli.divide.repair import repair_sizes
 
 #: Restarts stop once this many cells have been balanced in all (about 2 s of work here), so
 #: large grids get fewer of them; at least one restart always runs when the first try misses.
@@ -54,12 +61,24 @@ class Finisher:
         self.d0 = d0
         self.bound = bound
 
-    def finish(self, candidate, iterations: int, params):
+    def finish(self, candidate, iterations: int, params, stage=None):
         from covcli.divide.darp import DarpResult
 
         p = self.p
         aim = max(float(self.d0), self.bound.spread)
         steps = [darp_step(iterations, self._spread(candidate) if candidate is not None else math.nan)]
+        if candidate is not None and stage is not None and not math.isinf(stage.allowed):
+            spread = self._spread(candidate)
+            if spread <= stage.allowed + params.repair_from:
+                a, moved, done = repair_sizes(
+                    candidate, p, stage.allowed, int(2 * p.n_robots**2 * (spread + 1))
+                )
+                if done:
+                    sizes = np.bincount(a[a >= 0], minlength=p.n_robots).astype(float)
+                    spread = size_spread(sizes, p.targets)
+                    steps.append(Step("repair", "darp", 0, moved, spread))
+                    return DarpResult(a, sizes, iterations, True, spread, stage, True, repaired_cells=moved,
+                                      steps=steps, strategy="darp + repair", bound=self.bound)  # fmt: skip
         best = None  # (spread, sum of squared deviations, assignment, start name)
         balanced_cells = 0
         moved_total = 0
@@ -97,6 +116,13 @@ class Finisher:
         """(name, assignment, distances that order the balance's cells), lazily."""
         if candidate is not None:
             yield "darp", candidate, self.e0
+        p = self.p
+        times = travel_times(p.free, p.moves, p.nx, p.starts)
+        powered, _steps = power_division(times, p.candidates, p.starts, p.targets)
+        yield "power", powered, times
+        grown = balanced_growth(p.free, p.moves, p.nx, p.starts, p.targets, self.e0)
+        if grown is not None:
+            yield "growth", grown, self.e0
         yield "voronoi", self._voronoi(self.e0), self.e0
         if params.distance != "geodesic":
             return  # straight-line distances have no move lengths to perturb

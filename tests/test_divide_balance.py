@@ -1,0 +1,504 @@
+"""covcli's steps after DARP's iterations (balance, bound, growth, power division, portfolio):
+kernels against plain references, the bound against an exhaustive search, invariants on
+generated maps, and the hard cases of issue 12 (robots side by side, sealed robots)."""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import math
+from collections import deque
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from covcli.divide import divide, kernels, unfair_warning
+from covcli.divide.balance import (
+    STEP,
+    _creates_crossing,
+    _keeps_region_joined,
+    balance,
+    join_strays,
+    region_adjacency,
+)
+from covcli.divide.bound import _cut_pockets, _label, spread_bound
+from covcli.divide.darp import DarpParams, _Problem
+from covcli.divide.growth import balanced_growth
+from covcli.divide.metrics import size_spread
+from covcli.divide.power import _AXES, _fast_marching, power_division, travel_times
+from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, MOVE_NAMES
+from covcli.maps import MapModel, RasterObstacles
+from covcli.movemap import movement_map
+
+from .test_divide import ref_crossing, ref_region_reached
+
+DX, DY = MOVE_DX.astype(np.int64), MOVE_DY.astype(np.int64)
+CROSS = kernels._CROSS
+
+
+def raster(blocked):
+    ny, nx = blocked.shape
+    model = MapModel(name="gen", format="movingai", bounds=(0, 0, nx, ny),
+                     raster=RasterObstacles(blocked=blocked, resolution=1.0, origin=(0.0, 0.0)))  # fmt: skip
+    return movement_map(model, cell_size=1.0, robot_radius=0.25)
+
+
+def random_map(seed, ny, nx, density):
+    return raster(np.random.default_rng(seed).random((ny, nx)) < density)
+
+
+def largest_component(mm):
+    """(usable flat mask, flat moves restricted to it) of the largest joined set of free cells."""
+    free = np.array(mm.free, bool).ravel()
+    moves = np.array(mm.moves, np.uint8).ravel()
+    nx = mm.grid.nx
+    label = -np.ones(free.size, int)
+    best = []
+    for s in np.flatnonzero(free):
+        if label[s] >= 0:
+            continue
+        comp, queue = [s], deque([s])
+        label[s] = s
+        while queue:
+            v = queue.popleft()
+            y, x = divmod(v, nx)
+            for k in range(8):
+                if (moves[v] >> k) & 1:
+                    t = (y + MOVE_DY[k]) * nx + x + MOVE_DX[k]
+                    if label[t] < 0:
+                        label[t] = s
+                        comp.append(t)
+                        queue.append(t)
+        if len(comp) > len(best):
+            best = comp
+    usable = np.zeros(free.size, bool)
+    usable[best] = True
+    return usable, np.where(usable, moves, 0).astype(np.uint8)
+
+
+def plain_components(usable, moves, nx, removed=()):
+    """Components of the usable cells without ``removed`` over the legal moves (lists of cells)."""
+    removed = set(removed)
+    seen, comps = set(), []
+    for s in np.flatnonzero(usable):
+        s = int(s)
+        if s in seen or s in removed:
+            continue
+        comp, queue = [s], deque([s])
+        seen.add(s)
+        while queue:
+            v = queue.popleft()
+            y, x = divmod(v, nx)
+            for k in range(8):
+                if (int(moves[v]) >> k) & 1:
+                    t = (y + int(MOVE_DY[k])) * nx + x + int(MOVE_DX[k])
+                    if usable[t] and t not in seen and t not in removed:
+                        seen.add(t)
+                        comp.append(t)
+                        queue.append(t)
+        comps.append(comp)
+    return comps
+
+
+def all_connected(a, moves, nx, starts):
+    moves2d = moves.reshape(-1, nx)
+    for r, s in enumerate(starts):
+        if ref_region_reached(a, moves2d, r, int(s)).sum() != np.count_nonzero(a == r):
+            return False
+    return True
+
+
+small_maps = st.tuples(st.integers(0, 2**31), st.integers(3, 14), st.integers(3, 14), st.floats(0.0, 0.3))
+
+
+def case_with_starts(case, n_robots):
+    mm = random_map(*case)
+    usable, moves = largest_component(mm)
+    cells = np.flatnonzero(usable)
+    if cells.size < 2 * n_robots:
+        return None
+    rng = np.random.default_rng(case[0] % 1000 + 3)
+    starts = np.sort(rng.choice(cells, n_robots, replace=False)).astype(np.int64)
+    return mm, usable, moves, starts
+
+
+# ------------------------------------------------------------------------------ kernels
+
+
+@settings(max_examples=60, deadline=None)
+@given(small_maps, st.integers(2, 5), st.integers(0, 2**31))
+def test_crossing_check_matches_the_rule(case, n_robots, seed):
+    """_creates_crossing(x, dst) is true exactly when giving x to dst makes a diagonal of some
+    region in one of x's squares stop counting (report 3.2.2, as the plain reference reads it)."""
+    mm = random_map(*case)
+    moves = np.array(mm.moves, np.uint8).ravel()
+    free = np.array(mm.free, bool).ravel()
+    nx = mm.grid.nx
+    rng = np.random.default_rng(seed)
+    a = np.where(free, rng.integers(0, n_robots, free.size), -1).astype(np.int64)
+    moves2d = moves.reshape(-1, nx)
+    for x in np.flatnonzero(free)[:40]:
+        x = int(x)
+        dst = int(rng.integers(0, n_robots))
+        if a[x] == dst:
+            continue
+        b = a.copy()
+        b[x] = dst
+        y0, x0 = divmod(x, nx)
+        want = False
+        for k in np.flatnonzero(DIAGONAL):  # x's diagonal joined to a cell of dst, crossed by another region
+            if (moves[x] >> k) & 1 and b[(y0 + MOVE_DY[k]) * nx + x0 + MOVE_DX[k]] == dst:
+                want |= ref_crossing(b, moves2d, nx, x, int(k))
+        assert _creates_crossing(a, moves, nx, DX, DY, CROSS, x, dst) == want
+
+
+@settings(max_examples=60, deadline=None)
+@given(small_maps, st.integers(0, 2**31))
+def test_local_test_never_lets_a_region_fall_apart(case, seed):
+    """Whenever the windowed test allows a cell to leave a connected region, the region is
+    still connected without it (plain search)."""
+    mm = random_map(*case)
+    usable, moves = largest_component(mm)
+    nx = mm.grid.nx
+    cells = np.flatnonzero(usable)
+    if cells.size < 3:
+        return
+    rng = np.random.default_rng(seed)
+    start = int(rng.choice(cells))
+    a = np.where(usable, 0, -1).astype(np.int64)  # one region over the whole component
+    for x in rng.permutation(cells)[:30]:
+        x = int(x)
+        if x == start or a[x] != 0:
+            continue
+        a[x] = 1
+        for radius in (1, 2, 3):
+            if _keeps_region_joined(a, moves, nx, DX, DY, STEP, x, 0, radius):
+                assert ref_region_reached(a, moves.reshape(-1, nx), 0, start).sum() == np.count_nonzero(
+                    a == 0
+                )
+        if ref_region_reached(a, moves.reshape(-1, nx), 0, start).sum() != np.count_nonzero(a == 0):
+            a[x] = 0  # keep the region connected for the next cells
+
+
+@settings(max_examples=40, deadline=None)
+@given(small_maps, st.integers(2, 5), st.integers(0, 2**31))
+def test_region_adjacency_counts_the_moves_between_regions(case, n_robots, seed):
+    mm = random_map(*case)
+    moves = np.array(mm.moves, np.uint8).ravel()
+    free = np.array(mm.free, bool).ravel()
+    nx = mm.grid.nx
+    a = np.where(free, np.random.default_rng(seed).integers(0, n_robots, free.size), -1).astype(np.int64)
+    want = np.zeros((n_robots, n_robots), int)
+    for v in np.flatnonzero(free):
+        y, x = divmod(int(v), nx)
+        for k in range(8):
+            if (moves[v] >> k) & 1:
+                t = (y + MOVE_DY[k]) * nx + x + MOVE_DX[k]
+                if a[t] != a[v]:
+                    want[a[v], a[t]] += 1
+    assert np.array_equal(region_adjacency(a, moves, nx, DX, DY, n_robots), want)
+
+
+@settings(max_examples=40, deadline=None)
+@given(small_maps, st.integers(1, 4))
+def test_cut_pockets_match_removing_each_cell(case, n_robots):
+    """For every cell v, the start-free cells cut off by removing v (brute force: remove v,
+    search the components)."""
+    found = case_with_starts(case, n_robots)
+    if found is None:
+        return
+    mm, usable, moves, starts = found
+    nx = mm.grid.nx
+    is_start = np.zeros(usable.size, bool)
+    is_start[starts] = True
+    got = _cut_pockets(moves, nx, DX, DY, usable, is_start, starts)
+    for v in np.flatnonzero(usable):
+        comps = plain_components(usable, moves, nx, removed=[int(v)])
+        want = sum(len(c) for c in comps if not any(is_start[c]))
+        assert got[v] == want, (int(v), got[v], want)
+
+
+@settings(max_examples=30, deadline=None)
+@given(small_maps)
+def test_component_labels_match_plain_search(case):
+    mm = random_map(*case)
+    free = np.array(mm.free, bool).ravel()
+    moves = np.array(mm.moves, np.uint8).ravel()
+    label, count = _label(moves, mm.grid.nx, DX, DY, free)
+    comps = plain_components(free, moves, mm.grid.nx)
+    assert count == len(comps)
+    for comp in comps:
+        assert len({int(label[c]) for c in comp}) == 1
+
+
+def ref_fast_marching(moves, nx, source, passable):
+    """The fast marching update of covcli.divide.power, written with heapq."""
+    axes = [MOVE_NAMES.index(n) for n in ("left", "right", "down", "up")]
+    t = {source: 0.0}
+    done = set()
+    heap = [(0.0, source)]
+    while heap:
+        d, v = heapq.heappop(heap)
+        if v in done:
+            continue
+        done.add(v)
+        y, x = divmod(v, nx)
+        for k in axes:
+            if not (moves[v] >> k) & 1:
+                continue
+            u = (y + MOVE_DY[k]) * nx + x + MOVE_DX[k]
+            if u in done or not passable[u]:
+                continue
+            uy, ux = divmod(u, nx)
+            along = {0: math.inf, 1: math.inf}
+            for i, kb in enumerate(axes):
+                if (moves[u] >> kb) & 1:
+                    w = (uy + MOVE_DY[kb]) * nx + ux + MOVE_DX[kb]
+                    if w in done:
+                        along[i // 2] = min(along[i // 2], t[w])
+            lo, hi = min(along.values()), max(along.values())
+            cand = (
+                0.5 * (along[0] + along[1] + math.sqrt(2 - (along[0] - along[1]) ** 2))
+                if hi - lo < 1
+                else lo + 1
+            )
+            if cand < t.get(u, math.inf):
+                t[u] = cand
+                heapq.heappush(heap, (cand, u))
+    out = np.full(len(passable), math.inf)
+    for v, d in t.items():
+        out[v] = d
+    return out
+
+
+@settings(max_examples=40, deadline=None)
+@given(small_maps, st.integers(0, 2**31))
+def test_fast_marching_matches_plain_version(case, seed):
+    mm = random_map(*case)
+    usable, moves = largest_component(mm)
+    cells = np.flatnonzero(usable)
+    if cells.size == 0:
+        return
+    s = int(np.random.default_rng(seed).choice(cells))
+    got = _fast_marching(moves, mm.grid.nx, DX, DY, _AXES, s, usable)
+    want = ref_fast_marching(moves, mm.grid.nx, s, usable)
+    assert np.allclose(got, want, rtol=0, atol=1e-9, equal_nan=False) or np.array_equal(got, want)
+
+
+def test_fast_marching_is_close_to_straight_lines_in_the_open():
+    mm = raster(np.zeros((41, 41), bool))
+    usable, moves = largest_component(mm)
+    t = travel_times(usable, moves, 41, [20 * 41 + 20])[0].reshape(41, 41)
+    iy, ix = np.mgrid[0:41, 0:41]
+    euclid = np.hypot(ix - 20, iy - 20)
+    # first-order fast marching overestimates diagonals by about 20 % near the source, less far away
+    assert np.all(t >= euclid - 1e-9) and np.all(t <= 1.25 * euclid + 1e-9)
+    assert t[20, 40] == pytest.approx(20.0) and t[40, 40] < 1.1 * euclid[40, 40]
+
+
+# ------------------------------------------------------------------------------ the bound
+
+
+def exhaustive_best_spread(usable, moves, nx, starts, targets):
+    """The smallest spread of any division into connected regions holding their starts (crossing
+    rule included), by trying every assignment; None when there is none."""
+    cells = [int(c) for c in np.flatnonzero(usable) if c not in set(starts.tolist())]
+    best = None
+    a = np.full(usable.size, -1, dtype=np.int64)
+    a[starts] = np.arange(len(starts))
+    for choice in itertools.product(range(len(starts)), repeat=len(cells)):
+        a[cells] = choice
+        sizes = np.bincount(a[a >= 0], minlength=len(starts))
+        spread = size_spread(sizes, targets)
+        if best is not None and spread >= best - 1e-9:
+            continue
+        if all_connected(a, moves, nx, starts):
+            best = spread
+    return best
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 2**31), st.integers(1, 4), st.integers(2, 5), st.floats(0.0, 0.4), st.integers(2, 4),
+       st.booleans())  # fmt: skip
+def test_no_connected_division_beats_the_bound(seed, ny, nx, density, n_robots, side_by_side):
+    """The bound's promise, checked exhaustively on tiny maps: every connected division has a
+    spread of at least the bound. (And when the bound says more than whole cells force, it names
+    a reason.) Half the cases put the robots on neighbouring cells, where sealed robots and
+    pockets are common."""
+    mm = random_map(seed, ny, nx, density)
+    usable, moves = largest_component(mm)
+    cells = np.flatnonzero(usable)
+    if cells.size < n_robots or cells.size - n_robots > (7 if n_robots == 4 else 9):
+        return
+    rng = np.random.default_rng(seed % 977)
+    if side_by_side:  # the first cells of a breadth-first search from a random cell
+        order = plain_bfs_order(usable, moves, nx, int(rng.choice(cells)))
+        starts = np.array(sorted(order[:n_robots]), dtype=np.int64)
+    else:
+        starts = np.sort(rng.choice(cells, n_robots, replace=False)).astype(np.int64)
+    n = int(usable.sum())
+    for targets in (np.full(n_robots, n / n_robots), rng.dirichlet(np.ones(n_robots)) * n):
+        b = spread_bound(usable, moves, nx, DX, DY, starts, targets)
+        best = exhaustive_best_spread(usable, moves, nx, starts, targets)
+        assert best is not None  # one region per start always exists on a joined map (a search tree)
+        assert b.spread <= best + 1e-9, (b.spread, best, b.reasons)
+        if b.spread > _whole_cells_spread(targets) + 1e-9:
+            assert b.reasons
+
+
+def _whole_cells_spread(targets) -> float:
+    """The spread whole cells alone force (the bound on an unconstrained map): brute force."""
+    n = int(round(sum(targets)))
+    best = math.inf
+    for sizes in itertools.product(range(n + 1), repeat=len(targets)):
+        if sum(sizes) == n and min(sizes) >= 1:
+            best = min(best, size_spread(sizes, targets))
+    return best
+
+
+def plain_bfs_order(usable, moves, nx, source):
+    order, seen, queue = [source], {source}, deque([source])
+    while queue:
+        v = queue.popleft()
+        y, x = divmod(v, nx)
+        for k in range(8):
+            if (int(moves[v]) >> k) & 1:
+                t = (y + int(MOVE_DY[k])) * nx + x + int(MOVE_DX[k])
+                if usable[t] and t not in seen:
+                    seen.add(t)
+                    order.append(t)
+                    queue.append(t)
+    return order
+
+
+def test_bound_of_a_sealed_robot_and_of_a_pocket():
+    # a corridor: robot 1 sits between robot 0 (left end) and robot 2, sealed on 1 cell
+    blocked = np.ones((3, 12), bool)
+    blocked[1, :] = False
+    mm = raster(blocked)
+    usable, moves = largest_component(mm)
+    row = 12
+    starts = np.array([row + 0, row + 1, row + 2], dtype=np.int64)
+    b = spread_bound(usable, moves, 12, DX, DY, starts, np.full(3, 4.0))
+    # robot 0 holds 1 cell, robot 1 holds 1 cell, robot 2 the other 10: nothing else is possible
+    assert b.spread == pytest.approx(9.0)
+    assert b.max_cells[:2] == [1, 1] and set(b.robots) >= {0, 1}
+    assert any("robot 0 can reach at most 1" in r for r in b.reasons)
+    # two robots at one end of a dead-end corridor of 10 cells: whoever owns the cell before the
+    # corridor owns all of it
+    starts = np.array([row + 0, row + 1], dtype=np.int64)
+    b = spread_bound(usable, moves, 12, DX, DY, starts, np.full(2, 6.0))
+    assert b.spread == pytest.approx(10.0)
+
+
+# ------------------------------------------------------------------------------ balance, growth, power
+
+
+def voronoi_start(mm, usable, moves, starts, seed=0):
+    problem = _Problem(usable.reshape(mm.grid.ny, mm.grid.nx), moves.reshape(mm.grid.ny, mm.grid.nx),
+                       list(starts), np.ones(len(starts)), DarpParams(seed=seed))  # fmt: skip
+    e0 = problem.distance_matrices()
+    a = kernels.assign_offsets(e0, np.zeros(len(starts)), np.ones((1, 1)), False, usable)
+    a[starts] = np.arange(len(starts))
+    return join_strays(a, moves, mm.grid.nx, starts), e0
+
+
+@settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(small_maps, st.integers(2, 6))
+def test_balance_keeps_every_invariant_and_never_makes_it_worse(case, n_robots):
+    found = case_with_starts(case, n_robots)
+    if found is None:
+        return
+    mm, usable, moves, starts = found
+    nx = mm.grid.nx
+    a, e0 = voronoi_start(mm, usable, moves, starts)
+    if a is None:
+        return
+    targets = np.full(n_robots, usable.sum() / n_robots)
+    before = np.bincount(a[a >= 0], minlength=n_robots)
+    result = balance(a, moves, nx, starts, targets, e0, 0.0)
+    b = result.assignment
+    assert np.array_equal(b >= 0, usable), "cells appeared or vanished"
+    assert np.array_equal(b[starts], np.arange(n_robots)), "a start changed hands"
+    assert all_connected(b, moves, nx, starts)
+    after = np.bincount(b[b >= 0], minlength=n_robots)
+    assert np.sum((after - targets) ** 2) <= np.sum((before - targets) ** 2) + 1e-9
+    assert result.spread == pytest.approx(size_spread(after, targets))
+    assert result.moved == np.count_nonzero(a != b) or result.moved >= np.count_nonzero(a != b)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(small_maps, st.integers(1, 6))
+def test_growth_and_power_divisions_cover_every_cell(case, n_robots):
+    found = case_with_starts(case, n_robots)
+    if found is None:
+        return
+    mm, usable, moves, starts = found
+    nx = mm.grid.nx
+    targets = np.full(n_robots, usable.sum() / n_robots)
+    _a, e0 = voronoi_start(mm, usable, moves, starts)
+    grown = balanced_growth(usable, moves, nx, starts, targets, e0)
+    if grown is not None:
+        assert np.array_equal(grown >= 0, usable) and np.array_equal(grown[starts], np.arange(n_robots))
+        assert all_connected(grown, moves, nx, starts)
+    times = travel_times(usable, moves, nx, starts)
+    powered, _steps = power_division(times, usable, starts, targets)
+    assert np.array_equal(powered >= 0, usable) and np.array_equal(powered[starts], np.arange(n_robots))
+    joined = join_strays(powered, moves, nx, starts)
+    if joined is not None:
+        assert np.array_equal(joined >= 0, usable) and all_connected(joined, moves, nx, starts)
+
+
+def test_robots_side_by_side_get_fair_regions():
+    """Issue 12's dock: 8 robots in a row on a 100 x 100 map with 10 % random obstacles."""
+    rng = np.random.default_rng(5)
+    blocked = rng.random((100, 100)) < 0.10
+    blocked[50, 40:48] = False
+    mm = raster(blocked)
+    starts = [(40.5 + i, 50.5, 90.0) for i in range(8)]
+    division = divide(mm, starts, ignore_unreachable=True)
+    m = division.metrics
+    assert m.fair and m.cell_difference <= 1 and m.connected
+    assert m.strategy != "darp" and m.steps[0].name == "darp" and m.steps[-1].name == "balance"
+    sizes = [r.cells for r in division.robots]
+    assert max(sizes) - min(sizes) <= 1
+
+
+def test_a_sealed_robot_is_reported_with_its_reason(run_cli, tmp_path):
+    """A robot closed in by the others' start cells: the artefact and the one stderr line say the
+    map (the starts) make the division unfair, and covcli meets the bound."""
+    blocked = np.zeros((12, 12), bool)
+    mm = raster(blocked)
+    # robot 0 at (5, 5), the 8 cells around it hold robots 1 .. 8
+    ring = [(dx, dy) for dy in (-1, 0, 1) for dx in (-1, 0, 1) if (dx, dy) != (0, 0)]
+    starts = [(5.5, 5.5, 0.0)] + [(5.5 + dx, 5.5 + dy, 0.0) for dx, dy in ring]
+    division = divide(mm, starts)
+    m = division.metrics
+    assert not m.fair and m.bound.cell_difference > 1
+    assert m.cell_difference == pytest.approx(m.bound.cell_difference)  # covcli meets the bound
+    assert 0 in m.bound.robots and any("robot 0 can reach at most 1" in r for r in m.bound.reasons)
+    line = unfair_warning(division)
+    assert "not fair" in line and "no connected division can do better:" in line and "robot 0" in line
+    from covcli.artefacts import save_artefact
+
+    save_artefact(mm, tmp_path / "mm.json")
+    text = ";".join(f"{x},{y},{h}" for x, y, h in starts)
+    result = run_cli("divide", str(tmp_path / "mm.json"), "--starts", text, "-o", str(tmp_path / "d.json"))
+    assert result.exit_code == 0
+    lines = [line for line in result.stderr.splitlines() if "warning" in line]
+    assert len(lines) == 1 and "not fair" in lines[0] and "robot 0" in lines[0]
+
+
+def test_no_repair_is_the_reports_loop():
+    """--no-repair: only DARP's iterations run (one step, no bound-driven hand-over)."""
+    mm = random_map(3, 20, 20, 0.1)
+    usable, _moves = largest_component(mm)
+    cells = np.flatnonzero(usable)
+    nx = mm.grid.nx
+    starts = [((c % nx) + 0.5, (c // nx) + 0.5, 0.0) for c in cells[[0, len(cells) // 2, -1]]]
+    d = divide(mm, starts, params=DarpParams(update="darp", repair=False, max_iter=50, second_run_iter=20,
+                                             final_iter=20), ignore_unreachable=True)  # fmt: skip
+    assert d.metrics.strategy == "darp" and [s.name for s in d.metrics.steps] == ["darp"]
+    assert d.metrics.repaired_cells == 0
