@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup test test-slow lint schemas bench golden clean
+.PHONY: setup test test-slow lint schemas bench bench-maps golden clean
 
 setup:
 	$(PYTHON) -m venv $(VENV)
@@ -29,6 +29,12 @@ bench:
 	$(BIN)/python benchmarks/bench_movemap.py
 	$(BIN)/python benchmarks/bench_divide.py
 	$(BIN)/python benchmarks/bench_plan.py
+
+# the division on every map of ../shared/maps and on generated maps, 2 to 32 robots, random and
+# docked starts, against the report's update; then whole `covcli divide` processes on large maps
+bench-maps:
+	$(BIN)/python benchmarks/bench_divide_maps.py --jobs 2
+	$(BIN)/python benchmarks/bench_divide_cli.py
 
 # rewrite the golden artefacts of tests/golden/ (after a deliberate change of results)
 golden:

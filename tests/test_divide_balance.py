@@ -319,10 +319,24 @@ def exhaustive_best_spread(usable, moves, nx, starts, targets):
     return best
 
 
+tiny_cases = (st.integers(0, 2**31), st.integers(1, 4), st.integers(2, 5), st.floats(0.0, 0.4), st.integers(2, 4),
+              st.booleans())  # fmt: skip
+
+
 @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.integers(0, 2**31), st.integers(1, 4), st.integers(2, 5), st.floats(0.0, 0.4), st.integers(2, 4),
-       st.booleans())  # fmt: skip
+@given(*tiny_cases)
 def test_no_connected_division_beats_the_bound(seed, ny, nx, density, n_robots, side_by_side):
+    check_bound_exhaustively(seed, ny, nx, density, n_robots, side_by_side)
+
+
+@pytest.mark.slow
+@settings(max_examples=2000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(*tiny_cases)
+def test_no_connected_division_beats_the_bound_many_maps(seed, ny, nx, density, n_robots, side_by_side):
+    check_bound_exhaustively(seed, ny, nx, density, n_robots, side_by_side)
+
+
+def check_bound_exhaustively(seed, ny, nx, density, n_robots, side_by_side):
     """The bound's promise, checked exhaustively on tiny maps: every connected division has a
     spread of at least the bound. (And when the bound says more than whole cells force, it names
     a reason.) Half the cases put the robots on neighbouring cells, where sealed robots and
@@ -502,3 +516,28 @@ def test_no_repair_is_the_reports_loop():
                                              final_iter=20), ignore_unreachable=True)  # fmt: skip
     assert d.metrics.strategy == "darp" and [s.name for s in d.metrics.steps] == ["darp"]
     assert d.metrics.repaired_cells == 0
+
+
+@settings(max_examples=40, deadline=None)
+@given(small_maps, st.integers(1, 5), st.integers(0, 2**31))
+def test_region_moves_kernel_matches_the_rule(case, n_robots, seed):
+    """The planner's moves of a division: legal, inside the cell's region, and no diagonal that
+    the crossing rule voids (plain reference)."""
+    from covcli.divide import region_moves
+
+    mm = random_map(*case)
+    moves2d = np.array(mm.moves, np.uint8)
+    free = np.array(mm.free, bool)
+    nx = mm.grid.nx
+    a = np.where(free, np.random.default_rng(seed).integers(0, n_robots, free.shape), -1)
+    got = region_moves(a, moves2d)
+    flat = a.ravel()
+    for v in range(flat.size):
+        y, x = divmod(v, nx)
+        want = 0
+        for k in range(8):
+            if flat[v] >= 0 and (moves2d[y, x] >> k) & 1:
+                t = (y + MOVE_DY[k]) * nx + x + MOVE_DX[k]
+                if flat[t] == flat[v] and not (DIAGONAL[k] and ref_crossing(flat, moves2d, nx, v, k)):
+                    want |= 1 << k
+        assert got[y, x] == want

@@ -140,17 +140,9 @@ def region_moves(assignment: np.ndarray, moves: np.ndarray) -> np.ndarray:
     ny, nx = assignment.shape
     a = np.ascontiguousarray(assignment.ravel().astype(np.int64))
     m = np.ascontiguousarray(moves.ravel().astype(np.uint8))
-    dx, dy = MOVE_DX.astype(np.int64), MOVE_DY.astype(np.int64)
-    out = np.zeros(a.size, dtype=np.uint8)
-    for k in range(8):
-        cells = np.nonzero(((m >> k) & 1).astype(bool) & (a >= 0))[0]
-        targets = (cells // nx + dy[k]) * nx + (cells % nx + dx[k])
-        keep = a[targets] == a[cells]
-        if DIAGONAL[k]:
-            keep &= np.array(
-                [not kernels.crossing_blocked(a, m, nx, dx, dy, int(c), k) for c in cells], dtype=bool
-            )
-        out[cells[keep]] |= np.uint8(1 << k)
+    out = kernels.region_moves(
+        a, m, nx, MOVE_DX.astype(np.int64), MOVE_DY.astype(np.int64), DIAGONAL.astype(np.bool_)
+    )
     return out.reshape(ny, nx)
 
 

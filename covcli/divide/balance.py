@@ -56,6 +56,8 @@ for _k in range(8):
 
 #: Half-width of the window in which the local test looks for a way round a cell (cells).
 RADIUS = 2
+#: Weight of a cell's side neighbours in the order of a transfer (cells; see _shape_key).
+SHAPE = 1.0
 #: Random spanning trees tried per recombination of two regions.
 TREES = 8
 
@@ -108,21 +110,49 @@ def _touches(assign, moves, nx, dx, dy, x, region):
 
 
 @njit(cache=True)
-def _build_tree(assign, moves, nx, dx, dy, diagonal, src, start, key, depth, parent, nchild, order):
+def _shape_key(assign, moves, nx, dx, dy, x, src, dst, base):
+    """The order of cell x in a transfer from src to dst: its ``base`` key (the most dst-like
+    first) plus SHAPE per side neighbour of src, minus SHAPE per side neighbour of dst, and a
+    penalty when x touches dst only across a corner. Cells that stick out of src into dst go
+    first, so the border moves as a smooth front instead of growing one-cell tentacles."""
+    cx = x % nx
+    cy = x // nx
+    m = moves[x]
+    own = 0
+    other = 0
+    for k in range(8):
+        if dx[k] != 0 and dy[k] != 0:
+            continue  # side neighbours only
+        if (m >> k) & 1:
+            r = assign[(cy + dy[k]) * nx + (cx + dx[k])]
+            if r == src:
+                own += 1
+            elif r == dst:
+                other += 1
+    value = base + SHAPE * (own - other)
+    if other == 0:
+        value += 2.0 * SHAPE
+    return value
+
+
+@njit(cache=True)
+def _build_tree(
+    assign, moves, nx, dx, dy, diagonal, src, start, key, depth, parent, nchild, order, head, sib
+):
     """Breadth-first tree of region ``src`` from ``start`` under the crossing rule.
 
     Fills ``order`` with the cells reached (parents before children) and returns their number;
     ``depth`` is set for them (the caller resets it to -1 afterwards), ``parent`` is the
     neighbour one step nearer the start with the largest ``key`` (the one deepest inside src),
-    ``nchild`` the number of children."""
+    ``nchild`` the number of children, ``head``/``sib`` the children as linked lists."""
     count = 0
     depth[start] = 0
     order[0] = start
     count = 1
-    head = 0
-    while head < count:
-        v = order[head]
-        head += 1
+    qh = 0
+    while qh < count:
+        v = order[qh]
+        qh += 1
         m = moves[v]
         vx = v % nx
         vy = v // nx
@@ -157,8 +187,13 @@ def _build_tree(assign, moves, nx, dx, dy, diagonal, src, start, key, depth, par
                     best_key = key[u]
                     best = u
         parent[v] = best
-    for i in range(1, count):
-        nchild[parent[order[i]]] += 1
+    for i in range(count):
+        head[order[i]] = -1
+    for i in range(count - 1, 0, -1):  # children lists, in search order
+        v = order[i]
+        nchild[parent[v]] += 1
+        sib[v] = head[parent[v]]
+        head[parent[v]] = v
     return count
 
 
@@ -226,14 +261,34 @@ def _keeps_region_joined(assign, moves, nx, dx, dy, step, x, src, radius):
 
 @njit(cache=True)
 def _peel_simple(
-    assign, moves, nx, dx, dy, cross, step, src, dst, wanted, key, is_start, heap_k, heap_v, radius
+    assign,
+    moves,
+    nx,
+    dx,
+    dy,
+    cross,
+    step,
+    src,
+    dst,
+    wanted,
+    key,
+    is_start,
+    heap_k,
+    heap_v,
+    radius,
+    cells,
+    count,
 ):
-    """Give dst the cells of src that touch it and whose loss the local test allows, most
-    dst-like first, until ``wanted`` have moved or none is left. Returns the number moved."""
+    """Give dst the cells of src (among ``cells[:count]``) that touch it and whose loss the local
+    test allows, most dst-like first, until ``wanted`` have moved or none is left. Returns the
+    number moved."""
     size = 0
-    for v in range(assign.shape[0]):
+    for i in range(count):
+        v = cells[i]
         if assign[v] == src and not is_start[v] and _touches(assign, moves, nx, dx, dy, v, dst):
-            size = heap_push(heap_k, heap_v, size, key[v], v)
+            size = heap_push(
+                heap_k, heap_v, size, _shape_key(assign, moves, nx, dx, dy, v, src, dst, key[v]), v
+            )
     moved = 0
     while moved < wanted and size > 0:
         _k, x, size = heap_pop(heap_k, heap_v, size)
@@ -253,37 +308,69 @@ def _peel_simple(
             if (m >> k) & 1:
                 t = (xy + dy[k]) * nx + (xx + dx[k])
                 if assign[t] == src and not is_start[t]:
-                    size = heap_push(heap_k, heap_v, size, key[t], t)
+                    size = heap_push(
+                        heap_k, heap_v, size, _shape_key(assign, moves, nx, dx, dy, t, src, dst, key[t]), t
+                    )
     return moved
 
 
 @njit(cache=True)
 def _peel_tree(assign, moves, nx, dx, dy, diagonal, cross, src, dst, start, wanted, limit, key, is_start,
-               depth, parent, nchild, order, in_sub, pos, heap_k, heap_v):  # fmt: skip
+               depth, parent, nchild, order, in_sub, pos, heap_k, heap_v, head, sib, tsize):  # fmt: skip
     """One round of tree peeling: leaves of src's tree that touch dst, most dst-like first, and
-    when none is left a whole subtree that fits in what is owed. Returns the number moved."""
+    when none is left a whole subtree that touches dst, as near what is owed as can be (no more
+    than ``limit``). Returns (cells moved, cells in the tree). Subtree sizes and the cells that
+    touch dst are kept up to date as cells leave, so each choice costs the border, not the tree."""
     moved = 0
-    count = _build_tree(assign, moves, nx, dx, dy, diagonal, src, start, key, depth, parent, nchild, order)
+    count = _build_tree(assign, moves, nx, dx, dy, diagonal, src, start, key, depth, parent, nchild, order,
+                        head, sib)  # fmt: skip
+    for i in range(count):
+        pos[order[i]] = i
     size = 0
     for i in range(1, count):
         v = order[i]
         if nchild[v] == 0 and not is_start[v] and _touches(assign, moves, nx, dx, dy, v, dst):
-            size = heap_push(heap_k, heap_v, size, key[v], v)
+            size = heap_push(
+                heap_k, heap_v, size, _shape_key(assign, moves, nx, dx, dy, v, src, dst, key[v]), v
+            )
+    sizes_ready = False
+    cand = np.empty(0, dtype=np.int64)
+    n_cand = 0
     while moved < wanted:
         if size == 0:
-            # no leaf left to take: a whole subtree that touches dst, as near what is owed as can be
-            sub = _best_subtree(assign, moves, nx, dx, dy, cross, src, dst, wanted - moved, limit - moved,
-                                key, is_start, parent, order, count, pos)  # fmt: skip
+            if not sizes_ready:  # subtree sizes of what is left of src, and the cells that touch dst
+                sizes_ready = True
+                for i in range(count):
+                    tsize[i] = 0
+                for i in range(count - 1, -1, -1):  # children come after their parents
+                    v = order[i]
+                    if assign[v] != src:
+                        continue
+                    tsize[i] += 1
+                    if i > 0:
+                        tsize[pos[parent[v]]] += tsize[i]
+                cand = np.empty(9 * count + 16, dtype=np.int64)
+                for i in range(1, count):
+                    v = order[i]
+                    if assign[v] == src and _touches(assign, moves, nx, dx, dy, v, dst):
+                        cand[n_cand] = v
+                        n_cand += 1
+            sub = _best_subtree(assign, moves, nx, dx, dy, cross, src, dst, wanted - moved, limit - moved, key,
+                                is_start, pos, tsize, cand, n_cand)  # fmt: skip
             if sub < 0:
                 break
-            got = _move_subtree(assign, moves, nx, dx, dy, cross, src, dst, sub, parent, order, count, in_sub)
+            got = _move_subtree(assign, moves, nx, dx, dy, cross, src, dst, sub, head, sib)
             if got == 0:
                 break
             moved += got
+            _shrink_ancestors(parent, pos, tsize, sub, got)
+            n_cand = _add_border(assign, moves, nx, dx, dy, src, cand, n_cand, sub, head, sib, True)
             p = parent[sub]
             nchild[p] -= 1
             if nchild[p] == 0 and not is_start[p]:
-                size = heap_push(heap_k, heap_v, size, key[p], p)
+                size = heap_push(
+                    heap_k, heap_v, size, _shape_key(assign, moves, nx, dx, dy, p, src, dst, key[p]), p
+                )
             continue
         _k, x, size = heap_pop(heap_k, heap_v, size)
         if assign[x] != src or nchild[x] != 0 or is_start[x]:
@@ -294,10 +381,15 @@ def _peel_tree(assign, moves, nx, dx, dy, diagonal, cross, src, dst, start, want
             continue
         assign[x] = dst
         moved += 1
+        if sizes_ready:
+            _shrink_ancestors(parent, pos, tsize, x, 1)
+            n_cand = _add_border(assign, moves, nx, dx, dy, src, cand, n_cand, x, head, sib, False)
         p = parent[x]
         nchild[p] -= 1
         if nchild[p] == 0 and not is_start[p]:
-            size = heap_push(heap_k, heap_v, size, key[p], p)
+            size = heap_push(
+                heap_k, heap_v, size, _shape_key(assign, moves, nx, dx, dy, p, src, dst, key[p]), p
+            )
         m = moves[x]
         xx = x % nx
         xy = x // nx
@@ -305,59 +397,64 @@ def _peel_tree(assign, moves, nx, dx, dy, diagonal, cross, src, dst, start, want
             if (m >> k) & 1:
                 t = (xy + dy[k]) * nx + (xx + dx[k])
                 if assign[t] == src and nchild[t] == 0 and not is_start[t] and depth[t] > 0:
-                    size = heap_push(heap_k, heap_v, size, key[t], t)
+                    size = heap_push(
+                        heap_k, heap_v, size, _shape_key(assign, moves, nx, dx, dy, t, src, dst, key[t]), t
+                    )
     for i in range(count):
         depth[order[i]] = -1
-    return moved
+    return moved, count
 
 
 @njit(cache=True)
-def _transfer(assign, moves, nx, dx, dy, diagonal, cross, step, src, dst, start, wanted, limit, key, is_start,
-              depth, parent, nchild, order, in_sub, pos, heap_k, heap_v, radius):  # fmt: skip
-    """Move about ``wanted`` cells (at most ``limit``) of region src to its neighbour dst, keeping
-    both connected (see the module docstring): tree peeling, then local peeling, in turns while
-    either moves cells. ``key`` orders the cells (smallest first: the most dst-like). Returns the
-    number moved. Work arrays are left as they were found (depth -1, in_sub False)."""
-    moved = 0
-    for _round in range(64):
-        if moved >= wanted:
-            break
-        got = _peel_tree(assign, moves, nx, dx, dy, diagonal, cross, src, dst, start, wanted - moved,
-                         limit - moved, key, is_start, depth, parent, nchild, order, in_sub, pos, heap_k,
-                         heap_v)  # fmt: skip
-        moved += got
-        if moved >= wanted:
-            break
-        got2 = _peel_simple(assign, moves, nx, dx, dy, cross, step, src, dst, wanted - moved, key, is_start,
-                            heap_k, heap_v, radius)  # fmt: skip
-        moved += got2
-        if got + got2 == 0:
-            break
-    return moved
+def _shrink_ancestors(parent, pos, tsize, v, by):
+    """``by`` cells below v left the tree: the subtree sizes of v's ancestors shrink."""
+    p = parent[v]
+    while p >= 0:
+        tsize[pos[p]] -= by
+        p = parent[p]
 
 
 @njit(cache=True)
-def _best_subtree(assign, moves, nx, dx, dy, cross, src, dst, remaining, limit, key, is_start, parent, order,
-                  count, pos):  # fmt: skip
-    """Root of the subtree of src's tree that touches dst, holds no start and no more than
-    ``limit`` cells, whose size is nearest ``remaining`` (then the smallest key); -1 if none."""
-    size = np.zeros(count, dtype=np.int64)
-    for i in range(count):
-        pos[order[i]] = i
-    for i in range(count - 1, 0, -1):  # children come after their parents: sum bottom-up
-        v = order[i]
-        if assign[v] != src:
-            continue
-        size[i] += 1
-        size[pos[parent[v]]] += size[i]
+def _add_border(assign, moves, nx, dx, dy, src, cand, n_cand, v, head, sib, whole):
+    """Cells of src beside cell v (or, ``whole``, beside any cell of v's subtree) now touch dst:
+    add them to the candidate roots."""
+    todo = [v]
+    while len(todo) > 0:
+        u = todo.pop()
+        m = moves[u]
+        ux = u % nx
+        uy = u // nx
+        for k in range(8):
+            if (m >> k) & 1:
+                t = (uy + dy[k]) * nx + (ux + dx[k])
+                if assign[t] == src and n_cand < cand.shape[0]:
+                    cand[n_cand] = t
+                    n_cand += 1
+        if whole:
+            c = head[u]
+            while c >= 0:
+                todo.append(c)
+                c = sib[c]
+    return n_cand
+
+
+@njit(cache=True)
+def _best_subtree(assign, moves, nx, dx, dy, cross, src, dst, remaining, limit, key, is_start, pos, tsize, cand,
+                  n_cand):  # fmt: skip
+    """Among the candidate cells (those of src that touch dst), the root of a subtree with no
+    start and at most ``limit`` cells whose size is nearest ``remaining`` (then the smallest key,
+    then the lowest index); -1 if none."""
     best = -1
     best_gap = 1 << 62
     best_key = np.inf
-    for i in range(1, count):
-        v = order[i]
-        if assign[v] != src or is_start[v] or size[i] > limit or size[i] == 0:
+    for i in range(n_cand):
+        v = cand[i]
+        if assign[v] != src or is_start[v]:
             continue
-        gap = abs(size[i] - remaining)
+        sz = tsize[pos[v]]
+        if sz > limit or sz == 0:
+            continue
+        gap = abs(sz - remaining)
         better = gap < best_gap or (
             gap == best_gap and (key[v] < best_key or (key[v] == best_key and v < best))
         )
@@ -373,31 +470,56 @@ def _best_subtree(assign, moves, nx, dx, dy, cross, src, dst, remaining, limit, 
 
 
 @njit(cache=True)
-def _move_subtree(assign, moves, nx, dx, dy, cross, src, dst, root, parent, order, count, in_sub):
+def _move_subtree(assign, moves, nx, dx, dy, cross, src, dst, root, head, sib):
     """Give the subtree of ``root`` (cells still in src) to dst if that creates no crossing
     square; returns the number of cells moved (0 if refused)."""
-    members = np.empty(count, dtype=np.int64)
-    n = 0
-    for i in range(count):
-        v = order[i]
-        if assign[v] != src:
-            continue
-        if v == root or (parent[v] >= 0 and in_sub[parent[v]]):
-            in_sub[v] = True
-            members[n] = v
-            n += 1
-    for i in range(n):
-        assign[members[i]] = dst
+    members = [root]
+    i = 0
+    while i < len(members):
+        c = head[members[i]]
+        while c >= 0:
+            if assign[c] == src:
+                members.append(c)
+            c = sib[c]
+        i += 1
+    n = len(members)
+    for j in range(n):
+        assign[members[j]] = dst
     ok = True
-    for i in range(n):
-        if _has_crossing_square(assign, moves, nx, dx, dy, cross, members[i]):
+    for j in range(n):
+        if _has_crossing_square(assign, moves, nx, dx, dy, cross, members[j]):
             ok = False
             break
-    for i in range(n):
-        in_sub[members[i]] = False
-        if not ok:
-            assign[members[i]] = src
+    if not ok:
+        for j in range(n):
+            assign[members[j]] = src
     return n if ok else 0
+
+
+@njit(cache=True)
+def _transfer(assign, moves, nx, dx, dy, diagonal, cross, step, src, dst, start, wanted, limit, key, is_start,
+              depth, parent, nchild, order, in_sub, pos, heap_k, heap_v, radius, head, sib, tsize):  # fmt: skip
+    """Move about ``wanted`` cells (at most ``limit``) of region src to its neighbour dst, keeping
+    both connected (see the module docstring): tree peeling, then local peeling, in turns while
+    either moves cells. ``key`` orders the cells (smallest first: the most dst-like). Returns the
+    number moved. Work arrays are left as they were found (depth -1, in_sub False)."""
+    moved = 0
+    for _round in range(64):
+        if moved >= wanted:
+            break
+        got, count = _peel_tree(assign, moves, nx, dx, dy, diagonal, cross, src, dst, start, wanted - moved,
+                                limit - moved, key, is_start, depth, parent, nchild, order, in_sub, pos, heap_k,
+                                heap_v, head, sib, tsize)  # fmt: skip
+        moved += got
+        if moved >= wanted:
+            break
+        # the tree's search order lists src's cells (those that just left are skipped)
+        got2 = _peel_simple(assign, moves, nx, dx, dy, cross, step, src, dst, wanted - moved, key, is_start,
+                            heap_k, heap_v, radius, order, count)  # fmt: skip
+        moved += got2
+        if got + got2 == 0:
+            break
+    return moved
 
 
 @njit(cache=True)
@@ -630,6 +752,9 @@ class _Workspace:
         self.order = np.empty(n, dtype=np.int64)
         self.in_sub = np.zeros(n, dtype=np.bool_)
         self.pos = np.zeros(n, dtype=np.int64)
+        self.head = np.full(n, -1, dtype=np.int64)
+        self.sib = np.full(n, -1, dtype=np.int64)
+        self.tsize = np.zeros(n, dtype=np.int64)
         self.heap_k = np.empty(8 * n + 8)
         self.heap_v = np.empty(8 * n + 8, dtype=np.int64)
         self.backup = np.empty(n, dtype=np.int64)
@@ -775,7 +900,7 @@ def _send(a, moves, nx, chain, want, limit, starts, e0, is_start, ws):
         key = e0[dst] - e0[src] + 1e-3 * e0[dst]
         got = _transfer(a, moves, nx, _DX, _DY, _DIAGONAL, kernels._CROSS, STEP, src, dst, int(starts[src]),
                         amount, max(amount, limit), key, is_start, ws.depth, ws.parent, ws.nchild, ws.order,
-                        ws.in_sub, ws.pos, ws.heap_k, ws.heap_v, RADIUS)  # fmt: skip
+                        ws.in_sub, ws.pos, ws.heap_k, ws.heap_v, RADIUS, ws.head, ws.sib, ws.tsize)  # fmt: skip
         if got == 0:
             return (src, dst)
         amount = got

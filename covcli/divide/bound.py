@@ -1,7 +1,7 @@
 """How fair can any connected division be? A lower bound on the size spread, with its reasons.
 
 Every region is connected and holds its robot's start, and no region may pass through another
-robot's start cell. Two facts follow, and each gives a bound that no division can beat:
+robot's start cell. Three facts follow, and each gives a bound that no division can beat:
 
 1. **Pockets sealed by start cells.** Take away the start cells; the free cells fall into
    components. A cell of component C can only belong to a robot whose start is next to C (its
@@ -10,14 +10,21 @@ robot's start cell. Two facts follow, and each gives a bound that no division ca
    The best spread of such a transport is computed exactly: the smallest largest deviation
    ``hi`` for which a maximum flow places every cell under per-robot caps, and the largest
    smallest deviation ``lo`` for which one meets per-robot minimums. (For a base polyhedron of
-   this kind the box of sizes ``[f + lo, f + hi]`` is feasible exactly when both are: Frank's
-   discrete sandwich / polymatroid intersection theorem, so ``hi - lo`` is the best spread.)
+   this kind the box of sizes ``[f + lo, f + hi]`` is feasible exactly when both are, by the
+   polymatroid intersection theorem, so ``hi - lo`` is the best spread.)
 2. **Pockets behind one cell.** If removing cell v of the map cuts off cells that hold no
    start, whoever owns v owns all of them (any other robot would have to pass through v), and
    also a path from its start to v. That robot has at least that many cells.
+3. **Parts behind one cell that hold starts.** If removing v cuts off a part P holding m of the
+   n starts, then either v's owner is not one of those m robots, and they all stay inside P
+   (their sizes sum to at most |P|), or it is, and they cover P, v and the start-free pockets
+   of v (at least |P| + 1 + pocket(v)) while the other m - 1 stay in P. Whichever holds, whole
+   cells give a least spread. The same is done once per robot with its start taken away, where
+   a passage half blocked by that start is a single cell for everybody else (the report's
+   "robot 5 blocks robots 1 to 3").
 
-Both ignore the crossing rule and the shape of the regions, so the bound can be lower than what
-is reachable, never higher. Tests compare it with an exhaustive search on tiny maps.
+All three ignore the crossing rule and the shape of the regions, so the bound can be lower than
+what is reachable, never higher. Tests compare it with an exhaustive search on tiny maps.
 """
 
 from __future__ import annotations
@@ -73,25 +80,35 @@ def _label(moves, nx, dx, dy, passable):
 
 
 @njit(cache=True)
-def _cut_pockets(moves, nx, dx, dy, usable, is_start, roots):
-    """For every cell v: the number of cells that removing v cuts off from all starts (the cells
-    of the components of the graph without v that hold no start). Iterative Tarjan searches from
-    the roots (one per component) over the usable cells."""
+def _cut_pieces(moves, nx, dx, dy, usable, is_start, target, roots):
+    """Iterative Tarjan searches from the roots (one per component) over the usable cells.
+
+    Returns ``pocket`` (for every cell v, the number of cells that removing v cuts off from all
+    starts: the cells of the components of the graph without v that hold no start) and the
+    pieces with starts: for each cut cell v and each component of the graph without v that
+    holds at least one start, (v, cells, starts, sum of the starts' targets)."""
     n = moves.shape[0]
     disc = np.full(n, -1, dtype=np.int64)
     low = np.zeros(n, dtype=np.int64)
     sub = np.zeros(n, dtype=np.int64)  # cells in the search subtree
     sub_starts = np.zeros(n, dtype=np.int64)
-    pocket = np.zeros(n, dtype=np.int64)  # start-free cells cut off below v (children side)
+    sub_target = np.zeros(n)
+    pocket = np.zeros(n, dtype=np.int64)  # start-free cells cut off by v
     cut_starts = np.zeros(n, dtype=np.int64)  # starts in separated child subtrees
     cut_cells = np.zeros(n, dtype=np.int64)  # cells in separated child subtrees
+    cut_target = np.zeros(n)
     parent = np.full(n, -1, dtype=np.int64)
     comp_root = np.full(n, -1, dtype=np.int64)
     next_k = np.zeros(n, dtype=np.int64)
     stack = np.empty(n, dtype=np.int64)
+    piece_v = np.empty(2 * n + 1, dtype=np.int64)
+    piece_cells = np.empty(2 * n + 1, dtype=np.int64)
+    piece_starts = np.empty(2 * n + 1, dtype=np.int64)
+    piece_target = np.empty(2 * n + 1)
+    pieces = 0
     t = 0
     for root in roots:
-        if disc[root] >= 0:
+        if disc[root] >= 0 or not usable[root]:
             continue
         top = 0
         disc[root] = t
@@ -124,27 +141,51 @@ def _cut_pockets(moves, nx, dx, dy, usable, is_start, roots):
             sub[v] += 1
             if is_start[v]:
                 sub_starts[v] += 1
+                sub_target[v] += target[v]
             p = parent[v]
             if p >= 0:
                 sub[p] += sub[v]
                 sub_starts[p] += sub_starts[v]
+                sub_target[p] += sub_target[v]
                 if low[v] < low[p]:
                     low[p] = low[v]
                 if low[v] >= disc[p]:  # v's subtree is cut off when p goes
                     cut_cells[p] += sub[v]
                     cut_starts[p] += sub_starts[v]
+                    cut_target[p] += sub_target[v]
                     if sub_starts[v] == 0:
                         pocket[p] += sub[v]
+                    else:
+                        piece_v[pieces] = p
+                        piece_cells[pieces] = sub[v]
+                        piece_starts[pieces] = sub_starts[v]
+                        piece_target[pieces] = sub_target[v]
+                        pieces += 1
     for v in range(n):
-        if disc[v] < 0 or comp_root[v] == v:
+        if disc[v] < 0 or comp_root[v] == v or cut_cells[v] == 0:
             continue
         r = comp_root[v]
-        # the rest of the component (the side of v's parent) is one more piece when v is a cut cell
+        # the rest of the component (the side of v's parent) is one more piece
         rest = sub[r] - 1 - cut_cells[v]
         rest_starts = sub_starts[r] - cut_starts[v] - (1 if is_start[v] else 0)
-        if cut_cells[v] > 0 and rest > 0 and rest_starts == 0:
+        if rest <= 0:
+            continue
+        if rest_starts == 0:
             pocket[v] += rest
-    return pocket
+        else:
+            piece_v[pieces] = v
+            piece_cells[pieces] = rest
+            piece_starts[pieces] = rest_starts
+            piece_target[pieces] = sub_target[r] - cut_target[v] - (target[v] if is_start[v] else 0.0)
+            pieces += 1
+    return pocket, piece_v[:pieces], piece_cells[:pieces], piece_starts[:pieces], piece_target[:pieces]
+
+
+@njit(cache=True)
+def _cut_pockets(moves, nx, dx, dy, usable, is_start, roots):
+    """The ``pocket`` count of :func:`_cut_pieces` alone."""
+    target = np.zeros(moves.shape[0])
+    return _cut_pieces(moves, nx, dx, dy, usable, is_start, target, roots)[0]
 
 
 # ------------------------------------------------------------------------------------ max flow
@@ -283,7 +324,9 @@ def spread_bound(usable, moves, nx, dx, dy, starts, targets) -> SpreadBound:
     min_cells = [1 + sum(size for robots, size in groups if robots == (r,)) for r in range(n_robots)]
 
     # 2. pockets behind one cell
-    pocket = _cut_pockets(moves, nx, dx, dy, usable, is_start, starts)
+    target_of = np.zeros(usable.size)
+    target_of[starts] = targets
+    pocket, pv, pcells, pstarts, ptarget = _cut_pieces(moves, nx, dx, dy, usable, is_start, target_of, starts)
     hops = _hops_from(moves, nx, dx, dy, usable, starts)
     owner_min = np.where(usable & (pocket > 0), pocket + 1 + hops, 0)
     v_big = int(np.argmax(owner_min))
@@ -299,7 +342,23 @@ def spread_bound(usable, moves, nx, dx, dy, starts, targets) -> SpreadBound:
         else:
             bottom_dev = (f_max - big) / (n_robots - 1)
         spread_cut = max(top_dev, hi_dev) - min(bottom_dev, lo_dev)
-    spread = max(spread_relax, spread_cut, trivial)
+    # 3. parts behind one cell that hold starts (also with one robot's start taken away: a
+    # passage half blocked by a start is a single cell for everybody else)
+    equal = max(targets) - min(targets) < 1e-9
+    piece = (*_pieces_bound(pv, pcells, pstarts, ptarget, pocket, is_start, total, targets, equal, True), -1)
+    if n_robots * total <= PIECE_WORK:
+        for r, s_r in enumerate(starts):
+            others = is_start.copy()
+            others[s_r] = False
+            open_cells = usable.copy()
+            open_cells[s_r] = False
+            _p, qv, qcells, qstarts, qtarget = _cut_pieces(moves, nx, dx, dy, open_cells, others, target_of,
+                                                           np.delete(starts, r))  # fmt: skip
+            found = _pieces_bound(qv, qcells, qstarts, qtarget, _p, others, total, targets, equal, False)
+            if found[0] > piece[0] + 1e-9:
+                piece = (*found, r)
+    spread_piece = piece[0]
+    spread = max(spread_relax, spread_cut, trivial, spread_piece)
 
     reasons: list[str] = []
     named: set[int] = set()
@@ -324,7 +383,18 @@ def spread_bound(usable, moves, nx, dx, dy, starts, targets) -> SpreadBound:
                 f"(robots {', '.join(map(str, sealed))})"
             )
             named.update(sealed)
-        if spread_cut > spread_relax + 1e-9:
+        if spread_piece > max(spread_relax, spread_cut) + 1e-9:
+            y, x = divmod(piece[1], nx)
+            size, without = piece[3], piece[4]
+            inside = _robots_in_part(usable, moves, nx, dx, dy, starts, piece[1], without, size)
+            names = ", ".join(map(str, inside)) if inside else str(piece[2])
+            past = f" or past robot {without}'s start" if without >= 0 else ""
+            reasons.append(
+                f"robots {names} start in a part of {size} cells that only the robot owning cell ({x}, {y}) can "
+                f"leave{past}, so they cannot all get their share"
+            )
+            named.update(inside)
+        if spread_cut > spread_relax + 1e-9 and spread_cut >= spread_piece - 1e-9:
             y, x = divmod(v_big, nx)
             reasons.append(
                 f"{int(pocket[v_big])} cells lie behind cell ({x}, {y}): only the robot that owns it can "
@@ -334,6 +404,67 @@ def spread_bound(usable, moves, nx, dx, dy, starts, targets) -> SpreadBound:
         spread=float(round(spread, 9)), reasons=reasons, robots=sorted(named),
         max_cells=max_cells, min_cells=min_cells,
     )  # fmt: skip
+
+
+def _robots_in_part(usable, moves, nx, dx, dy, starts, v, without, size) -> list[int]:
+    """The robots whose starts lie in the part of ``size`` cells cut off by cell v (and by robot
+    ``without``'s start when that is not -1)."""
+    open_cells = usable.copy()
+    open_cells[v] = False
+    if without >= 0:
+        open_cells[starts[without]] = False
+    label, count = _label(moves, nx, dx, dy, open_cells)
+    sizes = np.bincount(label[label >= 0], minlength=count)
+    robots = [r for r, s in enumerate(starts) if r != without and label[s] >= 0 and sizes[label[s]] == size]
+    return robots
+
+
+#: The bound repeats the cut search once per robot (without its start) while robots x cells stays
+#: below this (a few tenths of a second here).
+PIECE_WORK = 20_000_000
+
+
+def _pieces_bound(pv, pcells, pstarts, ptarget, pocket, is_start, total, targets, equal, owner_may_enter):
+    """(spread bound, cut cell, robots, cells) of the best piece constraint. For a cut cell v and a
+    part P of the map without v that holds m of the n starts: if v's owner is not one of those
+    m robots, they stay inside P (their sizes sum to at most |P|); if it is, they cover P, v and
+    the start-free parts cut off by v (at least |P| + 1 + pocket(v)) and the other m - 1 stay in
+    P. ``owner_may_enter`` is False when a robot outside (whose start was taken away) can also
+    cover cells of P, which voids the lower sum."""
+    n = len(targets)
+    best = (-math.inf, -1, 0, 0)
+    f_max = max(targets)
+    for i in range(len(pv)):
+        v, size, m, big_f = int(pv[i]), int(pcells[i]), int(pstarts[i]), float(ptarget[i])
+        if m >= n or m < 1:
+            continue
+        h = int(pocket[v])
+        if equal:
+            confined = math.ceil((total - size) / (n - m) - 1e-9) - math.floor(size / m + 1e-9)
+            if m >= 2 and size >= m:
+                q = math.floor((size - 1) / (m - 1) + 1e-9)
+                all_but_one = math.ceil((total - q) / (n - 1) - 1e-9) - q
+            else:
+                all_but_one = -math.inf
+            if owner_may_enter and total - size - 1 - h >= 0:
+                covering = math.ceil((size + 1 + h) / m - 1e-9) - math.floor(
+                    (total - size - 1 - h) / (n - m) + 1e-9
+                )
+            else:
+                covering = -math.inf
+        else:
+            confined = (big_f - size) * (1.0 / m + 1.0 / (n - m))
+            if m >= 2:
+                x = (big_f - f_max - size + 1) / (m - 1)
+                all_but_one = x * n / (n - 1)
+            else:
+                all_but_one = -math.inf
+            covering = (size + 1 + h - big_f) * (1.0 / m + 1.0 / (n - m)) if owner_may_enter else -math.inf
+        # when v is a start its robot owns it and is not one of P's: P's robots stay in P
+        value = confined if is_start[v] else min(confined, max(covering, all_but_one))
+        if value > best[0] + 1e-9:
+            best = (value, v, m, size)
+    return best
 
 
 def _search(ok, lo: float, hi: float, up: bool) -> float:

@@ -31,6 +31,14 @@ The loop, top to bottom:
    allowed difference by one cell up to ``dcells - (1 - d0)``, then keep the connected division
    with the lowest Gini coefficient; if no connected division was seen, restart with eq. 3.12.
 
+6. **covcli's steps** (``repair``, the default; covcli.divide.portfolio): when the loop stalls
+   (its most nearly fair connected division has not improved for ``stall`` iterations, is
+   within ``repair_from`` cells of the allowed difference, or ``handover`` iterations of a run
+   have passed), it hands that division over to the size repair, the balance and its restarts,
+   which aim at the allowed difference or at the bound of covcli.divide.bound when the map
+   makes that impossible; the ending row is then the first whose condition the result meets.
+   With ``repair=False`` the loop runs Table 3.2 to its end, as the report describes.
+
 ``f_i`` is robot i's share of the cells (eq. 3.8 for equal shares). The "cell difference" is the
 spread ``max_i (k_i - f_i) - min_i (k_i - f_i)``: max size - min size for equal shares; ``d0`` is 0
 when every ``f_i`` is a whole number and 1 otherwise.

@@ -275,3 +275,25 @@ def bfs_hops(moves, nx, dx, dy, sources, passable):
                     queue[tail] = t
                     tail += 1
     return dist
+
+
+@njit(cache=True)
+def region_moves(assign, moves, nx, dx, dy, diagonal):
+    """Per cell, the legal moves into the cell's own region, without the diagonals that do not
+    count under the crossing rule (report 3.2.2); 0 outside the regions."""
+    out = np.zeros(moves.shape[0], dtype=np.uint8)
+    for v in range(moves.shape[0]):
+        r = assign[v]
+        if r < 0:
+            continue
+        m = moves[v]
+        x = v % nx
+        y = v // nx
+        keep = 0
+        for k in range(8):
+            if (m >> k) & 1 and assign[(y + dy[k]) * nx + (x + dx[k])] == r:
+                if diagonal[k] and crossing_blocked(assign, moves, nx, dx, dy, v, k):
+                    continue
+                keep |= 1 << k
+        out[v] = keep
+    return out
