@@ -26,6 +26,7 @@ from covcli.divide.balance import (
 from covcli.divide.bound import _cut_pockets, _label, spread_bound
 from covcli.divide.darp import DarpParams, _Problem
 from covcli.divide.growth import balanced_growth
+from covcli.divide.lanes import lane_division
 from covcli.divide.metrics import size_spread
 from covcli.divide.power import _AXES, _fast_marching, power_division, travel_times
 from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, MOVE_NAMES
@@ -445,7 +446,7 @@ def test_balance_keeps_every_invariant_and_never_makes_it_worse(case, n_robots):
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(small_maps, st.integers(1, 6))
-def test_growth_and_power_divisions_cover_every_cell(case, n_robots):
+def test_starting_divisions_cover_every_cell_and_are_connected(case, n_robots):
     found = case_with_starts(case, n_robots)
     if found is None:
         return
@@ -457,6 +458,10 @@ def test_growth_and_power_divisions_cover_every_cell(case, n_robots):
     if grown is not None:
         assert np.array_equal(grown >= 0, usable) and np.array_equal(grown[starts], np.arange(n_robots))
         assert all_connected(grown, moves, nx, starts)
+    laned = lane_division(usable, moves, nx, starts, targets)
+    if laned is not None:
+        assert np.array_equal(laned >= 0, usable) and np.array_equal(laned[starts], np.arange(n_robots))
+        assert all_connected(laned, moves, nx, starts)
     times = travel_times(usable, moves, nx, starts)
     powered, _steps = power_division(times, usable, starts, targets)
     assert np.array_equal(powered >= 0, usable) and np.array_equal(powered[starts], np.arange(n_robots))
@@ -541,3 +546,98 @@ def test_region_moves_kernel_matches_the_rule(case, n_robots, seed):
                 if flat[t] == flat[v] and not (DIAGONAL[k] and ref_crossing(flat, moves2d, nx, v, k)):
                     want |= 1 << k
         assert got[y, x] == want
+
+
+def plain_min_cost_lanes(usable, moves, nx, starts, goals):
+    """(lanes, total moves) of the fewest-moves vertex-disjoint axis paths from the starts to
+    distinct goals, by successive shortest paths with Bellman-Ford on an explicit graph."""
+    axes = [k for k in range(8) if not DIAGONAL[k]]
+    is_start = set(int(s) for s in starts)
+    n = len(usable)
+    cap, cost, adj = {}, {}, {}
+
+    def edge(u, v, c, w):
+        for a, b, cc, ww in ((u, v, c, w), (v, u, 0, -w)):
+            if (a, b) not in cap:
+                cap[(a, b)] = 0
+                cost[(a, b)] = ww
+                adj.setdefault(a, []).append(b)
+            cap[(a, b)] += cc
+
+    src, snk = "S", "T"
+    for v in np.flatnonzero(usable):
+        v = int(v)
+        if v not in is_start:
+            edge(("in", v), ("out", v), 1, 0)
+        y, x = divmod(v, nx)
+        for k in axes:
+            if (int(moves[v]) >> k) & 1:
+                w = (y + int(MOVE_DY[k])) * nx + x + int(MOVE_DX[k])
+                if usable[w] and w not in is_start:
+                    edge(("out", v), ("in", w), 1, 1)
+    for s in is_start:
+        edge(src, ("out", s), 1, 0)
+    for g in goals:
+        edge(("out", int(g)), snk, 1, 0)
+    lanes = total = 0
+    while True:
+        dist, prev = {src: 0}, {}
+        for _ in range(2 * n + 4):
+            changed = False
+            for (a, b), c in cap.items():
+                if c > 0 and a in dist and dist[a] + cost[(a, b)] < dist.get(b, math.inf):
+                    dist[b] = dist[a] + cost[(a, b)]
+                    prev[b] = a
+                    changed = True
+            if not changed:
+                break
+        if snk not in dist:
+            return lanes, total
+        b = snk
+        while b != src:
+            a = prev[b]
+            cap[(a, b)] -= 1
+            cap[(b, a)] += 1
+            b = a
+        lanes += 1
+        total += dist[snk]
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 2**31), st.integers(3, 7), st.integers(3, 7), st.floats(0.0, 0.3), st.integers(2, 4))
+def test_lanes_are_disjoint_and_as_many_and_short_as_possible(seed, ny, nx, density, n_robots):
+    from covcli.divide.lanes import _AXES, _OPP, _lanes
+
+    mm = random_map(seed, ny, nx, density)
+    usable, moves = largest_component(mm)
+    cells = np.flatnonzero(usable)
+    if cells.size < 2 * n_robots + 1:
+        return
+    rng = np.random.default_rng(seed % 991)
+    picked = rng.choice(cells, 2 * n_robots, replace=False)
+    starts, goals = np.sort(picked[:n_robots]).astype(np.int64), picked[n_robots:]
+    is_start = np.zeros(usable.size, bool)
+    is_start[starts] = True
+    is_goal = np.zeros(usable.size, bool)
+    is_goal[goals] = True
+    nxt, found = _lanes(moves, nx, DX, DY, _AXES, _OPP, usable, is_start, starts, is_goal)
+    want_lanes, want_total = plain_min_cost_lanes(usable, moves, nx, starts, goals)
+    assert found == want_lanes
+    seen, total, ends = set(), 0, set()
+    for s in starts:
+        v = int(s)
+        if nxt[v] < 0:
+            continue
+        path = [v]
+        while nxt[v] >= 0:
+            w = int(nxt[v])
+            dy_, dx_ = divmod(w, nx)[0] - divmod(v, nx)[0], w % nx - v % nx
+            assert abs(dx_) + abs(dy_) == 1 and usable[w] and not is_start[w]
+            v = w
+            path.append(v)
+        assert is_goal[v] and v not in ends
+        ends.add(v)
+        assert not (set(path) & seen), "two lanes share a cell"
+        seen |= set(path)
+        total += len(path) - 1
+    assert len(ends) == found and total == want_total

@@ -29,6 +29,7 @@ import numpy as np
 from covcli.divide import kernels
 from covcli.divide.balance import balance, join_strays
 from covcli.divide.growth import balanced_growth
+from covcli.divide.lanes import lane_division
 from covcli.divide.metrics import size_spread
 from covcli.divide.power import power_division, travel_times
 from covcli.divide.repair import repair_sizes
@@ -96,7 +97,7 @@ class Finisher:
             moved_total += result.moved
             steps.append(Step("balance", name, result.transfers, result.moved, result.spread))
             sizes = np.bincount(result.assignment[result.assignment >= 0], minlength=p.n_robots)
-            score = (round(result.spread, 9), float(np.sum((sizes - p.targets) ** 2)))
+            score = (round(result.spread, 9), round(float(np.sum((sizes - p.targets) ** 2)), 6))  # ties: the first
             if best is None or score < best[0]:
                 best = (score, result.assignment, name)
             if result.spread <= aim + 1e-9:
@@ -117,6 +118,9 @@ class Finisher:
         if candidate is not None:
             yield "darp", candidate, self.e0
         p = self.p
+        laned = lane_division(p.free, p.moves, p.nx, p.starts, p.targets)
+        if laned is not None:
+            yield "lanes", laned, self.e0
         times = travel_times(p.free, p.moves, p.nx, p.starts)
         powered, _steps = power_division(times, p.candidates, p.starts, p.targets)
         yield "power", powered, times
