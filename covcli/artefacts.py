@@ -213,7 +213,9 @@ class DivisionMetrics(_Strict):
     gini: float = Field(ge=0, description="Gini coefficient of the sizes relative to the shares (eq. 3.13)")
     connected: bool
     cell_difference: float = Field(description="max minus min of (cells - target) over the robots")
-    repaired_cells: int = Field(ge=0, description="cells moved by covcli's steps after the iterations")
+    repaired_cells: int = Field(
+        ge=0, description="cells moved by covcli's step that gave the result (repair or balance; see steps)"
+    )
     ending: DivisionEnding
     fair: bool | None = Field(
         default=None, description="cell difference within Table 3.2's largest finite allowed difference"

@@ -82,7 +82,6 @@ class Finisher:
                                       steps=steps, strategy="darp + repair", bound=self.bound)  # fmt: skip
         best = None  # (spread, sum of squared deviations, assignment, start name)
         balanced_cells = 0
-        moved_total = 0
         restarts = 0
         for name, start, e0 in self._starts(candidate, params):
             if name.startswith("voronoi") and name != "voronoi":
@@ -94,12 +93,11 @@ class Finisher:
                 continue
             result = balance(a, p.moves, p.nx, p.starts, p.targets, e0, aim)
             balanced_cells += int(np.count_nonzero(a >= 0))
-            moved_total += result.moved
             steps.append(Step("balance", name, result.transfers, result.moved, result.spread))
             sizes = np.bincount(result.assignment[result.assignment >= 0], minlength=p.n_robots)
             score = (round(result.spread, 9), round(float(np.sum((sizes - p.targets) ** 2)), 6))  # ties: the first
             if best is None or score < best[0]:
-                best = (score, result.assignment, name)
+                best = (score, result.assignment, name, result.moved)
             if result.spread <= aim + 1e-9:
                 break
         if best is None:  # no starting division could be made connected (not seen in practice)
@@ -110,7 +108,7 @@ class Finisher:
         sizes = np.bincount(a[a >= 0], minlength=p.n_robots).astype(float)
         spread = size_spread(sizes, p.targets)
         return DarpResult(a, sizes, iterations, connected, spread, self._stage_for(spread), True,
-                          repaired_cells=moved_total, steps=steps, strategy=f"{best[2]} + balance",
+                          repaired_cells=best[3], steps=steps, strategy=f"{best[2]} + balance",
                           bound=self.bound)  # fmt: skip
 
     def _starts(self, candidate, params):
