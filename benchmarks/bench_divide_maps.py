@@ -12,7 +12,8 @@ Per case: free cells, robots, start kind, then for covcli's default ``divide`` t
 process, after a warm-up), DARP iterations, the cell difference (spread), the bound on it (no
 connected division can do better, covcli.divide.bound), whether it is fair (Table 3.2's largest
 finite allowed difference) and which starting division won; then the same for the report's
-update (``update="darp", repair=False``), capped at 80 + 20 + 20 iterations per run as a budget.
+update (``update="darp", repair=False``), capped at 80 + 20 + 20 iterations per stage of each
+run as a budget (20 + 5 + 5 where free cells x robots > 2 million).
 The summary line gives fair cases / cases, the cases the bound proves impossible, the worst
 spread above the bound, the median and worst time, and the same for the report's update.
 
@@ -37,6 +38,10 @@ SHARED = ROOT.parent / "shared" / "maps"
 OUT = ROOT / "benchmarks" / "results"
 ROBOTS = (2, 4, 8, 16, 32)
 REPORT_CAP = {"max_iter": 80, "second_run_iter": 20, "final_iter": 20}
+#: ... and a fourth of that where free cells x robots pass REPORT_BIG (its iterations cost
+#: about 30 ns per cell and robot each, and its 300 iterations would take minutes there)
+REPORT_CAP_BIG = {"max_iter": 20, "second_run_iter": 5, "final_iter": 5}
+REPORT_BIG = 2_000_000
 
 
 def map_specs(quick: bool) -> list[dict]:
@@ -112,7 +117,8 @@ def run_map(spec: dict, seeds: int) -> list[dict]:
         for kind in ("random", "dock"):
             starts = random_starts(mm, k, 1) if kind == "random" else gm.dock_starts(mm, k, 1)
             ours = _divide(mm, starts, DarpParams())
-            report = _divide(mm, starts, DarpParams(update="darp", repair=False, **REPORT_CAP))
+            cap = REPORT_CAP if int(np.sum(mm.free)) * k <= REPORT_BIG else REPORT_CAP_BIG
+            report = _divide(mm, starts, DarpParams(update="darp", repair=False, **cap))
             row = {"map": spec["name"], "free": int(np.sum(mm.free)), "robots": k, "starts": kind,
                    "covcli": ours, "report": report}  # fmt: skip
             if seeds > 1 and ours.get("fair"):

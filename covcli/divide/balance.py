@@ -58,6 +58,8 @@ for _k in range(8):
 RADIUS = 2
 #: Weight of a cell's side neighbours in the order of a transfer (cells; see _shape_key).
 SHAPE = 1.0
+#: Rounds of tree and local peeling per transfer (each rebuilds the giving region's tree).
+ROUNDS = 64
 #: Random spanning trees tried per recombination of two regions.
 TREES = 8
 
@@ -72,6 +74,7 @@ class BalanceResult:
     moved: int  # cells that changed region
     transfers: int  # successful region-to-region transfers
     spread: float
+    work: int = 0  # work units spent (cells of the regions each attempt went through)
 
 
 # ----------------------------------------------------------------------------------- kernels
@@ -504,7 +507,7 @@ def _transfer(assign, moves, nx, dx, dy, diagonal, cross, step, src, dst, start,
     either moves cells. ``key`` orders the cells (smallest first: the most dst-like). Returns the
     number moved. Work arrays are left as they were found (depth -1, in_sub False)."""
     moved = 0
-    for _round in range(64):
+    for _round in range(ROUNDS):
         if moved >= wanted:
             break
         got, count = _peel_tree(assign, moves, nx, dx, dy, diagonal, cross, src, dst, start, wanted - moved,
@@ -800,7 +803,8 @@ def balance(assignment, moves, nx, starts, targets, e0, allowed, max_work=None) 
     is_start[starts] = True
     ws = _Workspace(a.size)
     sizes = np.bincount(a[a >= 0], minlength=n_robots).astype(float)
-    budget = (MAX_WORK if max_work is None else max_work) * max(int(sizes.sum()), 1)
+    budget = int((MAX_WORK if max_work is None else max_work) * max(int(sizes.sum()), 1))
+    allowance = budget
     finite = np.where(np.isfinite(e0), e0, 1e300)
     moved_total = 0
     transfers = 0
@@ -859,7 +863,7 @@ def balance(assignment, moves, nx, starts, targets, e0, allowed, max_work=None) 
         if not progressed:
             break
     dev = sizes - targets
-    return BalanceResult(a, moved_total, transfers, float(dev.max() - dev.min()))
+    return BalanceResult(a, moved_total, transfers, float(dev.max() - dev.min()), allowance - max(budget, 0))
 
 
 def _recombination_round(a, moves, nx, starts, targets, sizes, ws, adj, salt) -> bool:

@@ -11,9 +11,11 @@ Table 3.2 by itself. When it stalls instead, :class:`Finisher` takes over:
 3. **balance** (balance.py) of the most nearly fair connected division the iterations found,
    aiming at Table 3.2's first allowed difference, or at the bound when that is higher;
 4. **restarts** while the result misses that aim: the same balance from other starting
-   divisions, the geodesic Voronoi division of the evaluation matrices (iteration 1 of the
-   offset update) and then the same with the move lengths perturbed by other seeds, within a
-   budget that shrinks with the grid's size. The fairest result is kept (ties: the first).
+   divisions: lanes for robots side by side (lanes.py), the power division on smooth distances
+   (power.py), balanced region growing (growth.py) and the geodesic Voronoi division of the
+   evaluation matrices (iteration 1 of the offset update), the nearest to fair first; then the
+   Voronoi division with the move lengths perturbed by other seeds (``restarts`` of them); all
+   within a total work bound (``FINISH_WORK``). The fairest result is kept (ties: the first).
 
 Every step is recorded (:class:`Step`), with what it started from, and the artefact names the
 starting division that won. ``--no-repair`` switches all of this off: the report's loop alone.
@@ -27,16 +29,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from covcli.divide import kernels
-from covcli.divide.balance import balance, join_strays
+from covcli.divide.balance import MAX_WORK, balance, join_strays
 from covcli.divide.growth import balanced_growth
 from covcli.divide.lanes import lane_division
 from covcli.divide.metrics import size_spread
 from covcli.divide.power import power_division, travel_times
 from covcli.divide.repair import repair_sizes
 
-#: Restarts stop once this many cells have been balanced in all (about 2 s of work here), so
-#: large grids get fewer of them; at least one restart always runs when the first try misses.
-RESTART_CELLS = 3_000_000
+#: Work all the balances of one division may spend, in passes over the cells (a balance's own
+#: bound is covcli.divide.balance.MAX_WORK): three balances that use all theirs, more when they
+#: end early. Deterministic, and about proportional to the time; it keeps the hard cases of a
+#: 512 x 512 map with 32 robots under a minute here.
+FINISH_WORK = 120
 
 
 @dataclass
@@ -80,22 +84,24 @@ class Finisher:
                     steps.append(Step("repair", "darp", 0, moved, spread))
                     return DarpResult(a, sizes, iterations, True, spread, stage, True, repaired_cells=moved,
                                       steps=steps, strategy="darp + repair", bound=self.bound)  # fmt: skip
-        best = None  # (spread, sum of squared deviations, assignment, start name)
-        balanced_cells = 0
-        restarts = 0
+        best = None  # ((spread, sum of squared deviations), assignment, start name, cells moved)
+        cells = max(int(np.count_nonzero(p.free)), 1)
+        work_left = FINISH_WORK * cells
         for name, start, e0 in self._starts(candidate, params):
-            if name.startswith("voronoi") and name != "voronoi":
-                restarts += 1
-                if restarts > params.restarts or (restarts > 1 and balanced_cells >= RESTART_CELLS):
-                    break
+            if work_left <= 0:
+                break
             a = join_strays(start, p.moves, p.nx, p.starts)
             if a is None:
                 continue
-            result = balance(a, p.moves, p.nx, p.starts, p.targets, e0, aim)
-            balanced_cells += int(np.count_nonzero(a >= 0))
+            result = balance(a, p.moves, p.nx, p.starts, p.targets, e0, aim,
+                             max_work=min(MAX_WORK, work_left / cells))  # fmt: skip
+            work_left -= max(result.work, cells)  # a start costs at least one pass over the cells
             steps.append(Step("balance", name, result.transfers, result.moved, result.spread))
             sizes = np.bincount(result.assignment[result.assignment >= 0], minlength=p.n_robots)
-            score = (round(result.spread, 9), round(float(np.sum((sizes - p.targets) ** 2)), 6))  # ties: the first
+            score = (
+                round(result.spread, 9),
+                round(float(np.sum((sizes - p.targets) ** 2)), 6),
+            )  # ties: the first
             if best is None or score < best[0]:
                 best = (score, result.assignment, name, result.moved)
             if result.spread <= aim + 1e-9:
@@ -112,20 +118,30 @@ class Finisher:
                           bound=self.bound)  # fmt: skip
 
     def _starts(self, candidate, params):
-        """(name, assignment, distances that order the balance's cells), lazily."""
+        """(name, assignment, distances that order the balance's cells): the loop's division
+        first; then the other starting divisions, the nearest to fair first (the fewest cells to
+        move: sum of squared deviations from the targets; ties in the listed order); then the
+        Voronoi divisions of re-perturbed distances."""
         if candidate is not None:
             yield "darp", candidate, self.e0
         p = self.p
+        others = []
         laned = lane_division(p.free, p.moves, p.nx, p.starts, p.targets)
         if laned is not None:
-            yield "lanes", laned, self.e0
+            others.append(("lanes", laned, self.e0))
         times = travel_times(p.free, p.moves, p.nx, p.starts)
         powered, _steps = power_division(times, p.candidates, p.starts, p.targets)
-        yield "power", powered, times
+        others.append(("power", powered, times))
         grown = balanced_growth(p.free, p.moves, p.nx, p.starts, p.targets, self.e0)
         if grown is not None:
-            yield "growth", grown, self.e0
-        yield "voronoi", self._voronoi(self.e0), self.e0
+            others.append(("growth", grown, self.e0))
+        others.append(("voronoi", self._voronoi(self.e0), self.e0))
+
+        def distance_to_fair(item):
+            sizes = np.bincount(item[1][item[1] >= 0], minlength=p.n_robots)
+            return round(float(np.sum((sizes - p.targets) ** 2)), 6)
+
+        yield from sorted(others, key=distance_to_fair)  # stable: ties keep the order above
         if params.distance != "geodesic":
             return  # straight-line distances have no move lengths to perturb
         for j in range(1, params.restarts + 1):
