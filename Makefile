@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup test test-slow lint schemas bench bench-maps golden clean
+.PHONY: setup test test-slow lint schemas bench bench-maps golden clean clean-numba
 
 setup:
 	$(PYTHON) -m venv $(VENV)
@@ -40,5 +40,10 @@ bench-maps:
 golden:
 	$(BIN)/python -m tests.golden_scenarios
 
-clean:
+# numba's cache (cache=True) does not notice a change in a kernel that another file's kernel calls:
+# after editing covcli/divide/kernels.py, balance.py or growth.py, run `make clean-numba`
+clean-numba:
+	find covcli -name '*.nbi' -delete -o -name '*.nbc' -delete
+
+clean: clean-numba
 	rm -rf $(VENV) build *.egg-info .pytest_cache

@@ -2,7 +2,7 @@
 
 For each case the table gives, for the report's update (``--update darp --no-repair``, the
 compounding eqs. 3.4/3.6 with A* distances and BFS connectivity) and for covcli's default
-(``--update offset`` with the size repair): iterations, wall time, time per iteration, the final
+(``--update offset`` and covcli's steps after the iterations: repair, balance, restarts): iterations, wall time, time per iteration, the final
 cell difference (max - min region size), whether the regions are connected, and the ratio of
 the two wall times. A second table times the evaluation matrices: one A* search per robot per
 cell (the report's code; plain Python, measured on a sample of cells and scaled) against one
@@ -106,7 +106,7 @@ def main() -> None:
 
     report = DarpParams(update="darp", repair=False)
     ours = DarpParams()
-    print(f"{'case':<36} | {'report update (darp)':^38} | {'covcli (offset + repair)':^38} | {'time':>6}")
+    print(f"{'case':<36} | {'report update (darp)':^38} | {'covcli (default)':^38} | {'time':>6}")
     print(f"{'':<36} | {'iter':>6} {'s':>7} {'ms/it':>6} {'diff':>5} {'conn':>5} {'row':>3} "
           f"| {'iter':>6} {'s':>7} {'ms/it':>6} {'diff':>5} {'conn':>5} {'row':>3} | {'ratio':>6}")  # fmt: skip
     for name, mm, start_set, robots in cases:

@@ -641,3 +641,64 @@ def test_lanes_are_disjoint_and_as_many_and_short_as_possible(seed, ny, nx, dens
         seen |= set(path)
         total += len(path) - 1
     assert len(ends) == found and total == want_total
+
+
+def test_unfair_warning_tells_the_map_from_the_algorithm():
+    """The three cases of the one stderr line: fair possible but not found; the map forces the
+    unfairness and covcli meets the bound; the map forces some, covcli is above the bound."""
+    from covcli.artefacts import DivisionBound
+
+    mm = random_map(11, 12, 12, 0.0)
+    d = divide(mm, [(1.5, 1.5, 0.0), (10.5, 10.5, 0.0)])
+    assert d.metrics.fair and unfair_warning(d) is None
+
+    def variant(spread, bound, reasons=()):
+        m = d.metrics.model_copy(update={"fair": False, "cell_difference": float(spread),
+                                         "bound": DivisionBound(cell_difference=float(bound), reasons=list(reasons), robots=[0])})  # fmt: skip
+        return d.model_copy(update={"metrics": m})
+
+    assert "a fair connected division may exist" in unfair_warning(variant(20, 1))
+    line = unfair_warning(variant(20, 20, ["robot 0 can reach at most 3 cells"]))
+    assert "no connected division can do better: robot 0 can reach at most 3 cells" in line
+    line = unfair_warning(variant(20, 12, ["robot 0 can reach at most 3 cells"]))
+    assert "better than 12 (robot 0 can reach at most 3 cells); covcli's is 8 cells above that" in line
+
+
+def test_fenced_robots_and_whole_start_cells_tighten_the_bound():
+    """Review findings: two robots whose only way out is one cell between two other starts (one
+    of them keeps its start cell alone: the bound is the optimum 38 and covcli meets it), and a
+    robot whose target is under one cell still holds its start cell."""
+    blocked = np.zeros((12, 10), bool)
+    for x, y in [(1, 5), (2, 5), (2, 6), (2, 7)]:
+        blocked[y, x] = True
+    mm = raster(blocked)
+    starts = [(0.5, 5.5, 0.0), (0.5, 6.5, 0.0), (1.5, 6.5, 0.0), (0.5, 7.5, 0.0)]
+    d = divide(mm, starts)
+    m = d.metrics
+    assert m.bound.cell_difference == 38.0 and m.cell_difference == 38.0 and set(m.bound.robots) == {1, 2}
+    assert "no connected division can do better: robots 1, 2 can only leave" in unfair_warning(d)
+    usable, moves = largest_component(raster(np.zeros((2, 5), bool)))
+    b = spread_bound(usable, moves, 5, DX, DY, np.array([0, 9]), np.array([9.7, 0.3]))
+    assert b.spread == pytest.approx(1.4)  # sizes 9 and 1: deviations -0.7 and +0.7
+
+
+def test_bound_names_the_robots_of_the_right_part():
+    """Two parts of the same size behind one cell: the reason names only the robots of the part
+    it means (review finding: the part was once picked by its size)."""
+    from covcli.divide.bound import _label
+
+    seed = 916
+    rng = np.random.default_rng(seed)
+    ny, nx = int(rng.integers(3, 12)), int(rng.integers(3, 12))
+    mm = random_map(seed, ny, nx, float(rng.uniform(0.1, 0.45)))
+    usable, moves = largest_component(mm)
+    n = int(rng.integers(3, 8))
+    starts = np.sort(rng.choice(np.flatnonzero(usable), n, replace=False)).astype(np.int64)
+    b = spread_bound(usable, moves, nx, DX, DY, starts, np.full(n, usable.sum() / n))
+    assert b.robots, b.reasons
+    text = next(r for r in b.reasons if "start in a part" in r)
+    x, y = (int(v) for v in text.split("cell (")[1].split(")")[0].split(", "))
+    open_cells = usable.copy()
+    open_cells[y * nx + x] = False
+    label, _count = _label(moves, nx, DX, DY, open_cells)
+    assert len({int(label[starts[r]]) for r in b.robots}) == 1  # one part

@@ -27,7 +27,7 @@ from covcli.artefacts import (
 from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, GridGeometry
 
 #: Bumped whenever the division of the same inputs changes (part of the `run` cache key).
-STAGE_VERSION = 2
+STAGE_VERSION = 3
 
 __all__ = [
     "divide",
@@ -347,21 +347,34 @@ def unfair_warning(division: DivisionV1) -> str | None:
     dev = [r.cells - r.target for r in division.robots]
     hi = max(range(len(dev)), key=lambda i: (dev[i], -i))
     lo = min(range(len(dev)), key=lambda i: (dev[i], i))
-    cells = {r.index: r.cells for r in division.robots}
-    head = (
-        f"the division is not fair: cell difference {m.cell_difference:g} (robot {hi} has {cells[hi]} cells, "
-        f"robot {lo} {cells[lo]})"
-    )
+    robot = {r.index: r for r in division.robots}
+    equal = max(r.target for r in division.robots) - min(r.target for r in division.robots) < 1e-9
+
+    def has(i):
+        n = robot[i].cells
+        return f"{n} cell{'s' if n != 1 else ''}" + ("" if equal else f" for a target of {robot[i].target:g}")
+
+    head = f"the division is not fair: cell difference {m.cell_difference:g} (robot {hi} has {has(hi)}, robot {lo} {has(lo)})"
     bound = m.bound
-    if bound is not None and m.cell_difference <= bound.cell_difference + 1e-9:
-        why = "; ".join(bound.reasons[:2]) or "the map and starts allow no fairer connected division"
-        return f"{head}; no connected division can do better: {why}"
-    if bound is not None and bound.cell_difference > 0:
+    if bound is None:
+        return f"{head}; a fairer connected division may exist, covcli found none"
+    whole = all(abs(r.target - round(r.target)) < 1e-9 for r in division.robots)
+    d0 = 0 if whole else 1
+    fair_limit = max(d0, int(division.params.get("dcells", 2)) - (1 - d0))
+    why = "; ".join(bound.reasons[:2])
+    if bound.cell_difference <= fair_limit + 1e-9:
         return (
-            f"{head}; no connected division can do better than {bound.cell_difference:g}, "
-            "covcli found none that reaches it"
+            f"{head}; a fair connected division may exist (no connected division can do better than "
+            f"{bound.cell_difference:g}), covcli found none"
         )
-    return f"{head}; a fairer connected division may exist, covcli found none"
+    if m.cell_difference <= bound.cell_difference + 1e-9:
+        return (
+            f"{head}; no connected division can do better: {why or 'the map and starts allow no fairer one'}"
+        )
+    return (
+        f"{head}; no connected division can do better than {bound.cell_difference:g} ({why}); covcli's is "
+        f"{m.cell_difference - bound.cell_difference:g} cells above that"
+    )
 
 
 def _relative_gini(sizes, targets) -> float:

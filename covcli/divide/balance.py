@@ -27,8 +27,8 @@ Top to bottom:
    diagonals are both legal moves and each joins two cells of one region, the two regions
    different. Such squares are the only way a diagonal stops counting as a connection, so
    forbidding new ones keeps every tree edge and every joining move valid, and the regions stay
-   connected under the division's own rule (checked after every transfer in debug builds of the
-   tests, and in :func:`balance` once at the end).
+   connected under the division's own rule (the tests check it after every balance of thousands
+   of generated maps; covcli.divide.portfolio checks each result before it may win).
 
 Everything is deterministic: ties go to the lower cell index and the lower robot index.
 """

@@ -1,7 +1,7 @@
 """How fair can any connected division be? A lower bound on the size spread, with its reasons.
 
 Every region is connected and holds its robot's start, and no region may pass through another
-robot's start cell. Three facts follow, and each gives a bound that no division can beat:
+robot's start cell. Four facts follow, and each gives a bound that no division can beat:
 
 1. **Pockets sealed by start cells.** Take away the start cells; the free cells fall into
    components. A cell of component C can only belong to a robot whose start is next to C (its
@@ -23,7 +23,10 @@ robot's start cell. Three facts follow, and each gives a bound that no division 
    a passage half blocked by that start is a single cell for everybody else (the report's
    "robot 5 blocks robots 1 to 3").
 
-All three ignore the crossing rule and the shape of the regions, so the bound can be lower than
+4. **Robots fenced in by starts with one way out.** When the only free neighbour of several
+   robots' start cells is the same cell, all but one of them keep just their start cell.
+
+All four ignore the crossing rule and the shape of the regions, so the bound can be lower than
 what is reachable, never higher. Tests compare it with an exhaustive search on tiny maps.
 """
 
@@ -105,6 +108,7 @@ def _cut_pieces(moves, nx, dx, dy, usable, is_start, target, roots):
     piece_cells = np.empty(2 * n + 1, dtype=np.int64)
     piece_starts = np.empty(2 * n + 1, dtype=np.int64)
     piece_target = np.empty(2 * n + 1)
+    piece_cell = np.empty(2 * n + 1, dtype=np.int64)  # a cell of the piece
     pieces = 0
     t = 0
     for root in roots:
@@ -160,6 +164,7 @@ def _cut_pieces(moves, nx, dx, dy, usable, is_start, target, roots):
                         piece_cells[pieces] = sub[v]
                         piece_starts[pieces] = sub_starts[v]
                         piece_target[pieces] = sub_target[v]
+                        piece_cell[pieces] = v
                         pieces += 1
     for v in range(n):
         if disc[v] < 0 or comp_root[v] == v or cut_cells[v] == 0:
@@ -177,8 +182,10 @@ def _cut_pieces(moves, nx, dx, dy, usable, is_start, target, roots):
             piece_cells[pieces] = rest
             piece_starts[pieces] = rest_starts
             piece_target[pieces] = sub_target[r] - cut_target[v] - (target[v] if is_start[v] else 0.0)
+            piece_cell[pieces] = parent[v]
             pieces += 1
-    return pocket, piece_v[:pieces], piece_cells[:pieces], piece_starts[:pieces], piece_target[:pieces]
+    return (pocket, piece_v[:pieces], piece_cells[:pieces], piece_starts[:pieces], piece_target[:pieces],
+            piece_cell[:pieces])  # fmt: skip
 
 
 @njit(cache=True)
@@ -274,6 +281,8 @@ def _best_spread(groups, targets, cells: int) -> tuple[float, float]:
 
     def fits_below(h: float) -> bool:  # every cell placed with k_i <= f_i + h
         caps = [math.floor(targets[r] + h + 1e-9) - 1 for r in range(n_robots)]
+        if min(caps) < 0:
+            return False  # every robot holds at least its start cell
         return _placeable(groups, n_robots, caps) >= cells - 1e-6
 
     def meets_above(lo: float) -> bool:  # every robot can get k_i >= f_i + lo
@@ -326,7 +335,9 @@ def spread_bound(usable, moves, nx, dx, dy, starts, targets) -> SpreadBound:
     # 2. pockets behind one cell
     target_of = np.zeros(usable.size)
     target_of[starts] = targets
-    pocket, pv, pcells, pstarts, ptarget = _cut_pieces(moves, nx, dx, dy, usable, is_start, target_of, starts)
+    pocket, pv, pcells, pstarts, ptarget, pcell = _cut_pieces(
+        moves, nx, dx, dy, usable, is_start, target_of, starts
+    )
     hops = _hops_from(moves, nx, dx, dy, usable, starts)
     owner_min = np.where(usable & (pocket > 0), pocket + 1 + hops, 0)
     v_big = int(np.argmax(owner_min))
@@ -345,20 +356,41 @@ def spread_bound(usable, moves, nx, dx, dy, starts, targets) -> SpreadBound:
     # 3. parts behind one cell that hold starts (also with one robot's start taken away: a
     # passage half blocked by a start is a single cell for everybody else)
     equal = max(targets) - min(targets) < 1e-9
-    piece = (*_pieces_bound(pv, pcells, pstarts, ptarget, pocket, is_start, total, targets, equal, True), -1)
+    found = _pieces_bound(pv, pcells, pstarts, ptarget, pocket, is_start, total, targets, equal, True)
+    piece = (*found, -1, int(pcell[found[4]]) if found[4] >= 0 else -1)
     if n_robots * total <= PIECE_WORK:
         for r, s_r in enumerate(starts):
             others = is_start.copy()
             others[s_r] = False
             open_cells = usable.copy()
             open_cells[s_r] = False
-            _p, qv, qcells, qstarts, qtarget = _cut_pieces(moves, nx, dx, dy, open_cells, others, target_of,
-                                                           np.delete(starts, r))  # fmt: skip
+            _p, qv, qcells, qstarts, qtarget, qcell = _cut_pieces(moves, nx, dx, dy, open_cells, others, target_of,
+                                                                  np.delete(starts, r))  # fmt: skip
             found = _pieces_bound(qv, qcells, qstarts, qtarget, _p, others, total, targets, equal, False)
             if found[0] > piece[0] + 1e-9:
-                piece = (*found, r)
+                piece = (*found, r, int(qcell[found[4]]))
     spread_piece = piece[0]
-    spread = max(spread_relax, spread_cut, trivial, spread_piece)
+    # 4. robots whose only way out is one cell (their other neighbours are starts): all but one
+    # of them keep their start cell alone
+    exits: dict[int, list[int]] = {}
+    for r, s in enumerate(starts):
+        y, x = divmod(int(s), nx)
+        out = {(y + int(dy[k])) * nx + x + int(dx[k]) for k in range(8) if (int(moves[s]) >> k) & 1}
+        out = {c for c in out if usable[c] and not is_start[c]}
+        if len(out) == 1:
+            exits.setdefault(out.pop(), []).append(r)
+    spread_fenced, fenced = -math.inf, []
+    for cell, group in sorted(exits.items()):
+        if len(group) < 2 or n_robots < 2:
+            continue
+        if equal:
+            value = math.ceil((total - (len(group) - 1)) / (n_robots - len(group) + 1) - 1e-9) - 1.0
+        else:
+            second = sorted((targets[r] for r in group), reverse=True)[1]
+            value = (second - 1.0) * n_robots / (n_robots - 1)
+        if value > spread_fenced + 1e-9:
+            spread_fenced, fenced = value, [cell, group]
+    spread = max(spread_relax, spread_cut, trivial, spread_piece, spread_fenced)
 
     reasons: list[str] = []
     named: set[int] = set()
@@ -367,13 +399,13 @@ def spread_bound(usable, moves, nx, dx, dy, starts, targets) -> SpreadBound:
             if max_cells[r] < targets[r] - 1e-9:
                 reasons.append(
                     f"robot {r} can reach at most {max_cells[r]} cells without passing another robot's start "
-                    f"(its share is {targets[r]:g})"
+                    f"(its target is {targets[r]:g} cells)"
                 )
                 named.add(r)
             if min_cells[r] > targets[r] + 1e-9:
                 reasons.append(
                     f"robot {r} must cover at least {min_cells[r]} cells that only it can reach "
-                    f"(its share is {targets[r]:g})"
+                    f"(its target is {targets[r]:g} cells)"
                 )
                 named.add(r)
         if spread_relax > trivial + 1e-9 and not reasons:
@@ -385,8 +417,8 @@ def spread_bound(usable, moves, nx, dx, dy, starts, targets) -> SpreadBound:
             named.update(sealed)
         if spread_piece > max(spread_relax, spread_cut) + 1e-9:
             y, x = divmod(piece[1], nx)
-            size, without = piece[3], piece[4]
-            inside = _robots_in_part(usable, moves, nx, dx, dy, starts, piece[1], without, size)
+            size, without, member = piece[3], piece[5], piece[6]
+            inside = _robots_in_part(usable, moves, nx, dx, dy, starts, piece[1], without, member)
             names = ", ".join(map(str, inside)) if inside else str(piece[2])
             past = f" or past robot {without}'s start" if without >= 0 else ""
             reasons.append(
@@ -394,6 +426,13 @@ def spread_bound(usable, moves, nx, dx, dy, starts, targets) -> SpreadBound:
                 f"leave{past}, so they cannot all get their share"
             )
             named.update(inside)
+        if spread_fenced > max(spread_relax, spread_cut, spread_piece) + 1e-9:
+            y, x = divmod(fenced[0], nx)
+            reasons.append(
+                f"robots {', '.join(map(str, fenced[1]))} can only leave their start cells through cell "
+                f"({x}, {y}), so all but one of them keep one cell"
+            )
+            named.update(fenced[1])
         if spread_cut > spread_relax + 1e-9 and spread_cut >= spread_piece - 1e-9:
             y, x = divmod(v_big, nx)
             reasons.append(
@@ -406,17 +445,15 @@ def spread_bound(usable, moves, nx, dx, dy, starts, targets) -> SpreadBound:
     )  # fmt: skip
 
 
-def _robots_in_part(usable, moves, nx, dx, dy, starts, v, without, size) -> list[int]:
-    """The robots whose starts lie in the part of ``size`` cells cut off by cell v (and by robot
-    ``without``'s start when that is not -1)."""
+def _robots_in_part(usable, moves, nx, dx, dy, starts, v, without, member) -> list[int]:
+    """The robots whose starts lie in the part that holds cell ``member`` once cell v (and robot
+    ``without``'s start, when that is not -1) is taken away."""
     open_cells = usable.copy()
     open_cells[v] = False
     if without >= 0:
         open_cells[starts[without]] = False
-    label, count = _label(moves, nx, dx, dy, open_cells)
-    sizes = np.bincount(label[label >= 0], minlength=count)
-    robots = [r for r, s in enumerate(starts) if r != without and label[s] >= 0 and sizes[label[s]] == size]
-    return robots
+    label, _count = _label(moves, nx, dx, dy, open_cells)
+    return [r for r, s in enumerate(starts) if r != without and label[s] >= 0 and label[s] == label[member]]
 
 
 #: The bound repeats the cut search once per robot (without its start) while robots x cells stays
@@ -425,14 +462,14 @@ PIECE_WORK = 20_000_000
 
 
 def _pieces_bound(pv, pcells, pstarts, ptarget, pocket, is_start, total, targets, equal, owner_may_enter):
-    """(spread bound, cut cell, robots, cells) of the best piece constraint. For a cut cell v and a
+    """(spread bound, cut cell, robots, cells, index of the piece) of the best piece constraint. For a cut cell v and a
     part P of the map without v that holds m of the n starts: if v's owner is not one of those
     m robots, they stay inside P (their sizes sum to at most |P|); if it is, they cover P, v and
     the start-free parts cut off by v (at least |P| + 1 + pocket(v)) and the other m - 1 stay in
     P. ``owner_may_enter`` is False when a robot outside (whose start was taken away) can also
     cover cells of P, which voids the lower sum."""
     n = len(targets)
-    best = (-math.inf, -1, 0, 0)
+    best = (-math.inf, -1, 0, 0, -1)
     f_max = max(targets)
     for i in range(len(pv)):
         v, size, m, big_f = int(pv[i]), int(pcells[i]), int(pstarts[i]), float(ptarget[i])
@@ -463,7 +500,7 @@ def _pieces_bound(pv, pcells, pstarts, ptarget, pocket, is_start, total, targets
         # when v is a start its robot owns it and is not one of P's: P's robots stay in P
         value = confined if is_start[v] else min(confined, max(covering, all_but_one))
         if value > best[0] + 1e-9:
-            best = (value, v, m, size)
+            best = (value, v, m, size, i)
     return best
 
 

@@ -97,6 +97,8 @@ class Finisher:
                              max_work=min(MAX_WORK, work_left / cells))  # fmt: skip
             work_left -= max(result.work, cells)  # a start costs at least one pass over the cells
             steps.append(Step("balance", name, result.transfers, result.moved, result.spread))
+            if not p.regions(result.assignment)[1]:
+                continue  # never seen; the balance keeps regions connected, but only such results count
             sizes = np.bincount(result.assignment[result.assignment >= 0], minlength=p.n_robots)
             score = (
                 round(result.spread, 9),
