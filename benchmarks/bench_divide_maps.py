@@ -17,6 +17,7 @@ run as a budget (20 + 5 + 5 where free cells x robots > 2 million).
 The summary line gives fair cases / cases, the cases the bound proves impossible, the worst
 spread above the bound, the median and worst time, and the same for the report's update.
 
+``--table RESULTS.json`` prints the summary and the per-family table of an earlier run.
 ``--seeds N`` reruns every fair case with ``--seed 1 .. N-1`` and counts those that stay fair.
 ``--quick`` keeps maps up to 128 x 128. ``--jobs J`` runs J worker processes (default 2).
 Results go to ``benchmarks/results/divide_maps.json`` and ``.md``.
@@ -179,6 +180,37 @@ def summary(rows: list[dict]) -> list[str]:
     return lines
 
 
+def family_table(rows: list[dict]) -> list[str]:
+    """One markdown row per map family and start kind: cases, fair, proven impossible, spread above
+    the bound (median, worst), covcli's seconds (median, worst), the report's update fair."""
+
+    def family(name: str) -> str:
+        if name.startswith(("random-", "rooms-", "maze-")):
+            kind, *rest = name.split("-")
+            return f"{kind}{'-' + rest[1] if kind == 'random' else ''} (generated)"
+        return name
+
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for r in rows:
+        groups.setdefault((family(r["map"]), r["starts"]), []).append(r)
+    out = ["| maps | starts | cases | fair | impossible (bound) | above bound: median / worst | "
+           "seconds: median / worst | report's update fair |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for (fam, kind), group in sorted(groups.items()):
+        ok = [r for r in group if "error" not in r["covcli"]]
+        above = sorted(r["covcli"]["spread"] - r["covcli"]["bound"] for r in ok)
+        secs = sorted(r["covcli"]["seconds"] for r in ok)
+        fair = sum(1 for r in ok if r["covcli"]["fair"])
+        impossible = sum(1 for r in ok if r["covcli"]["bound"] > _allowed(r))
+        rep = sum(
+            1
+            for r in group
+            if "error" not in r["report"] and r["report"]["spread"] <= _allowed_of(r["report"]) + 1e-9
+        )
+        out.append(f"| {fam} | {kind} | {len(group)} | {fair} | {impossible} | {above[len(above) // 2]:g} / {above[-1]:g} | "
+                   f"{secs[len(secs) // 2]:.2f} / {secs[-1]:.2f} | {rep} |")  # fmt: skip
+    return out
+
+
 def _allowed(row) -> float:
     return _allowed_of(row["covcli"])
 
@@ -191,6 +223,10 @@ def _allowed_of(x) -> float:
 
 
 def main() -> None:
+    if "--table" in sys.argv:  # re-render the tables of an earlier run's results.json
+        rows = json.loads(Path(sys.argv[sys.argv.index("--table") + 1]).read_text())
+        print("\n".join([*summary(rows), "", *family_table(rows)]))
+        return
     quick = "--quick" in sys.argv
     seeds = int(sys.argv[sys.argv.index("--seeds") + 1]) if "--seeds" in sys.argv else 1
     jobs = int(sys.argv[sys.argv.index("--jobs") + 1]) if "--jobs" in sys.argv else 2
@@ -202,7 +238,7 @@ def main() -> None:
     rows = [r for part in results for r in part]
     print()
     print(f"{len(rows)} cases, {time.perf_counter() - t0:.0f} s with {jobs} workers")
-    for line in summary(rows):
+    for line in [*summary(rows), "", *family_table(rows)]:
         print(line)
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "divide_maps.json").write_text(json.dumps(rows, indent=1))

@@ -702,3 +702,24 @@ def test_bound_names_the_robots_of_the_right_part():
     open_cells[y * nx + x] = False
     label, _count = _label(moves, nx, DX, DY, open_cells)
     assert len({int(label[starts[r]]) for r in b.robots}) == 1  # one part
+
+
+def test_bottleneck_bound_on_a_room_with_a_narrow_door():
+    """A room of 3 x 4 cells with a door of two cells into a corridor: of the four robots in the
+    room at most two can have cells outside it, so the other two share what is left of the room.
+    The bound says so (the exhaustive tests above check its validity on tiny maps), and covcli's
+    division, which is connected, is no fairer than the bound."""
+    blocked = np.ones((5, 14), bool)
+    blocked[1:4, 1:5] = False  # the room, 3 x 4 cells
+    blocked[1:3, 5:13] = False  # a door two cells wide, and the corridor behind it
+    mm = raster(blocked)
+    usable, moves = largest_component(mm)
+    nx = 14
+    corners = [(1, 1), (2, 1), (1, 3), (2, 3)]
+    starts = np.array(sorted(y * nx + x for x, y in corners), dtype=np.int64)
+    n = int(usable.sum())
+    b = spread_bound(usable, moves, nx, DX, DY, starts, np.full(4, n / 4))
+    assert b.spread > 1.0 and any("2 disjoint ways out" in r for r in b.reasons), b.reasons
+    d = divide(mm, [(x + 0.5, y + 0.5, 0.0) for x, y in corners])
+    assert d.metrics.bound.cell_difference == pytest.approx(b.spread)
+    assert d.metrics.cell_difference >= b.spread - 1e-9

@@ -1,7 +1,7 @@
 """How fair can any connected division be? A lower bound on the size spread, with its reasons.
 
 Every region is connected and holds its robot's start, and no region may pass through another
-robot's start cell. Four facts follow, and each gives a bound that no division can beat:
+robot's start cell. Five facts follow, and each gives a bound that no division can beat:
 
 1. **Pockets sealed by start cells.** Take away the start cells; the free cells fall into
    components. A cell of component C can only belong to a robot whose start is next to C (its
@@ -23,10 +23,14 @@ robot's start cell. Four facts follow, and each gives a bound that no division c
    a passage half blocked by that start is a single cell for everybody else (the report's
    "robot 5 blocks robots 1 to 3").
 
-4. **Robots fenced in by starts with one way out.** When the only free neighbour of several
+4. **Bottlenecks.** Of the robots, only as many can have cells further than D moves from the
+   starts as there are vertex-disjoint paths from the starts to those cells that pass no other
+   start (Menger; a maximum flow, covcli.divide.lanes's kernel with every legal move): a dock in
+   a room whose doors are c cells wide lets c robots out, and the others share the room.
+5. **Robots fenced in by starts with one way out.** When the only free neighbour of several
    robots' start cells is the same cell, all but one of them keep just their start cell.
 
-All four ignore the crossing rule and the shape of the regions, so the bound can be lower than
+All five ignore the crossing rule and the shape of the regions, so the bound can be lower than
 what is reachable, never higher. Tests compare it with an exhaustive search on tiny maps.
 """
 
@@ -38,6 +42,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
+
+from covcli.grid import OPPOSITE
 
 
 @dataclass
@@ -390,7 +396,10 @@ def spread_bound(usable, moves, nx, dx, dy, starts, targets) -> SpreadBound:
             value = (second - 1.0) * n_robots / (n_robots - 1)
         if value > spread_fenced + 1e-9:
             spread_fenced, fenced = value, [cell, group]
-    spread = max(spread_relax, spread_cut, trivial, spread_piece, spread_fenced)
+    # 5. bottlenecks: of the robots inside a ball around the starts, only as many can have cells
+    # outside it as there are disjoint ways out (a door of c cells lets c robots through)
+    spread_neck, neck = _bottleneck_bound(usable, moves, nx, dx, dy, starts, targets, total, equal, is_start)
+    spread = max(spread_relax, spread_cut, trivial, spread_piece, spread_fenced, spread_neck)
 
     reasons: list[str] = []
     named: set[int] = set()
@@ -433,6 +442,11 @@ def spread_bound(usable, moves, nx, dx, dy, starts, targets) -> SpreadBound:
                 f"({x}, {y}), so all but one of them keep one cell"
             )
             named.update(fenced[1])
+        if spread_neck > max(spread_relax, spread_cut, spread_piece, spread_fenced) + 1e-9:
+            reasons.append(
+                f"within {neck[0]} moves of the starts there are {neck[1]} cells, and only {neck[2]} of the "
+                f"{n_robots} robots can have cells further away ({neck[2]} disjoint ways out), so the others share those cells"
+            )
         if spread_cut > spread_relax + 1e-9 and spread_cut >= spread_piece - 1e-9:
             y, x = divmod(v_big, nx)
             reasons.append(
@@ -443,6 +457,75 @@ def spread_bound(usable, moves, nx, dx, dy, starts, targets) -> SpreadBound:
         spread=float(round(spread, 9)), reasons=reasons, robots=sorted(named),
         max_cells=max_cells, min_cells=min_cells,
     )  # fmt: skip
+
+
+#: The bottleneck search runs while robots x cells of the balls, summed over the distances tried,
+#: stays below this (each distance is one maximum flow of up to one search of the ball per robot).
+NECK_WORK = 20_000_000
+#: ... and tries at most this many distances.
+NECK_TRIES = 8
+
+
+def _bottleneck_bound(usable, moves, nx, dx, dy, starts, targets, total, equal, is_start):
+    """(spread bound, (D, cells within D, robots that can get further)) of fact 4 in the module
+    docstring, for the distances D whose ring of cells is narrow."""
+    from covcli.divide.lanes import _lanes
+
+    n = len(starts)
+    best = (-math.inf, None)
+    if n < 2:
+        return best
+    dist = _hops_from_all(moves, nx, dx, dy, usable, starts)
+    reach = usable & np.isfinite(dist)
+    if not reach.any():
+        return best
+    hops = dist[reach].astype(np.int64)
+    ring = np.bincount(hops)  # cells at each distance: every way out of the ball crosses its ring
+    within = np.cumsum(ring)
+    # try the distances whose ring is narrow (fewer than 4 cells per robot; a cut inside the ball
+    # is narrower still) and the powers of two, the narrowest ring first, and only where the ball
+    # is small enough to matter
+    wanted = {d for d in range(2, len(ring)) if ring[d] < 4 * n} | {
+        2**i for i in range(1, 30) if 2**i < len(ring)
+    }
+    candidates = sorted((int(ring[d]), d) for d in wanted)
+    all_moves = np.arange(8, dtype=np.int64)
+    opposite = OPPOSITE.astype(np.int64)
+    work = 0
+
+    def value_of(inside, out):
+        stay = n - out
+        room = inside - out  # the robots that stay hold at most the cells within D but the others' starts
+        if equal:
+            q = math.floor(room / stay + 1e-9)
+            return math.ceil((total - q) / (n - 1) - 1e-9) - q
+        low = sorted(targets)[:stay]
+        return (sum(low) - room) / stay * n / (n - 1)  # the staying robots' mean shortfall, at least
+
+    tried = 0
+    for _width, d in candidates:
+        inside = int(within[d - 1])
+        if value_of(inside, 1) <= max(best[0], 1.0) + 1e-9:
+            continue  # even if only one robot got out the ball would not bound anything
+        tried += 1
+        work += n * int(within[d])
+        if tried > NECK_TRIES or work > NECK_WORK:
+            break
+        # every way out crosses the ring at distance d: the flow need only look inside the ball
+        ball = reach & (dist <= d)
+        goal = reach & (dist == d)
+        _nxt, out = _lanes(moves, nx, dx, dy, all_moves, opposite, ball, is_start, starts, goal)
+        if n - out >= 1:
+            value = value_of(inside, out)
+            if value > best[0] + 1e-9:
+                best = (value, (d, inside, out))
+    return best
+
+
+def _hops_from_all(moves, nx, dx, dy, usable, starts) -> np.ndarray:
+    from covcli.divide import kernels
+
+    return kernels.bfs_hops(moves, nx, dx, dy, np.asarray(starts, dtype=np.int64), usable)
 
 
 def _robots_in_part(usable, moves, nx, dx, dy, starts, v, without, member) -> list[int]:
