@@ -61,6 +61,24 @@ def peak_bytes() -> int:
     return int(peak if sys.platform == "darwin" else peak * 1024)  # bytes on macOS, KiB on Linux
 
 
+def available_bytes() -> int | None:
+    """Memory the process could still get without swapping (Linux ``MemAvailable``, else the
+    physical memory), or None when the system does not say."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    import os
+
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
 def current_bytes() -> int:
     kib = _status_kib("VmRSS")
     if kib is not None:
@@ -68,4 +86,4 @@ def current_bytes() -> int:
     return peak_bytes()
 
 
-__all__ = ["reset_peak", "peak_bytes", "current_bytes"]
+__all__ = ["reset_peak", "peak_bytes", "current_bytes", "available_bytes"]

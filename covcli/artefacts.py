@@ -15,7 +15,6 @@ Readers accept only kinds and versions in :data:`REGISTRY`; anything else is a c
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import tempfile
@@ -24,8 +23,9 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from covcli import CovcliError, __version__
+from covcli import CovcliError, __version__, artefact_checks
 from covcli.canonical import dumps_pretty, sha256_of_data
+from covcli.input_files import parse_json, read_input
 
 PRODUCER = f"covcli {__version__}"
 
@@ -34,7 +34,8 @@ Pose = tuple[float, float, float]
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=False)
+    # NaN and infinities are refused in every float field: a NaN setpoint would be driven
+    model_config = ConfigDict(extra="forbid", frozen=False, allow_inf_nan=False)
 
 
 class Envelope(_Strict):
@@ -60,6 +61,13 @@ class GridSpec(_Strict):
     cell_size: float = Field(gt=0)
     nx: int = Field(ge=1)
     ny: int = Field(ge=1)
+
+    @model_validator(mode="after")
+    def _fits(self) -> GridSpec:
+        artefact_checks.grid_size(self.nx, self.ny)
+        artefact_checks.coordinates("grid", (self.xmin, self.ymin, self.xmin + self.nx * self.cell_size,
+                                             self.ymin + self.ny * self.cell_size))  # fmt: skip
+        return self
 
 
 class PolygonSpec(_Strict):
@@ -106,32 +114,20 @@ class MapInfo(_Strict):
     format: Literal["covcli-yaml", "ros", "movingai"]
     bounds: tuple[float, float, float, float] = Field(description="xmin, ymin, xmax, ymax in metres")
 
+    @model_validator(mode="after")
+    def _ordered(self) -> MapInfo:
+        artefact_checks.coordinates("map.bounds", self.bounds)
+        xmin, ymin, xmax, ymax = self.bounds
+        if not (xmin < xmax and ymin < ymax):
+            raise ValueError("'map.bounds' must be xmin < xmax and ymin < ymax")
+        return self
+
 
 class MovemapCounts(_Strict):
     cells: int
     free_cells: int
     legal_moves: int = Field(description="directed legal moves (a <-> b counts twice)")
     components: int = Field(description="connected components of the free cells under the legal moves")
-
-
-def _check_moves(free_rows, move_rows) -> None:
-    """Moves must join two free cells inside the grid, both ways (what every stage relies on)."""
-    import numpy as np
-
-    from covcli.grid import MOVE_DX, MOVE_DY, OPPOSITE
-
-    free = np.array(free_rows, dtype=bool)
-    moves = np.array(move_rows, dtype=np.int64)
-    ny, nx = free.shape
-    if (moves[~free] != 0).any():
-        raise ValueError("'moves' has moves from blocked cells")
-    for k in range(8):
-        iy, ix = np.nonzero((moves >> k) & 1)
-        ty, tx = iy + MOVE_DY[k], ix + MOVE_DX[k]
-        if ((ty < 0) | (ty >= ny) | (tx < 0) | (tx >= nx)).any():
-            raise ValueError("'moves' has moves that leave the grid")
-        if not free[ty, tx].all() or not ((moves[ty, tx] >> OPPOSITE[k]) & 1).all():
-            raise ValueError("'moves' has a move to a blocked cell or without its way back")
 
 
 class MovemapV1(Envelope):
@@ -150,14 +146,8 @@ class MovemapV1(Envelope):
     moves: list[list[int]] = Field(description="rows iy = 0 first; bit k set = move k legal")
 
     @model_validator(mode="after")
-    def _shapes_match(self) -> MovemapV1:
-        ny, nx = self.grid.ny, self.grid.nx
-        for name, rows, top in (("free", self.free, 1), ("moves", self.moves, 255)):
-            if len(rows) != ny or any(len(r) != nx for r in rows):
-                raise ValueError(f"'{name}' must have {ny} rows of {nx} values (grid ny x nx)")
-            if any(v < 0 or v > top for r in rows for v in r):
-                raise ValueError(f"'{name}' values must be in 0..{top}")
-        _check_moves(self.free, self.moves)
+    def _consistent(self) -> MovemapV1:
+        artefact_checks.movemap(self)
         return self
 
 
@@ -249,17 +239,8 @@ class DivisionV1(Envelope):
     )
 
     @model_validator(mode="after")
-    def _shapes_match(self) -> DivisionV1:
-        ny, nx, n = self.grid.ny, self.grid.nx, len(self.robots)
-        for name, rows in (("assignment", self.assignment), ("moves", self.moves)):
-            if len(rows) != ny or any(len(r) != nx for r in rows):
-                raise ValueError(f"'{name}' must have {ny} rows of {nx} values (grid ny x nx)")
-        if any(v < -1 or v >= n for r in self.assignment for v in r):
-            raise ValueError(f"'assignment' values must be -1 or a robot index below {n}")
-        if any(v < 0 or v > 255 for r in self.moves for v in r):
-            raise ValueError("'moves' values must be in 0..255")
-        if [r.index for r in self.robots] != list(range(n)):
-            raise ValueError("robots must be listed in index order 0, 1, ...")
+    def _consistent(self) -> DivisionV1:
+        artefact_checks.division(self)
         return self
 
 
@@ -329,6 +310,11 @@ class PlanV1(Envelope):
     team: TeamMetrics
     robots: list[RobotPath] = Field(min_length=1)
 
+    @model_validator(mode="after")
+    def _consistent(self) -> PlanV1:
+        artefact_checks.plan(self)
+        return self
+
 
 # --------------------------------------------------------------------------------------- trajectory
 
@@ -369,6 +355,11 @@ class TrajectoryV1(Envelope):
     )
     robots: list[RobotTrajectory] = Field(min_length=1)
 
+    @model_validator(mode="after")
+    def _consistent(self) -> TrajectoryV1:
+        artefact_checks.trajectory(self)
+        return self
+
 
 # --------------------------------------------------------------------------------------- registry
 
@@ -399,11 +390,7 @@ def _describe(source: str) -> str:
 def parse_artefact(text: str | bytes, source: str = "<artefact>", expect: str | None = None) -> Envelope:
     """Validate artefact text; raise CovcliError naming what is wrong."""
     where = _describe(source)
-    try:
-        data = json.loads(text)
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        detail = f" at line {exc.lineno} column {exc.colno}" if isinstance(exc, json.JSONDecodeError) else ""
-        raise CovcliError(f"{where} is damaged: not valid JSON{detail}") from None
+    data = parse_json(text, where)
     if not isinstance(data, dict) or not isinstance(data.get("kind"), str):
         raise CovcliError(f"{where} is not a covcli artefact (no 'kind' field)")
     kind, version = data["kind"], data.get("version")
@@ -421,8 +408,9 @@ def parse_artefact(text: str | bytes, source: str = "<artefact>", expect: str | 
         return versions[version].model_validate(data)
     except ValidationError as exc:
         err = exc.errors()[0]
-        loc = ".".join(str(p) for p in err["loc"]) or "(top level)"
-        raise CovcliError(f"{where} is damaged: {loc}: {err['msg']}") from None
+        loc = ".".join(str(p) for p in err["loc"])
+        msg = err["msg"].removeprefix("Value error, ")
+        raise CovcliError(f"{where} is damaged: {loc + ': ' if loc else ''}{msg}") from None
 
 
 def load_artefact(path: str | Path, expect: str | None = None) -> Envelope:
@@ -430,15 +418,7 @@ def load_artefact(path: str | Path, expect: str | None = None) -> Envelope:
     source = str(path)
     if source == "-":
         return parse_artefact(sys.stdin.buffer.read(), "-", expect)
-    try:
-        blob = Path(source).read_bytes()
-    except FileNotFoundError:
-        raise CovcliError(f"{source}: no such file") from None
-    except IsADirectoryError:
-        raise CovcliError(f"{source} is a directory, not an artefact file") from None
-    except OSError as exc:
-        raise CovcliError(f"cannot read {source}: {exc.strerror}") from None
-    return parse_artefact(blob, source, expect)
+    return parse_artefact(read_input(source, "artefact file"), source, expect)
 
 
 def _umask() -> int:
@@ -449,12 +429,22 @@ def _umask() -> int:
 
 def check_writable(path: str | Path) -> Path:
     """The folder an output file will go to; a clear error when it cannot be written there."""
+    text = str(path)
+    if text.endswith(("/", os.sep)):
+        raise CovcliError(f"{text} names a folder; give a file name for the output")
     target = Path(path)
-    if target.is_dir():
-        raise CovcliError(f"{target} is a directory; give a file name for the output")
-    parent = target.parent if str(target.parent) else Path(".")
-    if not parent.is_dir():
-        raise CovcliError(f"cannot write {target}: folder {parent} does not exist")
+    try:
+        if target.is_dir():
+            raise CovcliError(f"{target} is a directory; give a file name for the output")
+        parent = target.parent if str(target.parent) else Path(".")
+        if not parent.is_dir():
+            raise CovcliError(f"cannot write {target}: folder {parent} does not exist")
+        if target.is_symlink() and not target.exists():
+            raise CovcliError(f"cannot write {target}: it is a symbolic link to nothing (or a loop)")
+    except OSError as exc:
+        raise CovcliError(f"cannot write {target}: {exc.strerror or exc}") from None
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise CovcliError(f"cannot write {target}: folder {parent} is not writable")
     return parent
 
 
@@ -470,12 +460,18 @@ def write_text_atomic(path: str | Path, text: str | bytes) -> None:
     target = Path(path)
     parent = check_writable(target)
     blob = text.encode("utf-8") if isinstance(text, str) else text
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=parent)
+    except OSError as exc:
+        raise CovcliError(f"cannot write {target}: {exc.strerror or exc}") from None
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(blob)
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; outputs get the usual mode
         os.replace(tmp, target)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise CovcliError(f"cannot write {target}: {exc.strerror or exc}") from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
@@ -511,7 +507,10 @@ def schema_files() -> dict[str, str]:
 
 def write_schemas(folder: str | Path) -> list[Path]:
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CovcliError(f"cannot make folder {folder}: {exc.strerror or exc}") from None
     written = []
     for name, text in schema_files().items():
         write_text_atomic(folder / name, text)

@@ -57,6 +57,9 @@ from covcli import CovcliError, __version__
 from covcli.artefacts import write_text_atomic
 from covcli.canonical import sha256_of_data
 
+#: Most jobs one sweep may expand to (a sweep of six parameters with ten values each is 10^6).
+MAX_JOBS = 10_000
+
 STAGES = ("movemap", "divide", "plan", "trajectory")
 ARTEFACT_NAMES = ("movemap", "division", "plan", "trajectory")  # what each stage makes
 #: Files of a job, in the order ``covcli run`` writes them; pictures only on request.
@@ -172,30 +175,10 @@ def _one_line(exc: ValidationError) -> str:
 
 def load_sweep(path: str | Path) -> SweepFile:
     """Read and check a sweep file; a :class:`CovcliError` of one line for anything wrong in it."""
-    import yaml
+    from covcli.input_files import load_yaml
 
-    class _UniqueKeys(yaml.SafeLoader):
-        """A mapping that names a key twice is refused (plain YAML keeps the last silently)."""
-
-    def _mapping(loader, node, deep=False):
-        seen = set()
-        for key_node, _ in node.value:
-            key = loader.construct_object(key_node, deep=deep)
-            if key in seen:
-                raise CovcliError(
-                    f"{path}: line {key_node.start_mark.line + 1}: the key {key!r} is given twice"
-                )
-            seen.add(key)
-        return yaml.SafeLoader.construct_mapping(loader, node, deep)
-
-    _UniqueKeys.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping)
     path = Path(path)
-    try:
-        data = yaml.load(path.read_text(), Loader=_UniqueKeys)  # noqa: S506 - a SafeLoader subclass
-    except FileNotFoundError:
-        raise CovcliError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
-        raise CovcliError(f"{path}: not a readable YAML file ({type(exc).__name__})") from None
+    data = load_yaml(path, "sweep file")
     if not isinstance(data, dict):
         raise CovcliError(f"{path}: expected a mapping with maps, starts, ...")
     try:
@@ -280,6 +263,9 @@ def expand(
     jobs: list[Job] = []
     movemaps: dict[tuple, tuple] = {}
     stores = []
+    total = len(maps) * len(starts) * math.prod(len(values) for _, _, values in axes)
+    if total > MAX_JOBS:
+        fail(f"the sweep expands to {total:,} jobs, more than {MAX_JOBS:,}: split it into several sweeps")
     combos = list(itertools.product(*(values for _, _, values in axes))) if axes else [()]
     for (map_label, map_path, model), (starts_label, start), combo in itertools.product(maps, starts, combos):
         params = {stage: dict(values) for stage, values in base.items()}
@@ -425,6 +411,19 @@ def _row_head(spec: dict) -> dict:
 # Executors: each takes (specs, run args) and yields (spec, outcome) as jobs finish.
 
 
+def _exit_with_parent(parent_pid: int) -> None:
+    """Worker initializer: leave as soon as the batch process is gone. A SIGKILLed parent runs no
+    clean-up, and a worker blocked reading its job pipe would otherwise wait forever."""
+    import threading
+
+    def watch():
+        while os.getppid() == parent_pid:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="covcli-parent-watch", daemon=True).start()
+
+
 def _local(specs: list[dict], args: tuple, jobs: int) -> Iterator[tuple[dict, dict]]:
     if jobs == 1:
         for spec in specs:
@@ -436,7 +435,8 @@ def _local(specs: list[dict], args: tuple, jobs: int) -> Iterator[tuple[dict, di
 
     def pool_of(n):
         # spawn, not fork: numba's threads and the parent's state do not survive a fork reliably
-        return ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
+        return ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_exit_with_parent, initargs=(os.getpid(),))  # fmt: skip
 
     # When a worker dies (out of memory, killed) the pool fails every job it still held; those
     # are run again one at a time, each in its own process, so that only the job that kills its

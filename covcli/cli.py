@@ -48,12 +48,24 @@ def _info(message: str, quiet: bool) -> None:
         typer.echo(message, err=True)
 
 
-def _check_output(output: str) -> None:
-    """Fail before any work when the output file cannot be written where asked."""
-    if output != "-":
-        from covcli.artefacts import check_writable
+def _check_output(output: str, *inputs) -> None:
+    """Fail before any work when the output file cannot be written where asked, or would replace
+    one of the command's inputs."""
+    if output == "-":
+        return
+    from covcli.artefacts import check_writable
 
-        check_writable(output)
+    check_writable(output)
+    for given in inputs:
+        if given is None or str(given) == "-":
+            continue
+        same = False
+        try:
+            same = Path(output).exists() and os.path.samefile(output, given)
+        except OSError:
+            same = Path(output).resolve() == Path(given).resolve()
+        if same:
+            raise CovcliError(f"-o {output} would replace the input {given}: give another output file")
 
 
 def _shown(output: str) -> str:
@@ -91,13 +103,17 @@ def movemap_command(
 
     if render is not None and Path(render).suffix.lower() not in (".png", ".svg"):
         raise CovcliError(f"{render}: picture format must be .png or .svg")
-    _check_output(output)
-    artefact = movement_map(load_map(map_file), cell_size=cell_size, robot_radius=robot_radius)
-    save_artefact(artefact, output)
+    _check_output(output, map_file)
     if render is not None:
+        _check_output(render, map_file, output)
+    map_model = load_map(map_file)
+    _check_output(output, map_file, *map_model.source_files)
+    artefact = movement_map(map_model, cell_size=cell_size, robot_radius=robot_radius)
+    if render is not None:  # the picture first: a failure then leaves no movement map behind
         from covcli.render import render_file
 
         render_file(artefact, render)
+    save_artefact(artefact, output)
     g, c = artefact.grid, artefact.counts
     _info(
         f"{_shown(output)}: {g.nx} x {g.ny} cells of {g.cell_size:g}, {c.free_cells} free, "
@@ -149,25 +165,35 @@ def _load_starts(starts: str | None, start_set: str | None, starts_file: Path | 
             names = ", ".join(sorted(known)) or "none"
             raise CovcliError(f"no start set {start_set!r} in this movemap (known: {names})")
         return [tuple(p) for p in known[start_set]]
-    import yaml
+    from covcli.input_files import load_yaml
 
-    try:
-        data = yaml.safe_load(starts_file.read_text())
-    except FileNotFoundError:
-        raise CovcliError(f"{starts_file}: no such file") from None
-    except (OSError, UnicodeDecodeError, yaml.YAMLError):
-        raise CovcliError(f"{starts_file}: not a readable YAML/JSON list of [x, y, heading]") from None
+    data = load_yaml(starts_file, "YAML/JSON list of [x, y, heading]")
     if isinstance(data, dict) and "starts" in data:
         data = data["starts"]
+    return _pose_list(data, str(starts_file))
+
+
+def _pose_list(data, where: str) -> list:
+    """Poses from a YAML value: a list of [x, y] or [x, y, heading_deg], or the 'x,y,h;...' text."""
+    from covcli.divide import parse_starts
+
+    if isinstance(data, str):
+        try:
+            return parse_starts(data)
+        except CovcliError as exc:
+            raise CovcliError(f"{where}: {exc}") from None
     if not isinstance(data, list) or not data:
-        raise CovcliError(f"{starts_file}: expected a list of [x, y, heading_deg]")
+        raise CovcliError(f"{where}: expected a list of [x, y, heading_deg]")
     poses = []
     for i, p in enumerate(data):
         numbers = isinstance(p, (list, tuple)) and len(p) in (2, 3)
         numbers = numbers and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in p)
         if not numbers:
-            raise CovcliError(f"{starts_file}: start {i}: expected [x, y] or [x, y, heading_deg], got {p!r}")
-        poses.extend(parse_starts(",".join(str(float(v)) for v in p)))
+            raise CovcliError(f"{where}: start {i}: expected [x, y] or [x, y, heading_deg], got {p!r}"[:300])
+        try:
+            poses.extend(parse_starts(",".join(repr(float(v)) for v in p)))
+        except (CovcliError, OverflowError) as exc:
+            raise CovcliError(f"{where}: start {i}: {exc}") from None
     return poses
 
 
@@ -227,7 +253,7 @@ def divide_command(
                                  ("update", update, ("offset", "darp"))):  # fmt: skip
         if value not in allowed:
             raise CovcliError(f"--{name} must be {' or '.join(allowed)}, not {value!r}")
-    _check_output(output)
+    _check_output(output, movemap_file, starts_file)
     movemap = load_artefact(movemap_file, expect="covcli.movemap")
     poses = _load_starts(starts, start_set, starts_file, movemap.start_sets)
     params = DarpParams(
@@ -284,7 +310,7 @@ def plan_command(
         values = [float(w) for w in weights.split(",") if w.strip()] if weights else None
     except ValueError:
         raise CovcliError(f"--weights must be numbers separated by commas, got {weights!r}") from None
-    _check_output(output)
+    _check_output(output, division_file)
     division = load_artefact(division_file, expect="covcli.division")
     result = plan(division, planner=planner, heuristics=names, weights=values, jobs=jobs)
     save_artefact(result, output)
@@ -321,7 +347,9 @@ def trajectory_command(
 
     if mcap == "-":
         raise CovcliError("an MCAP file needs a real, seekable file: give --mcap a file name, not '-'")
-    _check_output(output)
+    _check_output(output, plan_file)
+    if mcap is not None:
+        _check_output(mcap, plan_file, output)
     plan = load_artefact(plan_file, expect="covcli.plan")
     result = trajectory(plan, speed=speed, dt=dt, max_turn_rate=max_turn_rate, smooth=smooth)
     if mcap is not None:
@@ -390,14 +418,9 @@ def run_command(
 
     data = {}
     if config is not None:
-        import yaml
+        from covcli.input_files import load_yaml
 
-        try:
-            data = yaml.safe_load(config.read_text()) or {}
-        except FileNotFoundError:
-            raise CovcliError(f"{config}: no such file") from None
-        except (OSError, UnicodeDecodeError, yaml.YAMLError):
-            raise CovcliError(f"{config}: not a readable YAML file") from None
+        data = load_yaml(config, "YAML config file") or {}
         if not isinstance(data, dict):
             raise CovcliError(f"{config}: expected a mapping of sections (movemap, divide, plan, trajectory)")
 
@@ -419,11 +442,11 @@ def run_command(
         "trajectory": {"speed": speed, "dt": dt, "max_turn_rate": max_turn_rate, "smooth": smooth},
     })  # fmt: skip
     if starts is None and start_set is None:
-        starts_text = data.get("starts")
         start_set = data.get("start_set")
-        if isinstance(starts_text, list):
-            starts_text = ";".join(",".join(str(v) for v in p) for p in starts_text)
-        pose_list = parse_starts(starts_text) if starts_text else None
+        if start_set is not None and not isinstance(start_set, str):
+            raise CovcliError(f"{config}: start_set must be a name, got {start_set!r}"[:300])
+        given = data.get("starts")
+        pose_list = _pose_list(given, f"{config}: starts") if given is not None else None
     else:
         pose_list = parse_starts(starts) if starts is not None else None
     report = run(
@@ -610,7 +633,7 @@ def render_command(
         typer.Option("--moves/--no-moves", help="Draw legal moves as arrows (default: when legible)."),
     ] = None,
     width: Annotated[
-        int, typer.Option(help="Longest side of the picture in pixels.", min=64, max=20000)
+        int, typer.Option(help="Longest side of the picture in pixels.", min=64, max=8000)
     ] = 1600,
     quiet: QuietOpt = False,
 ) -> None:
@@ -618,6 +641,7 @@ def render_command(
     from covcli.artefacts import load_artefact
     from covcli.render import render_file
 
+    _check_output(output, artefact_file)
     artefact = load_artefact(artefact_file)
     render_file(artefact, output, start_set=start_set, moves=moves, longest_side=width)
     _info(f"{output}: picture of {artefact.kind}", quiet)
@@ -693,7 +717,7 @@ def track_command(
     robots = _robot_options(robot)
     traj = load_artefact(trajectory_file, expect="covcli.trajectory")
     if log is not None:
-        _check_output(log)
+        _check_output(log, trajectory_file)
     progress = _TrackProgress(enabled=not quiet and sys.stderr.isatty())
     result = track(traj, robots, log_path=log, max_error=max_error, connect_timeout=connect_timeout,
                    link_timeout=link_timeout, start_delay=start_delay, progress=progress)  # fmt: skip
@@ -796,11 +820,27 @@ def schemas_command(
         typer.echo(str(path), err=True)
 
 
+class _Terminated(BaseException):
+    """SIGTERM as an exception, so that clean-up (temporary files, a run's staging folder) runs."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    raise _Terminated()
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: run the app and turn every known error into one line on stderr."""
+    import signal
+    import threading
+
     args = sys.argv[1:] if argv is None else argv
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         rc = app(args=args, prog_name="covcli", standalone_mode=False)
+    except _Terminated:
+        typer.echo("covcli: terminated", err=True)
+        sys.exit(143)
     except CovcliError as exc:
         typer.echo(f"covcli: error: {exc}", err=True)
         sys.exit(EXIT_ERROR)
@@ -808,6 +848,10 @@ def main(argv: list[str] | None = None) -> None:
         typer.echo("covcli: interrupted", err=True)
         sys.exit(130)
     except BrokenPipeError:
+        sys.exit(EXIT_ERROR)
+    except OSError as exc:  # the file system said no (full disk, permissions, /proc, ...): the user's to fix
+        where = f": {exc.filename}" if getattr(exc, "filename", None) else ""
+        typer.echo(f"covcli: error: {exc.strerror or exc}{where}", err=True)
         sys.exit(EXIT_ERROR)
     except Exception as exc:  # noqa: BLE001 - the last line of defence against tracebacks
         if type(exc).__name__ == "Abort":  # what typer makes of Ctrl-C inside a command

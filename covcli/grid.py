@@ -51,6 +51,26 @@ REL_TOL = 1e-9
 MAX_CELLS = 20_000_000
 
 
+#: Memory a whole ``covcli run`` needs per grid cell, at its peak (the plan and MCAP stages),
+#: measured on 64^2 to 1024^2 maps (benchmarks/bench_pipeline.py): about 0.8 KB, rounded up.
+BYTES_PER_CELL = 1000
+
+
+def check_memory(cells: int, cell_size: float, available: int | None = None) -> None:
+    """Refuse a grid the machine's free memory cannot hold, naming a cell size that would fit."""
+    from covcli._memory import available_bytes
+
+    available = available_bytes() if available is None else available
+    need = cells * BYTES_PER_CELL
+    if available is None or need <= available:
+        return
+    fits = cell_size * math.sqrt(need / available) * 1.01
+    raise CovcliError(
+        f"{cells:,} cells need about {need / 2**30:.1f} GiB and this machine has {available / 2**30:.1f} GiB "
+        f"free: choose --cell-size {fits:.3g} or larger"
+    )
+
+
 @dataclass(frozen=True)
 class GridGeometry:
     """A regular grid of square cells laid over a map's bounds."""
@@ -76,13 +96,20 @@ class GridGeometry:
             raise CovcliError(
                 f"cell size {cell_size:g} is larger than the map ({width:g} x {height:g}); choose a smaller --cell-size"
             )
-        nx = max(1, math.ceil(width / cell_size - REL_TOL))
-        ny = max(1, math.ceil(height / cell_size - REL_TOL))
+        fx, fy = width / cell_size, height / cell_size
+        if not (fx * fy <= 2 * MAX_CELLS):  # also catches inf and nan before they meet math.ceil
+            raise CovcliError(
+                f"cell size {cell_size:g} gives about {fx:.3g} x {fy:.3g} cells, more than covcli handles "
+                f"({MAX_CELLS:,}); choose a larger --cell-size"
+            )
+        nx = max(1, math.ceil(fx - REL_TOL))
+        ny = max(1, math.ceil(fy - REL_TOL))
         if nx * ny > MAX_CELLS:
             raise CovcliError(
                 f"cell size {cell_size:g} gives {nx} x {ny} cells, more than covcli handles ({MAX_CELLS:,}); "
                 "choose a larger --cell-size"
             )
+        check_memory(nx * ny, cell_size)
         return cls(float(xmin), float(ymin), float(cell_size), int(nx), int(ny))
 
     @property

@@ -189,22 +189,110 @@ class _Cache:
         if self.folder is None:
             return
         p = self.path(key, ext)
-        p.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            p.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise CovcliError(
+                f"cannot write to the cache folder {self.folder}: {exc.strerror or exc}"
+            ) from None
         if meta is not None:  # before the entry: an entry without its meta is still usable
             write_text_atomic(p.with_name(p.name + ".meta.json"), json.dumps(meta, sort_keys=True) + "\n")
         write_text_atomic(p, blob)
         write_text_atomic(p.with_name(p.name + ".sha256"), sha256_of_bytes(blob) + "\n")
 
+    def verified(self, key: str, ext: str, check: Callable[[bytes], object] | None):
+        """(bytes, what ``check`` made of them) of a usable entry, else (None, None). ``check``
+        raises CovcliError for an entry that is whole but not what the key says (another kind,
+        another run's artefact, an old format): such an entry counts as damaged and is recomputed."""
+        blob = self.get(key, ext)
+        if blob is None or check is None:
+            return blob, None
+        try:
+            return blob, check(blob)
+        except CovcliError:
+            self.damaged.append(self.path(key, ext))
+            return None, None
+
     def meta(self, key: str, ext: str) -> dict:
-        """How the entry was computed (seconds, peak memory), or {} when not recorded."""
+        """How the entry was computed (seconds, peak memory), or {} when not recorded or unusable."""
         if self.folder is None:
             return {}
         p = self.path(key, ext)
         try:
             data = json.loads(p.with_name(p.name + ".meta.json").read_text())
-        except (OSError, ValueError):
+        except (OSError, ValueError, RecursionError):
             return {}
-        return data if isinstance(data, dict) else {}
+        if not isinstance(data, dict):
+            return {}
+        meta = {}
+        seconds, peak = data.get("seconds"), data.get("peak_bytes")
+        if isinstance(seconds, (int, float)) and not isinstance(seconds, bool) and 0 <= seconds < 1e9:
+            meta["seconds"] = float(seconds)
+        if isinstance(peak, int) and not isinstance(peak, bool) and 0 <= peak < 2**62:
+            meta["peak_bytes"] = peak
+        return meta
+
+
+def artefact_check(kind: str, inputs: dict, params: dict, map_name: str | None = None):
+    """A cache check for a JSON stage: the entry parses as an artefact of ``kind`` whose inputs are
+    ``inputs`` and whose recorded parameters agree with every given (not None) stage parameter."""
+    from covcli.canonical import dumps_jcs
+
+    def check(blob: bytes):
+        artefact = parse_artefact(blob, "cache entry", expect=kind)
+        if artefact.inputs != inputs:
+            raise CovcliError("cache entry made from other inputs")
+        for name, value in params.items():
+            if (
+                value is not None
+                and name in artefact.params
+                and dumps_jcs(artefact.params[name]) != dumps_jcs(value)
+            ):
+                raise CovcliError(f"cache entry made with another {name}")
+        if map_name is not None and artefact.map.name != map_name:
+            raise CovcliError("cache entry made from a map of another name")
+        return artefact
+
+    return check
+
+
+def mcap_check(trajectory_blob: bytes):
+    """A cache check for the MCAP file: readable, and it carries this very trajectory."""
+
+    def check(blob: bytes):
+        import io
+
+        from mcap.reader import make_reader
+
+        try:
+            reader = make_reader(io.BytesIO(blob), validate_crcs=True)
+            carried = [a.data for a in reader.iter_attachments() if a.name == "trajectory.json"]
+        except Exception:  # noqa: BLE001 - the mcap reader raises many kinds for a damaged file
+            raise CovcliError("cache entry is not a readable MCAP file") from None
+        if carried != [trajectory_blob]:
+            raise CovcliError("cache entry is the MCAP file of another trajectory")
+        return None
+
+    return check
+
+
+def png_check(source_hash: str):
+    """A cache check for a picture: a PNG stamped with the content hash it was drawn from."""
+
+    def check(blob: bytes):
+        from covcli.render import png_source
+
+        if png_source(blob) != source_hash:
+            raise CovcliError("cache entry is not the picture of this artefact")
+        return None
+
+    return check
+
+
+def movemap_inputs(map_model) -> dict:
+    """What the movemap key depends on: the bytes read (map file, image) and the map's name,
+    which the artefact records (the file stem when the map has no name of its own)."""
+    return {**map_model.source_hashes, "name": map_model.name}
 
 
 def stage_key(stage: str, version: int, params: dict, inputs: dict) -> str:
@@ -226,10 +314,11 @@ def cached_movemap(map_model, movemap_params: dict, cache_dir: Path | None):
     from covcli import movemap as movemap_stage
 
     cache = _Cache(cache_dir)
-    key = stage_key("movemap", movemap_stage.STAGE_VERSION, movemap_params, map_model.source_hashes)
-    blob = cache.get(key, "json")
+    key = stage_key("movemap", movemap_stage.STAGE_VERSION, movemap_params, movemap_inputs(map_model))
+    check = artefact_check("covcli.movemap", map_model.source_hashes, movemap_params, map_model.name)
+    blob, movemap = cache.verified(key, "json", check)
     if blob is not None:
-        return parse_artefact(blob, "movemap"), lambda: None
+        return movemap, lambda: None
     t0 = time.perf_counter()
     _memory.reset_peak()
     blob = _movemap_text(map_model, movemap_params)
@@ -265,20 +354,20 @@ def run(
     from covcli.maps import load_map
 
     params = params or merge_params(None, {})
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise CovcliError(f"{out} exists and is not a folder")
-    out.mkdir(parents=True, exist_ok=True)
+    check_params(params)  # everything is checked before the first stage runs or any file is made
+    out = check_output_folder(out_dir)
+    if cache_dir is not None:
+        check_folder(Path(cache_dir), "use cache folder")
     cache = _Cache(cache_dir)
     report = RunReport() if report is None else report
     say = log or (lambda _msg: None)
 
-    def stage(
-        name: str, version: int, stage_params: dict, inputs: dict, compute: Callable, ext: str = "json"
-    ):
-        key = stage_key(name, version, stage_params, inputs)
+    def stage(name: str, version: int, stage_params: dict, inputs: dict, compute: Callable, ext: str = "json",
+              check: Callable | None = None, key_inputs: dict | None = None):  # fmt: skip
+        """(key, bytes, parsed artefact or None) of a stage, from the cache when a usable entry is there."""
+        key = stage_key(name, version, stage_params, key_inputs or inputs)
         t0 = time.perf_counter()
-        blob = cache.get(key, ext)
+        blob, parsed = cache.verified(key, ext, check)
         hit = blob is not None
         if cache.damaged:
             say(f"{name}: cache entry {cache.damaged.pop()} was damaged; recomputing")
@@ -297,17 +386,25 @@ def run(
         if "peak_bytes" in meta:
             report.peak_bytes[name] = int(meta["peak_bytes"])
         say(f"{name}: {'cached' if hit else f'computed in {report.seconds[name]:.2f} s'}")
-        return key, blob
+        return key, blob, parsed
+
+    def json_stage(name, version, stage_params, inputs, compute, kind, **extra):
+        check = artefact_check(kind, inputs, stage_params, extra.pop("map_name", None))
+        key, blob, parsed = stage(name, version, stage_params, inputs, compute, check=check, **extra)
+        return key, blob, parsed if parsed is not None else parse_artefact(blob, name)
 
     map_model = load_map(map_path)
-    mp = params["movemap"]
-    _, mm_blob = stage("movemap", movemap_stage.STAGE_VERSION, mp, map_model.source_hashes,
-                       lambda: _movemap_text(map_model, mp))  # fmt: skip
-    movemap = parse_artefact(mm_blob, "movemap")
-    report.artefacts["movemap"] = movemap
-
     if sum(v is not None for v in (starts, start_set, random_starts)) != 1:
         raise CovcliError("give exactly one of --starts, --start-set (or 'starts'/'start_set' in the config)")
+    if start_set is not None and start_set not in map_model.start_sets:
+        known = ", ".join(sorted(map_model.start_sets)) or "none"
+        raise CovcliError(f"no start set {start_set!r} in {map_path} (known: {known})")
+    mp = params["movemap"]
+    _, mm_blob, movemap = json_stage("movemap", movemap_stage.STAGE_VERSION, mp, map_model.source_hashes,
+                                     lambda: _movemap_text(map_model, mp), "covcli.movemap",
+                                     key_inputs=movemap_inputs(map_model), map_name=map_model.name)  # fmt: skip
+    report.artefacts["movemap"] = movemap
+
     if random_starts is not None:
         starts = divide_stage.random_starts(movemap, *random_starts)
     if start_set is not None:
@@ -325,10 +422,8 @@ def run(
         return to_text(divide_stage.divide(movemap, starts, shares=dp["shares"], params=DarpParams(**fields),
                                            ignore_unreachable=dp["ignore_unreachable"], warn=say)).encode()  # fmt: skip
 
-    _, d_blob = stage(
-        "divide", divide_stage.STAGE_VERSION, d_params, {"movemap": content_hash(movemap)}, compute_division
-    )
-    division = parse_artefact(d_blob, "division")
+    _, d_blob, division = json_stage("divide", divide_stage.STAGE_VERSION, d_params,
+                                     {"movemap": content_hash(movemap)}, compute_division, "covcli.division")  # fmt: skip
     report.artefacts["division"] = division
     unfair = divide_stage.unfair_warning(division)
     if unfair and warn is not None:  # also when the division came from the cache
@@ -336,16 +431,15 @@ def run(
     report.starts = [list(map(float, s)) for s in starts]
 
     pp = params["plan"]
-    _, p_blob = stage("plan", plan_stage.STAGE_VERSION, pp, {"division": content_hash(division)},
-                      lambda: to_text(plan_stage.plan(division, planner=pp["planner"], heuristics=pp["heuristics"],
-                                                      weights=pp["weights"])).encode())  # fmt: skip
-    plan = parse_artefact(p_blob, "plan")
+    _, p_blob, plan = json_stage("plan", plan_stage.STAGE_VERSION, pp, {"division": content_hash(division)},
+                                 lambda: to_text(plan_stage.plan(division, planner=pp["planner"], heuristics=pp["heuristics"],
+                                                                 weights=pp["weights"])).encode(), "covcli.plan")  # fmt: skip
     report.artefacts["plan"] = plan
 
     tp = params["trajectory"]
-    t_key, t_blob = stage("trajectory", trajectory_stage.STAGE_VERSION, tp, {"plan": content_hash(plan)},
-                          lambda: to_text(trajectory_stage.trajectory(plan, tp["speed"], tp["dt"], tp["max_turn_rate"], tp["smooth"])).encode())  # fmt: skip
-    traj = parse_artefact(t_blob, "trajectory")
+    t_key, t_blob, traj = json_stage("trajectory", trajectory_stage.STAGE_VERSION, tp, {"plan": content_hash(plan)},
+                                     lambda: to_text(trajectory_stage.trajectory(plan, tp["speed"], tp["dt"], tp["max_turn_rate"], tp["smooth"])).encode(),
+                                     "covcli.trajectory")  # fmt: skip
     report.artefacts["trajectory"] = traj
 
     def compute_mcap():
@@ -358,18 +452,84 @@ def run(
             write_mcap(path, plan, traj, {"plan.json": p_blob, "trajectory.json": t_blob})
             return path.read_bytes()
 
-    _, mcap_blob = stage("mcap", 1, {}, {"trajectory": t_key}, compute_mcap, ext="mcap")
+    _, mcap_blob, _ = stage(
+        "mcap", 1, {}, {"trajectory": t_key}, compute_mcap, ext="mcap", check=mcap_check(t_blob)
+    )
 
-    for name, blob in (("movemap.json", mm_blob), ("division.json", d_blob), ("plan.json", p_blob),
-                       ("trajectory.json", t_blob), ("trajectory.mcap", mcap_blob)):  # fmt: skip
-        write_text_atomic(out / name, blob)
-        report.outputs[name] = out / name
+    files = {"movemap.json": mm_blob, "division.json": d_blob, "plan.json": p_blob,
+             "trajectory.json": t_blob, "trajectory.mcap": mcap_blob}  # fmt: skip
     if pictures:
         from covcli.render import png_bytes
 
         for name, artefact in (("division.png", division), ("plan.png", plan)):
-            _, blob = stage(name, 1, {}, {"artefact": content_hash(artefact)},
-                            lambda artefact=artefact: png_bytes(artefact), ext="png")  # fmt: skip
-            write_text_atomic(out / name, blob)
-            report.outputs[name] = out / name
+            source = content_hash(artefact)
+            _, files[name], _ = stage(name, 2, {}, {"artefact": source}, lambda artefact=artefact: png_bytes(artefact),
+                                      ext="png", check=png_check(source))  # fmt: skip
+    write_folder(out, files)
+    report.outputs.update({name: out / name for name in files})
     return report
+
+
+def check_output_folder(out_dir: str | Path) -> Path:
+    """The output folder of a run, refused before any work when it cannot be one."""
+    if str(out_dir) == "-":
+        raise CovcliError("a run writes a folder of files: give -o a folder name, not '-'")
+    out = Path(out_dir)
+    check_folder(out, "make folder")
+    return out
+
+
+def check_folder(folder: Path, doing: str) -> None:
+    """CovcliError unless ``folder`` is a writable folder or could be made as one (nothing is made)."""
+    try:
+        if folder.exists() and not folder.is_dir():
+            raise CovcliError(f"cannot {doing} {folder}: it exists and is not a folder")
+        ancestor = folder
+        while not ancestor.exists() and ancestor != ancestor.parent:
+            if ancestor.is_symlink():
+                raise CovcliError(f"cannot {doing} {folder}: {ancestor} is a symbolic link to nothing")
+            ancestor = ancestor.parent
+        if not ancestor.is_dir():
+            raise CovcliError(f"cannot {doing} {folder}: {ancestor} is not a folder")
+        if not os.access(ancestor, os.W_OK | os.X_OK) or str(ancestor.resolve()).startswith(
+            ("/proc", "/sys")
+        ):
+            raise CovcliError(f"cannot {doing} {folder}: {ancestor} is not writable")
+    except OSError as exc:
+        raise CovcliError(f"cannot {doing} {folder}: {exc.strerror or exc}") from None
+
+
+def write_folder(out: Path, files: dict[str, bytes]) -> None:
+    """Put a run's files into ``out`` so that no reader ever sees part of the set.
+
+    Everything is written into a hidden folder beside ``out`` first. A new ``out`` is that folder
+    renamed (one atomic step); an existing one gets each file by an atomic rename, after every
+    file has been written, so an interruption leaves the old set or, for microseconds, a mix of
+    whole files, never a half-written file or a new set without its pictures."""
+    import shutil
+    import tempfile
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    try:
+        for name, blob in files.items():
+            write_text_atomic(staging / name, blob)
+        os.chmod(staging, 0o777 & ~_umask())  # mkdtemp makes 0700; the folder gets the usual mode
+        if not out.exists():
+            try:
+                os.rename(staging, out)
+                return
+            except OSError:  # made meanwhile by another run: fall back to file by file
+                pass
+        out.mkdir(exist_ok=True)
+        for name in files:
+            os.replace(staging / name, out / name)
+    finally:
+        if staging.exists():
+            shutil.rmtree(staging, ignore_errors=True)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask

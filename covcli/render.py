@@ -67,6 +67,15 @@ class PngCanvas(Canvas):
         from PIL import Image, ImageDraw
 
         s = self.SUPERSAMPLE
+        need = self.width * self.height * s * s * 3 * 2  # the drawing and its shrunk copy's source
+        from covcli._memory import available_bytes
+
+        free = available_bytes()
+        if free is not None and need > free:
+            raise CovcliError(
+                f"a {self.width} x {self.height} picture needs about {need / 2**30:.1f} GiB, "
+                f"more than the {free / 2**30:.1f} GiB free: give a smaller --width"
+            )
         self._img = Image.new("RGB", (self.width * s, self.height * s), (255, 255, 255))
         self._draw = ImageDraw.Draw(self._img)
 
@@ -377,12 +386,44 @@ def render_file(artefact: Envelope, path: str, start_set: str | None = None, mov
     raise CovcliError(f"cannot draw a {artefact.kind} artefact yet")
 
 
+#: PNG text keyword of the content hash a picture was drawn from (what a cache checks).
+_SOURCE_KEY = b"covcli-source"
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
 def png_bytes(artefact: Envelope) -> bytes:
-    """The PNG :func:`render_file` draws of an artefact, as bytes (for caches and result folders)."""
+    """The PNG :func:`render_file` draws of an artefact, as bytes (for caches and result folders),
+    stamped with the artefact's content hash in a tEXt chunk right after the header."""
+    import struct
     import tempfile
+    import zlib
     from pathlib import Path
+
+    from covcli.artefacts import content_hash
 
     with tempfile.TemporaryDirectory(prefix="covcli-picture-") as tmp:
         path = Path(tmp) / "picture.png"
         render_file(artefact, str(path))
-        return path.read_bytes()
+        blob = path.read_bytes()
+    body = b"tEXt" + _SOURCE_KEY + b"\0" + content_hash(artefact).encode("ascii")
+    chunk = struct.pack(">I", len(body) - 4) + body + struct.pack(">I", zlib.crc32(body))
+    header_end = 8 + 4 + 4 + 13 + 4  # signature, IHDR length, type, data, crc
+    return blob[:header_end] + chunk + blob[header_end:]
+
+
+def png_source(blob: bytes) -> str | None:
+    """The content hash :func:`png_bytes` stamped into a PNG, or None (not a PNG, not stamped)."""
+    import struct
+
+    if not blob.startswith(_PNG_SIGNATURE):
+        return None
+    at = 8
+    while at + 12 <= len(blob):
+        (length,) = struct.unpack(">I", blob[at : at + 4])
+        kind, data = blob[at + 4 : at + 8], blob[at + 8 : at + 8 + length]
+        if kind == b"tEXt" and data.startswith(_SOURCE_KEY + b"\0"):
+            return data[len(_SOURCE_KEY) + 1 :].decode("ascii", "replace")
+        if kind in (b"IDAT", b"IEND"):
+            return None
+        at += 12 + length
+    return None

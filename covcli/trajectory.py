@@ -165,13 +165,35 @@ def closest_approach(tracks: list[np.ndarray]) -> tuple[float, int, int, int]:
     return best
 
 
-def _safety_checks(plan: PlanV1):
-    """safe(robot) -> safe(points): every point in one of the robot's cells, every chord clear of
-    obstacles. The obstacle index is built once for the whole plan."""
+def _segment_checker(plan: PlanV1):
     from covcli.maps import map_model_from_artefact
     from covcli.movemap import SegmentChecker
 
-    clear = SegmentChecker(map_model_from_artefact(plan), plan.robot_radius)
+    return SegmentChecker(map_model_from_artefact(plan), plan.robot_radius)
+
+
+def check_steps(plan: PlanV1, clear=None) -> None:
+    """Refuse a plan with a step that is not a legal move: each step between waypoint centres must
+    pass the movement map's own test (clear of every obstacle by the robot radius). Loading checked
+    that steps join neighbouring cells of the robot's region; this adds the walls between them."""
+    clear = clear or _segment_checker(plan)
+    for r in plan.robots:
+        points = waypoint_positions(plan, r)
+        if len(points) < 2:
+            continue
+        ok = clear(points[:-1], points[1:])
+        if not ok.all():
+            k = int(np.argmin(ok))
+            a, b = r.waypoints[k], r.waypoints[k + 1]
+            raise CovcliError(
+                f"plan robot {r.index}: the step from waypoint {k} {list(a)} to {list(b)} runs into an "
+                "obstacle (not a legal move): the plan is damaged or not made for this map"
+            )
+
+
+def _safety_checks(plan: PlanV1, clear):
+    """safe(robot) -> safe(points): every point in one of the robot's cells, every chord clear of
+    obstacles. The obstacle index is built once for the whole plan."""
     g = plan.grid
     a = np.array(plan.assignment)
 
@@ -216,8 +238,10 @@ def trajectory(
     obstacle by the robot radius (the movement map's own test, covcli.movemap.segments_clear).
     """
     check_params(speed, dt, max_turn_rate, smooth)
+    clear = _segment_checker(plan)
+    check_steps(plan, clear)
     knots, corners = [], []
-    safety = _safety_checks(plan) if smooth is not None else None
+    safety = _safety_checks(plan, clear) if smooth is not None else None
     for r in plan.robots:
         points = waypoint_positions(plan, r)
         rolling = None

@@ -93,7 +93,7 @@ def test_expansion_order_ids_and_checks(tmp_path):
         (SMALL.replace("[2.6, -1.2, 180]", "[0.8, -0.6, 0]"), "start 1 (0.8, -0.6) is on a blocked cell"),
         (SMALL.replace("[0.6, 0.5]", "[0.6, 100]"), "movemap.cell_size=100"),
         ("- just\n- a list\n", "expected a mapping"),
-        ("maps: [\n", "not a readable YAML file"),
+        ("maps: [\n", "malformed sweep file"),
     ],
 )
 def test_bad_sweep_files_fail_before_any_job(run_cli, tmp_path, text, message):

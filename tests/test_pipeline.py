@@ -129,7 +129,7 @@ def test_an_interrupted_run_leaves_no_half_written_file(run_cli, tmp_path, monke
     out = tmp_path / "out"
     result = run_cli("run", ARENA, "--start-set", "good", "-o", out, "--cell-size", "0.5", "--no-cache")
     assert result.exit_code == 130 and "interrupted" in result.stderr
-    assert list(out.iterdir()) == []  # nothing written: outputs go out only after every stage ran
+    assert not out.exists()  # nothing written: outputs go out only after every stage ran
 
 
 def test_every_stage_parameter_reaches_run(run_cli, tmp_path):

@@ -15,7 +15,7 @@ from covcli import CovcliError
 from covcli.artefacts import to_text
 from covcli.divide import divide
 from covcli.divide.darp import DarpParams
-from covcli.grid import MOVE_DX, MOVE_DY
+from covcli.grid import MOVE_DX, MOVE_DY, MOVES, OPPOSITE
 from covcli.maps import MapModel, load_map
 from covcli.movemap import movement_map
 from covcli.plan import plan
@@ -390,6 +390,12 @@ def test_plan_refuses_wrong_kind_and_disconnected_regions(run_cli, tmp_path):
     iy, ix = next((y, x) for y, row in enumerate(a) for x, v in enumerate(row) if v == 2)
     a[iy][ix] = 0
     data["moves"][iy][ix] = 0
+    for k, (_, dx, dy) in enumerate(MOVES):  # and the moves into it: a consistent artefact, cut in two
+        ny_, nx_ = iy + dy, ix + dx
+        if 0 <= ny_ < len(a) and 0 <= nx_ < len(a[0]):
+            data["moves"][ny_][nx_] &= ~(1 << int(OPPOSITE[k]))
+    data["robots"][0]["cells"] += 1
+    data["robots"][2]["cells"] -= 1
     d.write_text(json.dumps(data))
     result = run_cli("plan", d, "-o", p)
     assert result.exit_code == 1 and "region of robot 0 is not connected" in result.stderr

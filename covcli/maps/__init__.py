@@ -18,17 +18,6 @@ from covcli.maps.model import MapModel, RasterObstacles
 __all__ = ["MapModel", "RasterObstacles", "load_map", "detect_format", "map_model_from_artefact"]
 
 
-def _read_bytes(path: Path) -> bytes:
-    try:
-        return path.read_bytes()
-    except FileNotFoundError:
-        raise CovcliError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise CovcliError(f"{path} is a directory, not a map file") from None
-    except OSError as exc:
-        raise CovcliError(f"cannot read {path}: {exc.strerror}") from None
-
-
 def detect_format(path: Path, blob: bytes) -> str:
     """'movingai', 'ros' or 'covcli-yaml', from the extension, confirmed by the content."""
     ext = path.suffix.lower()
@@ -52,8 +41,10 @@ def detect_format(path: Path, blob: bytes) -> str:
 
 def load_map(path: str | Path) -> MapModel:
     """Read any supported map file into a :class:`MapModel`."""
+    from covcli.input_files import read_input
+
     path = Path(path)
-    blob = _read_bytes(path)
+    blob = read_input(path, "map file")
     fmt = detect_format(path, blob)
     if fmt == "movingai":
         from covcli.maps.movingai import read_movingai

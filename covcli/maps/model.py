@@ -50,3 +50,18 @@ class MapModel:
     cell_size: float | None = None  # default from the file, if it has one
     start_sets: dict[str, list[tuple[float, float, float]]] = field(default_factory=dict)
     source_hashes: dict[str, str] = field(default_factory=dict)  # role -> sha256 of the bytes read
+    source_files: list[str] = field(default_factory=list)  # files read besides the map file itself
+
+    def __post_init__(self):
+        import math
+
+        from covcli import CovcliError
+        from covcli.artefact_checks import MAX_COORDINATE
+
+        xmin, ymin, xmax, ymax = self.bounds
+        if not all(math.isfinite(v) and abs(v) <= MAX_COORDINATE for v in self.bounds):
+            raise CovcliError(
+                f"map {self.name!r}: bounds {list(self.bounds)} reach beyond +-{MAX_COORDINATE:g} map units"
+            )
+        if not (xmin < xmax and ymin < ymax):
+            raise CovcliError(f"map {self.name!r}: bounds must have xmin < xmax and ymin < ymax")

@@ -29,9 +29,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from covcli import CovcliError
+from covcli.artefact_checks import MAX_COORDINATE
 from covcli.canonical import sha256_of_bytes
 from covcli.maps.model import MapModel
 
@@ -52,14 +51,9 @@ _TOP_KEYS = {
 
 
 def parse_yaml(blob: bytes, path: Path) -> dict:
-    try:
-        data = yaml.safe_load(blob.decode("utf-8"))
-    except UnicodeDecodeError:
-        raise CovcliError(f"{path}: not a text file (expected YAML)") from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1} column {mark.column + 1}" if mark is not None else ""
-        raise CovcliError(f"{path}: malformed YAML{where}") from None
+    from covcli.input_files import parse_yaml as parse
+
+    data = parse(blob, str(path))
     if not isinstance(data, dict):
         raise CovcliError(f"{path}: expected a YAML mapping of map keys (bounds, walls, obstacles, ...)")
     return data
@@ -83,6 +77,10 @@ class _Reader:
             number = math.inf
         if not math.isfinite(number):
             raise self.fail(where, f"expected a finite number, got {repr(value)[:40]}")
+        if abs(number) > MAX_COORDINATE:
+            raise self.fail(
+                where, f"{number:g} is beyond +-{MAX_COORDINATE:g}, larger than any map covcli handles"
+            )
         return number
 
     def point(self, value: Any, where: str, size: int = 2) -> tuple[float, ...]:

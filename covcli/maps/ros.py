@@ -90,12 +90,16 @@ def read_pgm(path: Path, blob: bytes) -> np.ndarray:
 
 def _read_image(path: Path) -> tuple[np.ndarray, np.ndarray | None, bytes]:
     """(grey 0..1, alpha 0..1 or None, raw bytes) of an occupancy image, first row = top."""
+    from covcli.input_files import read_regular_file
+
     try:
-        blob = path.read_bytes()
+        blob = read_regular_file(path, "image file")
     except FileNotFoundError:
         raise CovcliError(f"{path}: no such file (the image named by the ROS map YAML)") from None
     except OSError as exc:
-        raise CovcliError(f"cannot read {path}: {exc.strerror}") from None
+        raise CovcliError(
+            f"cannot read {path} (the image named by the ROS map YAML): {exc.strerror}"
+        ) from None
     if blob[:2] in (b"P5", b"P2"):
         return read_pgm(path, blob), None, blob
     import io
@@ -168,4 +172,5 @@ def read_ros(path: Path, blob: bytes) -> MapModel:
         robot_radius=radius,
         cell_size=None,
         source_hashes={"map": sha256_of_bytes(blob), "image": sha256_of_bytes(image_blob)},
+        source_files=[str(image_path)],
     )

@@ -1,0 +1,644 @@
+"""Issue 13's reproducers: hostile or broken input ends in one `covcli: error:` line and exit 1.
+
+Each test feeds what an adversarial pass found (edited artefacts, hostile YAML, unwritable places,
+cache damage, ...) through the real entry point and checks the contract: exit 1, one line, no
+traceback, nothing written. The fuzz property at the end mutates valid artefacts at random.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from covcli import CovcliError
+from covcli.artefacts import content_hash, load_artefact, parse_artefact, to_text
+from covcli.divide import divide
+from covcli.grid import MOVE_DX, MOVE_DY
+from covcli.maps import load_map
+from covcli.movemap import movement_map
+from covcli.plan import plan
+from covcli.trajectory import trajectory
+
+from .conftest import ARENA, ROOT
+from .test_cli_errors import assert_clean_failure
+
+COVCLI = [sys.executable, "-m", "covcli"]
+
+
+@pytest.fixture(scope="module")
+def chain(tmp_path_factory) -> dict[str, Path]:
+    """movemap -> division -> plan -> trajectory of the arena at 0.5 m, `good` starts, as files."""
+    folder = tmp_path_factory.mktemp("chain")
+    mm = movement_map(load_map(ARENA), cell_size=0.5)
+    d = divide(mm, [tuple(p) for p in mm.start_sets["good"]])
+    p = plan(d)
+    t = trajectory(p)
+    paths = {}
+    for name, art in (("movemap", mm), ("division", d), ("plan", p), ("trajectory", t)):
+        paths[name] = folder / f"{name}.json"
+        paths[name].write_text(to_text(art))
+    return paths
+
+
+def edited(chain, name: str, tmp_path: Path, edit) -> Path:
+    data = json.loads(chain[name].read_text())
+    edit(data)
+    path = tmp_path / f"edited-{name}.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
+# ------------------------------------------------------------------------- artefact validation
+
+
+def test_division_moves_off_the_grid_or_into_blocked_cells_are_refused(chain, tmp_path, run_cli):
+    def everything(d):
+        d["moves"] = [[255 if a >= 0 else 0 for a in row] for row in d["assignment"]]
+
+    def off_top(d):
+        d["moves"][-1] = [8 if a >= 0 else 0 for a in d["assignment"][-1]]  # bit 3 = down ... and up
+        d["moves"][-1] = [4 if a >= 0 else 0 for a in d["assignment"][-1]]  # bit 2 = up, off the top row
+
+    def from_blocked(d):
+        iy, ix = next((j, i) for j, row in enumerate(d["assignment"]) for i, a in enumerate(row) if a < 0)
+        d["moves"][iy][ix] = 1
+
+    for edit in (everything, off_top, from_blocked):
+        bad = edited(chain, "division", tmp_path, edit)
+        out = tmp_path / "p.json"
+        assert_clean_failure(run_cli("plan", bad, "-o", out), out, code=1, match="damaged")
+
+
+def test_start_cells_outside_the_grid_or_their_region_are_refused(chain, tmp_path, run_cli):
+    def far(d):
+        d["robots"][0]["cell"] = [999, 999]
+
+    def other_region(d):
+        d["robots"][0]["cell"] = d["robots"][1]["cell"]
+
+    for edit, match in ((far, "outside"), (other_region, "not in its own region")):
+        bad = edited(chain, "division", tmp_path, edit)
+        out = tmp_path / "p.json"
+        assert_clean_failure(run_cli("plan", bad, "-o", out), out, code=1, match=match)
+
+
+def test_plans_that_jump_leave_the_grid_or_step_on_other_cells_are_refused(chain, tmp_path, run_cli):
+    def jump(p):
+        p["robots"][0]["waypoints"][3] = [0, 0]
+
+    def off_grid(p):
+        p["robots"][0]["waypoints"].append([-1, p["robots"][0]["waypoints"][-1][1]])
+        p["robots"][0]["metrics"]["waypoints"] += 1
+
+    def other_region(p):
+        p["robots"][0]["waypoints"] = p["robots"][1]["waypoints"]
+        p["robots"][0]["metrics"]["waypoints"] = len(p["robots"][1]["waypoints"])
+
+    for edit, match in ((jump, "not neighbours"), (off_grid, "outside the grid"), (other_region, "region")):
+        bad = edited(chain, "plan", tmp_path, edit)
+        out = tmp_path / "t.json"
+        line = assert_clean_failure(run_cli("trajectory", bad, "-o", out), out, code=1, match="damaged")
+        assert match in line, line
+
+
+def _thin_wall_step(division) -> tuple[int, list, tuple]:
+    """(robot, a legal path from its start, a neighbouring cell of its region behind a wall)."""
+    a = np.array(division.assignment)
+    moves = np.array(division.moves)
+    mm = movement_map(load_map(ARENA), cell_size=0.2)
+    legal = np.array(mm.moves)
+    ny, nx = a.shape
+    for r in division.robots:
+        start = tuple(r.cell)
+        parent = {start: None}
+        queue = deque([start])
+        while queue:  # BFS over the region's own moves
+            cx, cy = queue.popleft()
+            for k in range(8):
+                if (moves[cy, cx] >> k) & 1:
+                    nxt = (cx + int(MOVE_DX[k]), cy + int(MOVE_DY[k]))
+                    if nxt not in parent:
+                        parent[nxt] = (cx, cy)
+                        queue.append(nxt)
+        for cx, cy in parent:
+            for k in range(4):  # straight steps only: a diagonal may be illegal for its corners alone
+                tx, ty = cx + int(MOVE_DX[k]), cy + int(MOVE_DY[k])
+                if 0 <= tx < nx and 0 <= ty < ny and a[ty, tx] == r.index and not (legal[cy, cx] >> k) & 1:
+                    path, at = [], (cx, cy)
+                    while at is not None:
+                        path.append(list(at))
+                        at = parent[at]
+                    return r.index, path[::-1], (tx, ty)
+    raise AssertionError("the arena at 0.2 m has no wall between two cells of one region")
+
+
+def test_a_step_through_a_thin_wall_is_refused(tmp_path, run_cli):
+    mm = movement_map(load_map(ARENA), cell_size=0.2)
+    d = divide(mm, [tuple(p) for p in mm.start_sets["good"]])
+    data = json.loads(to_text(plan(d)))
+    robot, path, behind = _thin_wall_step(d)
+    waypoints = [*path, list(behind)]
+    data["robots"][robot]["waypoints"] = waypoints
+    data["robots"][robot]["metrics"]["waypoints"] = len(waypoints)
+    bad = tmp_path / "wall.json"
+    bad.write_text(json.dumps(data))
+    out = tmp_path / "t.json"
+    assert_clean_failure(run_cli("trajectory", bad, "-o", out), out, code=1, match="runs into an obstacle")
+
+
+def test_non_finite_numbers_are_refused_in_every_artefact(chain, tmp_path, run_cli):
+    for name, edit in (
+        ("trajectory", lambda t: t["robots"][0]["x"].__setitem__(5, float("nan"))),
+        ("trajectory", lambda t: t["robots"][0]["t"].__setitem__(5, float("inf"))),
+        ("plan", lambda p: p["robots"][0]["metrics"].__setitem__("length_m", float("inf"))),
+        ("division", lambda d: d["metrics"].__setitem__("gini", float("nan"))),
+        ("movemap", lambda m: m["grid"].__setitem__("xmin", float("-inf"))),
+    ):
+        bad = edited(chain, name, tmp_path, edit)
+        assert "NaN" in bad.read_text() or "Infinity" in bad.read_text()
+        assert_clean_failure(run_cli("report", bad), tmp_path / "none", code=1, match="not allowed")
+    # through pydantic too (a float field given a huge integer that is no float)
+    bad = edited(
+        chain, "plan", tmp_path, lambda p: p["robots"][0]["metrics"].__setitem__("length_m", 10**400)
+    )
+    assert_clean_failure(run_cli("report", bad), tmp_path / "none", code=1, match="damaged")
+
+
+def test_trajectories_that_go_back_in_time_or_jump_are_refused_by_track(chain, tmp_path, run_cli):
+    def backwards(t):
+        t["robots"][0]["t"][5] = t["robots"][0]["t"][3]
+
+    def teleport(t):
+        t["robots"][0]["x"][7] += 0.4
+
+    for edit, match in ((backwards, "does not increase"), (teleport, "speed")):
+        bad = edited(chain, "trajectory", tmp_path, edit)
+        result = run_cli("track", bad, "--robot", "0=udp://127.0.0.1:9")
+        assert_clean_failure(result, tmp_path / "none", code=1, match=match)
+
+
+def test_movemap_counts_must_agree_with_the_grids(chain, tmp_path, run_cli):
+    for field, value in (("free_cells", 3), ("legal_moves", 1), ("components", 7), ("cells", 1)):
+        bad = edited(chain, "movemap", tmp_path, lambda m, f=field, v=value: m["counts"].__setitem__(f, v))
+        out = tmp_path / "d.json"
+        result = run_cli("divide", bad, "--start-set", "good", "-o", out)
+        assert_clean_failure(result, out, code=1, match=f"counts.{field}")
+
+
+def test_every_golden_and_experiment_artefact_passes_the_checks():
+    files = sorted((ROOT / "tests" / "golden").rglob("*.json")) + sorted(
+        (ROOT / "experiments").rglob("*.json")
+    )
+    read = 0
+    for f in files:
+        head = f.read_text()[:200]
+        if '"kind": "covcli.' in head:
+            load_artefact(f)
+            read += 1
+    assert read >= 20
+
+
+# ------------------------------------------------------------------------- hostile input files
+
+
+def test_deep_nesting_anywhere_is_one_error_line(chain, tmp_path, run_cli):
+    deep_yaml = "bounds: " + "[" * 20000 + "]" * 20000 + "\n"
+    deep_json = '{"kind": "covcli.plan", "version": 1, "x": ' + "[" * 20000 + "]" * 20000 + "}"
+    (tmp_path / "map.yaml").write_text(deep_yaml)
+    (tmp_path / "art.json").write_text(deep_json)
+    (tmp_path / "config.yaml").write_text(deep_yaml.replace("bounds", "movemap"))
+    (tmp_path / "starts.yaml").write_text(deep_yaml.replace("bounds", "starts"))
+    (tmp_path / "sweep.yaml").write_text(deep_yaml.replace("bounds", "maps"))
+    out = tmp_path / "out"
+    assert_clean_failure(run_cli("movemap", tmp_path / "map.yaml", "-o", out), out, code=1, match="nested")
+    assert_clean_failure(run_cli("report", tmp_path / "art.json"), out, code=1, match="nested")
+    assert_clean_failure(
+        run_cli("run", ARENA, "--config", tmp_path / "config.yaml", "-o", out), out, code=1, match="nested"
+    )
+    result = run_cli("divide", chain["movemap"], "--starts-file", tmp_path / "starts.yaml", "-o", out)
+    assert_clean_failure(result, out, code=1, match="nested")
+    assert_clean_failure(run_cli("batch", tmp_path / "sweep.yaml", "-o", out), out, code=1, match="nested")
+
+
+def test_yaml_alias_bombs_loops_and_repeated_keys_are_refused(tmp_path, run_cli):
+    bomb = "a: &a [1,1,1,1,1,1,1,1,1,1]\n"
+    for level, name in enumerate("bcdefghij"):
+        prev = "abcdefghij"[level]
+        bomb += f"{name}: &{name} [{', '.join(['*' + prev] * 10)}]\n"
+    cases = {
+        "bomb.yaml": (bomb + "bounds: [0, 0, 1, 1]\n", "aliases"),
+        "loop.yaml": ("bounds: &x [0, 0, 1, *x]\n", "contains itself"),
+        "twice.yaml": ("robot_radius: 0.1\nbounds: [0, 0, 1, 1]\nbounds: [0, 0, 2, 2]\n", "given twice"),
+    }
+    out = tmp_path / "mm.json"
+    for name, (text, match) in cases.items():
+        (tmp_path / name).write_text(text)
+        t0 = time.perf_counter()
+        assert_clean_failure(run_cli("movemap", tmp_path / name, "-o", out), out, code=1, match=match)
+        assert time.perf_counter() - t0 < 10
+
+
+def test_huge_coordinates_are_refused(tmp_path, run_cli):
+    out = tmp_path / "mm.json"
+    texts = [
+        "robot_radius: 0.1\nbounds: {xmin: -1.0e+308, ymin: 0, xmax: 1.0e+308, ymax: 1}\n",
+        "robot_radius: 0.1\nwall_width: 0.1\nbounds: {xmin: 0, ymin: 0, xmax: 10, ymax: 10}\n"
+        "walls:\n  - [[0, 0], [1.0e+308, 5]]\n",
+    ]
+    for i, text in enumerate(texts):
+        path = tmp_path / f"huge{i}.yaml"
+        path.write_text(text)
+        assert_clean_failure(run_cli("movemap", path, "-o", out), out, code=1, match="beyond")
+    result = run_cli("movemap", ARENA, "--cell-size", "1e-300", "-o", out)
+    assert_clean_failure(result, out, code=1, match="more than covcli handles")
+
+
+def test_ros_images_must_be_regular_files(tmp_path, run_cli):
+    fifo = tmp_path / "fifo.pgm"
+    os.mkfifo(fifo)
+    out = tmp_path / "mm.json"
+    for image in ("/dev/zero", str(fifo)):
+        (tmp_path / "ros.yaml").write_text(
+            f"image: {image}\nresolution: 0.1\norigin: [0, 0, 0]\nfree_thresh: 0.196\noccupied_thresh: 0.65\n"
+        )
+        t0 = time.perf_counter()
+        result = run_cli("movemap", tmp_path / "ros.yaml", "--robot-radius", "0.1", "-o", out)
+        assert_clean_failure(result, out, code=1, match="not a regular file")
+        assert time.perf_counter() - t0 < 10
+    assert_clean_failure(run_cli("report", "/dev/zero"), out, code=1, match="not a regular file")
+
+
+def test_memory_estimate_names_a_cell_size_that_fits():
+    from covcli.grid import BYTES_PER_CELL, check_memory
+
+    check_memory(1000, 0.1, available=1000 * BYTES_PER_CELL)
+    with pytest.raises(CovcliError, match=r"choose --cell-size 0\.2\d* or larger"):
+        check_memory(4_000_000, 0.1, available=1_000_000 * BYTES_PER_CELL)
+
+
+# ------------------------------------------------------------------------- run, outputs, places
+
+
+@pytest.mark.parametrize(
+    "config, match",
+    [
+        ("movemap: {cell_size: abc}\n", "cell_size must be a number"),
+        ("divide: {max_iter: x}\n", "max_iter must be a number"),
+        ("plan: {planner: foo}\n", "planner"),
+        ("trajectory: {speed: fast}\n", "speed must be a number"),
+        ("starts: 5\n", "expected a list"),
+        ("start_set: [1]\n", "start_set must be a name"),
+    ],
+)
+def test_run_checks_its_config_before_anything_and_creates_nothing(tmp_path, run_cli, config, match):
+    (tmp_path / "c.yaml").write_text(config + ("start_set: good\n" if "start" not in config else ""))
+    out = tmp_path / "out"
+    result = run_cli("run", ARENA, "--config", tmp_path / "c.yaml", "-o", out, "--cache-dir", tmp_path / "k")
+    assert_clean_failure(result, out, code=1, match=match)
+    assert not (tmp_path / "k").exists()
+
+
+def test_run_refuses_unknown_start_sets_and_dash_before_any_stage(tmp_path, run_cli):
+    out = tmp_path / "out"
+    k = tmp_path / "k"
+    assert_clean_failure(
+        run_cli("run", ARENA, "--start-set", "nope", "-o", out, "--cache-dir", k), out, code=1
+    )
+    assert not k.exists()
+    result = run_cli("run", ARENA, "--start-set", "good", "-o", "-", "--cache-dir", k)
+    assert_clean_failure(result, Path("-"), code=1, match="not '-'")
+
+
+def test_places_that_cannot_be_written_are_one_error_line(chain, tmp_path, run_cli):
+    (tmp_path / "loop1").symlink_to(tmp_path / "loop2")
+    (tmp_path / "loop2").symlink_to(tmp_path / "loop1")
+    (tmp_path / "a-file").write_text("x")
+    div = chain["division"]
+    for args in (
+        ("plan", div, "-o", "/proc/x.json"),
+        ("plan", div, "-o", tmp_path / "loop1"),
+        ("plan", div, "-o", f"{tmp_path / 'newdir'}/"),
+        ("schemas", "/proc/x"),
+        ("run", ARENA, "--start-set", "good", "-o", tmp_path / "o", "--cache-dir", tmp_path / "a-file"),
+        ("run", ARENA, "--start-set", "good", "-o", tmp_path / "o", "--cache-dir", "/proc/k"),
+    ):
+        result = run_cli(*args)
+        assert_clean_failure(result, tmp_path / "o", code=1)
+    assert not (tmp_path / "newdir").exists()
+
+
+def test_outputs_never_replace_inputs(chain, tmp_path, run_cli):
+    copy = tmp_path / "o.yaml"
+    copy.write_bytes(ARENA.read_bytes())
+    result = run_cli("movemap", copy, "-o", copy)
+    assert result.exit_code == 1 and "would replace the input" in result.stderr
+    assert copy.read_bytes() == ARENA.read_bytes()
+    mm = tmp_path / "mm.json"
+    mm.write_bytes(chain["movemap"].read_bytes())
+    os.chdir(tmp_path)
+    for out in ("mm.json", "./mm.json", str(mm)):
+        result = run_cli("divide", "mm.json", "--start-set", "good", "-o", out)
+        assert result.exit_code == 1 and "would replace the input" in result.stderr
+    assert mm.read_bytes() == chain["movemap"].read_bytes()
+
+
+def test_a_failing_picture_leaves_no_movement_map(tmp_path, run_cli):
+    out = tmp_path / "mm.json"
+    result = run_cli("movemap", ARENA, "-o", out, "--render", tmp_path / "nodir" / "x.png")
+    assert_clean_failure(result, out, code=1, match="does not exist")
+
+
+def test_run_writes_its_set_of_files_at_once(tmp_path, monkeypatch):
+    """Everything is computed before the folder appears: a failure in the last step (pictures)
+    leaves no folder, and a run into an existing folder leaves the old set there."""
+    from covcli import pipeline, render
+
+    def broken(_artefact):
+        raise CovcliError("no pictures today")
+
+    monkeypatch.setattr(render, "png_bytes", broken)
+    out = tmp_path / "out"
+    with pytest.raises(CovcliError, match="no pictures"):
+        pipeline.run(ARENA, out, start_set="good", params=_fast_params(), cache_dir=None)
+    assert not out.exists()
+    assert not [p for p in tmp_path.iterdir()], "a staging folder was left behind"
+
+
+def test_sigterm_during_a_run_leaves_no_partial_folder(tmp_path):
+    out = tmp_path / "out"
+    proc = subprocess.Popen([*COVCLI, "run", str(ARENA), "--start-set", "good", "--cell-size", "0.1",
+                             "-o", str(out), "--no-cache", "-q"], stderr=subprocess.PIPE, text=True)  # fmt: skip
+    time.sleep(2.5)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    if proc.returncode == 0:
+        pytest.fail("the run finished before SIGTERM; make it longer")
+    assert proc.returncode == 143, err
+    assert "Traceback" not in err
+    assert not out.exists() or sorted(p.name for p in out.iterdir()) == sorted(
+        [
+            "movemap.json",
+            "division.json",
+            "plan.json",
+            "trajectory.json",
+            "trajectory.mcap",
+            "division.png",
+            "plan.png",
+        ]
+    )
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")], "staging folder left behind"
+
+
+def _fast_params():
+    from covcli.pipeline import merge_params
+
+    return merge_params(None, {"movemap": {"cell_size": 0.5}})
+
+
+# ------------------------------------------------------------------------- batch
+
+
+def test_a_sweep_of_a_million_jobs_is_refused_with_its_count(tmp_path, run_cli):
+    values = "[" + ", ".join(str(0.1 + i / 100) for i in range(10)) + "]"
+    (tmp_path / "s.yaml").write_text(
+        f"maps: [{ARENA}]\nstarts: [{{set: good}}]\nsweep:\n  divide:\n"
+        + "".join(f"    {n}: {values}\n" for n in ("c", "cc_variation", "random_level"))
+        + "  trajectory:\n"
+        + "".join(f"    {n}: {values}\n" for n in ("speed", "dt", "smooth"))
+    )
+    out = tmp_path / "out"
+    t0 = time.perf_counter()
+    result = run_cli("batch", tmp_path / "s.yaml", "-o", out, "--dry-run")
+    assert_clean_failure(result, out, code=1, match="1,000,000 jobs")
+    assert time.perf_counter() - t0 < 30
+
+
+def _children(pid: int) -> list[int]:
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                found.append(int(entry.name))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc to find the workers")
+def test_batch_workers_exit_when_the_batch_is_killed(tmp_path):
+    (tmp_path / "s.yaml").write_text(
+        f"maps: [{ARENA}]\nstarts: [{{random: 3, seed: [1, 2, 3, 4, 5, 6]}}]\ncell_sizes: [0.1]\n"
+    )
+    proc = subprocess.Popen([*COVCLI, "batch", str(tmp_path / "s.yaml"), "-o", str(tmp_path / "out"),
+                             "--jobs", "2", "--cache-dir", str(tmp_path / "k"), "-q"])  # fmt: skip
+    workers: list[int] = []
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and len(workers) < 2:
+        time.sleep(0.2)
+        workers = [
+            c for c in _children(proc.pid) if "multiprocessing" in Path(f"/proc/{c}/cmdline").read_text()
+        ]
+    assert len(workers) >= 2, "the batch never started its workers"
+    proc.kill()
+    proc.wait()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and any(_alive(w) for w in workers):
+        time.sleep(0.2)
+    left = [w for w in workers if _alive(w)]
+    for w in left:
+        os.kill(w, signal.SIGKILL)
+    assert not left, "workers outlived their batch"
+
+
+# ------------------------------------------------------------------------- the cache
+
+
+def test_the_cache_key_holds_the_map_name(tmp_path):
+    """Copies of one map under other names: a cached run gives the fresh run's bytes."""
+    from covcli import pipeline
+
+    source = "".join(line for line in ARENA.read_text().splitlines(True) if not line.startswith("name:"))
+    for name in ("a", "b"):
+        (tmp_path / f"{name}.yaml").write_text(source)
+    k = tmp_path / "k"
+    params = _fast_params()
+    for name in ("a", "b"):
+        pipeline.run(tmp_path / f"{name}.yaml", tmp_path / f"o{name}", start_set="good", params=params,
+                     cache_dir=k, pictures=False)  # fmt: skip
+    pipeline.run(tmp_path / "b.yaml", tmp_path / "fresh", start_set="good", params=params, cache_dir=None,
+                 pictures=False)  # fmt: skip
+    for f in ("movemap.json", "division.json", "plan.json", "trajectory.json", "trajectory.mcap"):
+        assert (tmp_path / "ob" / f).read_bytes() == (tmp_path / "fresh" / f).read_bytes(), f
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    name=st.sampled_from(["a", "b", "arena"]),
+    cell=st.sampled_from([0.4, 0.5, 0.6]),
+    seed=st.integers(0, 2),
+    speed=st.sampled_from([0.1, 0.2]),
+)
+def test_cached_bytes_are_fresh_bytes(tmp_path_factory, name, cell, seed, speed):
+    """Over varied inputs sharing one cache, every served file equals what a fresh run writes."""
+    from covcli import pipeline
+
+    root = tmp_path_factory.getbasetemp() / "cache-vs-fresh"
+    root.mkdir(exist_ok=True)
+    map_path = root / f"{name}.yaml"
+    if not map_path.exists():
+        map_path.write_text(ARENA.read_text())
+    params = pipeline.merge_params(None, {"movemap": {"cell_size": cell}, "divide": {"seed": seed},
+                                          "trajectory": {"speed": speed}})  # fmt: skip
+    tag = f"{name}-{cell}-{seed}-{speed}"
+    cached = pipeline.run(map_path, root / f"c-{tag}", start_set="good", params=params, cache_dir=root / "k")
+    fresh = pipeline.run(map_path, root / f"f-{tag}", start_set="good", params=params, cache_dir=None)
+    for f in cached.outputs:
+        assert cached.outputs[f].read_bytes() == fresh.outputs[f].read_bytes(), f
+
+
+def _entries(k: Path, ext: str) -> list[Path]:
+    return sorted(p for p in k.rglob(f"*.{ext}"))
+
+
+def test_cache_entries_that_are_not_what_their_key_says_are_recomputed(tmp_path):
+    from covcli import pipeline
+    from covcli.canonical import sha256_of_bytes
+
+    k = tmp_path / "k"
+    params = _fast_params()
+    first = pipeline.run(ARENA, tmp_path / "o1", start_set="good", params=params, cache_dir=k)
+    other = pipeline.merge_params(None, {"movemap": {"cell_size": 0.5}, "plan": {"planner": "stc"}})
+    pipeline.run(ARENA, tmp_path / "o2", start_set="good", params=other, cache_dir=k)
+
+    plan_entry = pipeline._Cache(k).path(first.keys["plan"], "json")
+    division_entry = pipeline._Cache(k).path(first.keys["divide"], "json")
+    stc_plan = (tmp_path / "o2" / "plan.json").read_bytes()
+    cases = {
+        "another kind": division_entry.read_bytes(),
+        "another run's plan": stc_plan,
+        "not JSON at all": b"{ broken",
+    }
+    for what, blob in cases.items():
+        plan_entry.write_bytes(blob)
+        plan_entry.with_name(plan_entry.name + ".sha256").write_text(sha256_of_bytes(blob) + "\n")
+        plan_entry.with_name(plan_entry.name + ".meta.json").write_text(
+            '{"seconds": "abc", "peak_bytes": []}'
+        )
+        again = pipeline.run(ARENA, tmp_path / "o3", start_set="good", params=params, cache_dir=k)
+        assert not again.cached["plan"], what
+        assert (tmp_path / "o3" / "plan.json").read_bytes() == (tmp_path / "o1" / "plan.json").read_bytes(), (
+            what
+        )
+    # the PNG and MCAP of another run
+    for name, ext in (("plan.png", "png"), ("mcap", "mcap")):
+        entry = pipeline._Cache(k).path(first.keys[name], ext)
+        blob = (tmp_path / "o2" / ("plan.png" if ext == "png" else "trajectory.mcap")).read_bytes()
+        entry.write_bytes(blob)
+        entry.with_name(entry.name + ".sha256").write_text(sha256_of_bytes(blob) + "\n")
+        again = pipeline.run(ARENA, tmp_path / "o4", start_set="good", params=params, cache_dir=k)
+        assert not again.cached[name], name
+        written = tmp_path / "o4" / ("plan.png" if ext == "png" else "trajectory.mcap")
+        reference = tmp_path / "o1" / ("plan.png" if ext == "png" else "trajectory.mcap")
+        assert written.read_bytes() == reference.read_bytes(), name
+
+
+# ------------------------------------------------------------------------- fuzz
+
+
+def _mutations(draw, data):
+    """Change one value somewhere in the JSON tree: another type, a huge or negative number, NaN,
+    a removed key, a shortened or lengthened list."""
+    node, path = data, []
+    for _ in range(draw(st.integers(1, 8))):
+        if isinstance(node, dict) and node:
+            key = draw(st.sampled_from(sorted(node)))
+        elif isinstance(node, list) and node:
+            key = draw(st.integers(0, len(node) - 1))
+        else:
+            break
+        path.append(key)
+        if not isinstance(node[key], (dict, list)):
+            break
+        node = node[key]
+    if not path:
+        return data
+    parent = data
+    for key in path[:-1]:
+        parent = parent[key]
+    key = path[-1]
+    choice = draw(st.sampled_from(["value", "delete", "shorten", "lengthen"]))
+    value = draw(
+        st.one_of(
+            st.integers(-(2**70), 2**70),
+            st.sampled_from([0, -1, 1, 255, 256, 10**9, float("nan"), float("inf"), -1e308]),
+            st.floats(allow_nan=False, allow_infinity=False),
+            st.text(max_size=5),
+            st.none(),
+            st.booleans(),
+            st.just([]),
+            st.just({}),
+            st.just([[1, 2], [3]]),
+        )
+    )
+    if choice == "delete":
+        del parent[key]
+    elif choice == "shorten" and isinstance(parent[key], list):
+        parent[key] = parent[key][: len(parent[key]) // 2]
+    elif choice == "lengthen" and isinstance(parent[key], list) and parent[key]:
+        parent[key] = parent[key] + parent[key][-1:]
+    else:
+        parent[key] = value
+    return data
+
+
+_COMMANDS = {
+    "movemap": [("divide", "{f}", "--start-set", "good", "-o", "{o}"), ("render", "{f}", "-o", "{o}.png")],
+    "division": [("plan", "{f}", "-o", "{o}"), ("plan", "{f}", "--planner", "stc", "-o", "{o}")],
+    "plan": [("trajectory", "{f}", "-o", "{o}"), ("report", "{f}")],
+    "trajectory": [("report", "{f}"), ("inspect", "{f}"), ("diff", "{f}", "{f}")],
+}
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_mutated_artefacts_end_in_exit_0_or_1(chain, tmp_path_factory, run_cli, data):
+    kind = data.draw(st.sampled_from(sorted(_COMMANDS)))
+    tree = _mutations(data.draw, json.loads(chain[kind].read_text()))
+    folder = tmp_path_factory.mktemp("fuzz")
+    f = folder / "in.json"
+    f.write_text(json.dumps(tree))
+    command = data.draw(st.sampled_from(_COMMANDS[kind]))
+    args = [a.format(f=f, o=folder / "out") for a in command]
+    t0 = time.perf_counter()
+    result = run_cli(*args)
+    assert result.exit_code in (0, 1), (args, result.stderr)
+    assert "Traceback" not in result.stderr and "internal error" not in result.stderr, result.stderr
+    assert time.perf_counter() - t0 < 30
+
+
+def test_a_valid_artefact_still_reads(chain):
+    for path in chain.values():
+        art = load_artefact(path)
+        assert parse_artefact(to_text(art), "again").model_dump() == art.model_dump()
+        assert content_hash(art)
