@@ -586,7 +586,7 @@ def inspect_command(
     """Say what a file holds: kind, version, producer, inputs, parameters and counts."""
     from covcli.canonical import dumps_pretty
 
-    if file.endswith(".mcap"):
+    if file.endswith((".mcap", ".mcap.partial")):
         from covcli.mcap_io import read_summary
 
         typer.echo(dumps_pretty(read_summary(file)), nl=False)

@@ -215,21 +215,35 @@ def transform_message(seconds: float, child: str, x: float, y: float, heading_de
 class McapStream:
     """An MCAP file written while something runs (the log of ``covcli track``).
 
-    Messages go to a temporary file next to the target; :meth:`close` finishes the file (summary,
-    index) and renames it into place, so an interrupted run still leaves a complete, readable
-    log, and a crash before close leaves no half-written file under the target name. Schemas:
-    the Foxglove ones of this module, plus any given to :meth:`channel`.
+    Messages go to ``<target>.partial`` beside the target, and at least every
+    :data:`FLUSH_SECONDS` the chunk in progress is finished and handed to the operating system,
+    so a process killed outright (SIGKILL, power cut of the host aside) leaves a ``.partial``
+    file holding everything up to the last flush: an MCAP without its summary, which
+    :func:`read_summary` (and ``covcli inspect``) reads record by record. :meth:`close` finishes
+    the file (summary, index) and renames it to the target, so a complete log never sits under
+    the target name half-written. Schemas: the Foxglove ones of this module, plus any given to
+    :meth:`channel`.
     """
 
+    #: Longest stretch of recorded messages a crash may lose.
+    FLUSH_SECONDS = 0.5
+
     def __init__(self, path: str | Path):
+        import time
+
         from mcap.writer import CompressionType, Writer
 
         if str(path) == "-":
             raise CovcliError("an MCAP file needs a real, seekable file: give a file name, not '-'")
         self.target = Path(path)
-        parent = check_writable(self.target)
-        fd, self.tmp = tempfile.mkstemp(prefix=f".{self.target.name}.", suffix=".tmp", dir=parent)
-        self.stream = os.fdopen(fd, "wb")
+        check_writable(self.target)
+        self.tmp = str(self.target) + ".partial"
+        try:
+            self.stream = open(self.tmp, "wb")  # noqa: SIM115 - closed in close()
+        except OSError as exc:
+            raise CovcliError(f"cannot write {self.tmp}: {exc.strerror or exc}") from None
+        self._clock = time.monotonic
+        self._flushed = self._clock()
         self.writer = Writer(self.stream, compression=CompressionType.ZSTD)
         self.writer.start(profile="", library=f"covcli {__version__}")
         self.schema_ids: dict[str, int] = {}
@@ -251,6 +265,13 @@ class McapStream:
         self.writer.add_message(
             channel, log_time=ns, publish_time=ns, sequence=self.sequence, data=_dumps(message)
         )
+        if self._clock() - self._flushed >= self.FLUSH_SECONDS:
+            self.flush()
+
+    def flush(self) -> None:
+        """Finish the chunk in progress and pass every byte so far to the operating system."""
+        self.writer.flush()
+        self._flushed = self._clock()
 
     def metadata(self, name: str, values: dict[str, str]) -> None:
         self.writer.add_metadata(name, values)
@@ -262,11 +283,9 @@ class McapStream:
         try:
             self.writer.finish()
             self.stream.close()
-            os.chmod(self.tmp, 0o666 & ~_umask())
             os.replace(self.tmp, self.target)
-        except BaseException:
-            Path(self.tmp).unlink(missing_ok=True)
-            raise
+        except OSError as exc:  # the .partial file stays: it holds what was recorded
+            raise CovcliError(f"cannot finish the log {self.target}: {exc.strerror or exc} (see {self.tmp})") from None
 
 
 def write_mcap(path: str | Path, plan: PlanV1, traj: TrajectoryV1, sources: dict[str, Envelope]) -> None:
@@ -347,9 +366,20 @@ def _umask() -> int:
 
 
 def read_summary(path: str | Path) -> dict:
-    """What an MCAP file holds: topics with schema and message counts, metadata, attachments."""
+    """What an MCAP file holds: topics with schema and message counts, metadata, attachments.
+
+    A file without its summary (the ``.partial`` log of a killed ``covcli track``) is read
+    record by record up to where it ends; the result then says ``"complete": false``."""
     from mcap.reader import make_reader
 
+    try:
+        with open(path, "rb") as f:
+            f.seek(-8, os.SEEK_END)
+            complete = f.read(8) == b"\x89MCAP0\r\n"
+    except OSError:
+        complete = True  # let the reader below say what is wrong
+    if not complete:
+        return _read_partial(path)
     try:
         with open(path, "rb") as f:
             reader = make_reader(f, validate_crcs=True)
@@ -368,5 +398,42 @@ def read_summary(path: str | Path) -> dict:
         raise CovcliError(f"{path}: no such file") from None
     except Exception as exc:  # the mcap reader raises many kinds for a damaged file
         raise CovcliError(f"{path} is not a readable MCAP file ({type(exc).__name__}: {exc})") from None
-    return {"topics": topics, "metadata": metadata, "attachments": attachments,
+    return {"topics": topics, "metadata": metadata, "attachments": attachments, "complete": True,
             "messages": stats.message_count, "duration_s": (stats.message_end_time - stats.message_start_time) / 1e9}  # fmt: skip
+
+
+def _read_partial(path: str | Path) -> dict:
+    """:func:`read_summary` of an MCAP file cut short: every whole record up to the cut."""
+    from mcap.records import Attachment, Channel, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+
+    schemas, channels, counts, metadata, attachments = {}, {}, {}, {}, []
+    first = last = None
+    try:
+        with open(path, "rb") as f:
+            try:
+                for record in StreamReader(f, skip_magic=False, emit_chunks=False).records:
+                    if isinstance(record, Schema):
+                        schemas[record.id] = record.name
+                    elif isinstance(record, Channel):
+                        channels[record.id] = record
+                    elif isinstance(record, Message):
+                        counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
+                        first = record.log_time if first is None else min(first, record.log_time)
+                        last = record.log_time if last is None else max(last, record.log_time)
+                    elif isinstance(record, Metadata):
+                        metadata[record.name] = dict(record.metadata)
+                    elif isinstance(record, Attachment):
+                        attachments.append(record.name)
+            except Exception:  # noqa: BLE001, S110 - the cut: a record or chunk that was not finished
+                pass
+    except FileNotFoundError:
+        raise CovcliError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise CovcliError(f"cannot read {path}: {exc.strerror or exc}") from None
+    if not channels and not schemas:
+        raise CovcliError(f"{path} is not a readable MCAP file (no records before it ends)")
+    topics = {ch.topic: {"schema": schemas.get(ch.schema_id, "?"), "messages": counts.get(cid, 0)}
+              for cid, ch in sorted(channels.items())}  # fmt: skip
+    return {"topics": topics, "metadata": metadata, "attachments": attachments, "complete": False,
+            "messages": sum(counts.values()), "duration_s": 0.0 if first is None else (last - first) / 1e9}  # fmt: skip

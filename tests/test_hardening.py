@@ -642,3 +642,36 @@ def test_a_valid_artefact_still_reads(chain):
         art = load_artefact(path)
         assert parse_artefact(to_text(art), "again").model_dump() == art.model_dump()
         assert content_hash(art)
+
+
+# ------------------------------------------------------------------------- track log
+
+
+def test_a_killed_track_leaves_a_readable_log_of_what_it_recorded(chain, tmp_path):
+    from covcli.mcap_io import read_summary
+    from covcli.track import robot_agent as A
+
+    from .test_track import udp_agent
+
+    one = load_artefact(chain["trajectory"])
+    one = one.model_copy(update={"robots": one.robots[:1], "makespan": one.robots[0].mission_time})
+    traj_file = tmp_path / "one.json"
+    traj_file.write_text(to_text(one))
+    robot, url = udp_agent()
+    log = tmp_path / "track.mcap"
+    with robot:
+        proc = subprocess.Popen([*COVCLI, "track", str(traj_file), "--robot", f"0={url}", "--log", str(log), "-q"],
+                                stderr=subprocess.PIPE, text=True)  # fmt: skip
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and robot.agent.state != A.RUNNING:
+            time.sleep(0.05)
+        assert robot.agent.state == A.RUNNING
+        time.sleep(2.0)
+        proc.kill()
+        proc.communicate(timeout=20)
+    partial = Path(str(log) + ".partial")
+    assert not log.exists() and partial.stat().st_size > 0
+    summary = read_summary(partial)
+    assert summary["complete"] is False
+    assert summary["topics"]["/robot_0/pose"]["messages"] > 0
+    assert summary["duration_s"] > 0.5  # at most FLUSH_SECONDS of the two seconds are lost
