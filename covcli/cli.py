@@ -684,6 +684,45 @@ def _robot_options(values: list[str]) -> dict[int, str]:
     return robots
 
 
+def _read_key(path: str) -> bytes:
+    from covcli.track.robot_agent import read_key_file
+
+    try:
+        return read_key_file(path)
+    except FileNotFoundError:
+        raise CovcliError(f"{path}: no such key file") from None
+    except (OSError, ValueError) as exc:
+        raise CovcliError(
+            f"{exc}" if isinstance(exc, ValueError) else f"cannot read {path}: {exc.strerror}"
+        ) from None
+
+
+def _robot_keys(values: list[str], insecure: bool, robots: dict[int, str]) -> dict[int, bytes]:
+    """robot index -> key from --key-file FILE / INDEX=FILE; every robot needs one unless --insecure."""
+    if insecure:
+        if values:
+            raise CovcliError("give --key-file or --insecure, not both")
+        return {}
+    if not values:
+        raise CovcliError(
+            "give --key-file FILE (the key the robots' agents were started with) or --insecure "
+            "(anyone on the link could then drive the robots)"
+        )
+    common, keys = None, {}
+    for text in values:
+        index, sep, path = text.partition("=")
+        if sep and index.strip().isdigit():
+            keys[int(index)] = _read_key(path)
+        elif common is None:
+            common = _read_key(text)
+        else:
+            raise CovcliError("--key-file FILE (for every robot) is given twice")
+    missing = [i for i in robots if i not in keys and common is None]
+    if missing:
+        raise CovcliError(f"no --key-file for robot {missing[0]}")
+    return {i: keys.get(i, common) for i in robots}
+
+
 @app.command("track")
 def track_command(
     trajectory_file: Annotated[
@@ -704,6 +743,13 @@ def track_command(
     ] = 3.0,
     link_timeout: Annotated[float, typer.Option(help="Stop all when a robot is silent this long (s).")] = 1.0,
     start_delay: Annotated[float, typer.Option(help="Seconds between the start order and the start.")] = 0.5,
+    key_file: Annotated[
+        list[str] | None,
+        typer.Option(help="Key shared with the robots: FILE for all, or INDEX=FILE for one robot."),
+    ] = None,
+    insecure: Annotated[
+        bool, typer.Option("--insecure", help="Run without keys: anyone on the link could drive the robots.")
+    ] = False,
     json_out: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
     quiet: QuietOpt = False,
 ) -> None:
@@ -715,12 +761,13 @@ def track_command(
     from covcli.track.host import track
 
     robots = _robot_options(robot)
+    keys = _robot_keys(key_file or [], insecure, robots)
     traj = load_artefact(trajectory_file, expect="covcli.trajectory")
     if log is not None:
         _check_output(log, trajectory_file)
     progress = _TrackProgress(enabled=not quiet and sys.stderr.isatty())
     result = track(traj, robots, log_path=log, max_error=max_error, connect_timeout=connect_timeout,
-                   link_timeout=link_timeout, start_delay=start_delay, progress=progress)  # fmt: skip
+                   link_timeout=link_timeout, start_delay=start_delay, progress=progress, keys=keys)  # fmt: skip
     if json_out:
         typer.echo(json.dumps(asdict(result), indent=2, sort_keys=True))
     elif not quiet:
@@ -756,6 +803,12 @@ def sim_robot_command(
     seed: Annotated[int, typer.Option(help="Noise seed.")] = 0,
     duration: Annotated[float | None, typer.Option(help="Exit after this many real seconds.")] = None,
     protocol_version: Annotated[int | None, typer.Option(hidden=True)] = None,
+    key_file: Annotated[
+        str | None, typer.Option(help="The key shared with the host (at least 16 bytes).")
+    ] = None,
+    insecure: Annotated[
+        bool, typer.Option("--insecure", help="Run without a key: any host on the link can drive it.")
+    ] = False,
     quiet: QuietOpt = False,
 ) -> None:
     """Run the robot agent on a simulated differential-drive robot (no hardware)."""
@@ -767,6 +820,9 @@ def sim_robot_command(
 
     if (udp is None) == (serial is None):
         raise CovcliError("give exactly one of --udp HOST:PORT and --serial DEVICE")
+    if (key_file is None) == (not insecure):
+        raise CovcliError("give --key-file FILE (the key shared with the host) or --insecure")
+    key = _read_key(key_file) if key_file is not None else b""
     for name, value in (("speedup", speedup), ("max-wheel-speed", max_wheel_speed), ("max-accel", max_accel),
                         ("wheel-base", wheel_base), ("watchdog", watchdog)):  # fmt: skip
         if not (math.isfinite(value) and value > 0):
@@ -785,7 +841,7 @@ def sim_robot_command(
     log = (lambda m: None) if quiet else (lambda m: typer.echo(f"sim-robot: {m}", err=True))
     agent, _ = sim_agent(link, robot=robot_id, speedup=speedup, noise=noise, latency=latency,
                          max_wheel_speed=max_wheel_speed, max_accel=max_accel, wheel_base=wheel_base,
-                         watchdog=watchdog, seed=seed, version=protocol_version, log=log)  # fmt: skip
+                         watchdog=watchdog, seed=seed, version=protocol_version, log=log, key=key)  # fmt: skip
     where = f"udp://{link.address[0]}:{link.address[1]}" if udp is not None else f"serial://{serial}"
     typer.echo(f"listening on {where}")
     sys.stdout.flush()

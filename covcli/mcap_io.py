@@ -285,7 +285,9 @@ class McapStream:
             self.stream.close()
             os.replace(self.tmp, self.target)
         except OSError as exc:  # the .partial file stays: it holds what was recorded
-            raise CovcliError(f"cannot finish the log {self.target}: {exc.strerror or exc} (see {self.tmp})") from None
+            raise CovcliError(
+                f"cannot finish the log {self.target}: {exc.strerror or exc} (see {self.tmp})"
+            ) from None
 
 
 def write_mcap(path: str | Path, plan: PlanV1, traj: TrajectoryV1, sources: dict[str, Envelope]) -> None:

@@ -184,7 +184,7 @@ def test_trajectories_that_go_back_in_time_or_jump_are_refused_by_track(chain, t
 
     for edit, match in ((backwards, "does not increase"), (teleport, "speed")):
         bad = edited(chain, "trajectory", tmp_path, edit)
-        result = run_cli("track", bad, "--robot", "0=udp://127.0.0.1:9")
+        result = run_cli("track", bad, "--robot", "0=udp://127.0.0.1:9", "--insecure")
         assert_clean_failure(result, tmp_path / "none", code=1, match=match)
 
 
@@ -660,7 +660,7 @@ def test_a_killed_track_leaves_a_readable_log_of_what_it_recorded(chain, tmp_pat
     robot, url = udp_agent()
     log = tmp_path / "track.mcap"
     with robot:
-        proc = subprocess.Popen([*COVCLI, "track", str(traj_file), "--robot", f"0={url}", "--log", str(log), "-q"],
+        proc = subprocess.Popen([*COVCLI, "track", str(traj_file), "--robot", f"0={url}", "--log", str(log), "-q", "--insecure"],
                                 stderr=subprocess.PIPE, text=True)  # fmt: skip
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and robot.agent.state != A.RUNNING:
@@ -675,3 +675,132 @@ def test_a_killed_track_leaves_a_readable_log_of_what_it_recorded(chain, tmp_pat
     assert summary["complete"] is False
     assert summary["topics"]["/robot_0/pose"]["messages"] > 0
     assert summary["duration_s"] > 0.5  # at most FLUSH_SECONDS of the two seconds are lost
+
+
+# ------------------------------------------------------------------------- the robot link
+
+
+KEY = b"the lab's shared robot key"
+
+
+class _Stranger:
+    """Someone else on the robot's link: sends frames from its own UDP port, or writes them into
+    the serial line beside the host."""
+
+    def __init__(self, transport: str, target):
+        self.transport = transport
+        if transport == "udp":
+            import socket
+
+            self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self.sock.bind(("127.0.0.1", 0))
+            self.target = target
+        else:
+            self.fd = os.open(target, os.O_RDWR | os.O_NOCTTY)
+
+    def send(self, frame: bytes) -> None:
+        from covcli.track import protocol as P
+
+        if self.transport == "udp":
+            self.sock.sendto(frame, self.target)
+        else:
+            os.write(self.fd, b"\x00" + P.cobs_encode(frame) + b"\x00")
+
+    def close(self) -> None:
+        self.sock.close() if self.transport == "udp" else os.close(self.fd)
+
+
+@pytest.mark.parametrize("transport", ["udp", "serial"])
+def test_the_robot_takes_frames_only_from_its_host(transport):
+    """Forged frames (no key, a wrong key), frames of another host, and a replay of a whole earlier
+    mission are dropped and counted, over UDP and serial: the robot never acts on them, a new
+    mission runs to its end beside them, and after the host is gone nobody restarts the robot."""
+    import threading
+    import tty
+
+    from covcli.track import protocol as P
+    from covcli.track import robot_agent as A
+    from covcli.track.host import Host
+
+    from .test_track import AgentThread, make_trajectory
+
+    traj = make_trajectory([(2.6, -1.2, 180.0)], cell_size=0.6)
+    if transport == "udp":
+        link = A.UdpLink("127.0.0.1", 0)
+        url, target = f"udp://127.0.0.1:{link.address[1]}", link.address
+    else:
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        link = A.SerialLink(fd=master)
+        url = target = os.ttyname(slave)
+        url = f"serial://{url}?baud=115200"
+    robot = AgentThread(link, key=KEY, limit=240.0, speedup=40.0)
+    captured: list[bytes] = []
+    handle = robot.agent.handle
+    robot.agent.handle = lambda data, addr: (captured.append(bytes(data)), handle(data, addr))
+    stranger = _Stranger(transport, target)
+    try:
+        with robot:
+            first = Host(traj, {0: url}, keys={0: KEY}).run()
+            assert first.ok, first.reason
+            old = list(captured)
+            session = robot.agent.session
+
+            def forged(msg_type, seq, payload, key):
+                return P.encode_frame(msg_type, 0, seq, P.json_payload(payload), session, key, P.HOST)
+
+            attacks = [
+                forged(P.HEARTBEAT, 0xFFFFFFFF, {"state": "running"}, b""),  # no key
+                forged(P.START, 0xFFFFFFF0, {"traj": 1, "start_at": 0.0}, b"someone else's key"),
+                forged(P.ESTOP, 0xFFFFFFF1, {}, b"not the key either"),
+                P.encode_frame(P.HELLO, 0, 1, P.json_payload({"nonce": "ab" * 8, "robot": 0}), 0, b"other host", P.HOST),
+            ]  # fmt: skip
+            counts0 = dict(robot.agent.counts)
+            stop = threading.Event()
+
+            def attack():
+                while not stop.is_set():
+                    for frame in attacks + old:  # forged frames and the whole first mission again
+                        stranger.send(frame)
+                        time.sleep(0.002)
+                        if stop.is_set():
+                            return
+
+            attacker = threading.Thread(target=attack, daemon=True)
+            attacker.start()
+            try:
+                second = Host(traj, {0: url}, keys={0: KEY}, link_timeout=2.0).run()
+            finally:
+                stop.set()
+                attacker.join(5)
+            assert second.ok, second.reason
+            counts = robot.agent.counts
+            assert counts["tag"] - counts0["tag"] > 0  # forged frames and the other host's hello
+            assert counts["other_session"] - counts0["other_session"] > 0  # the first mission, replayed
+            # the host is gone: a stranger's START and heartbeats do not move the robot
+            state = robot.agent.state
+            for i in range(50):
+                stranger.send(forged(P.START, 2**31 + i, {"traj": 1, "start_at": 0.0}, b""))
+                stranger.send(forged(P.HEARTBEAT, 2**31 + 100 + i, {"state": "running"}, b""))
+                for frame in old:
+                    stranger.send(frame)
+                time.sleep(0.01)
+            time.sleep(0.5)
+            assert robot.agent.state == state == A.DONE and robot.sim.target == (0.0, 0.0)
+    finally:
+        stranger.close()
+        if transport == "serial":
+            os.close(slave)
+
+
+def test_track_needs_a_key_or_insecure(chain, run_cli, tmp_path):
+    out = tmp_path / "none"
+    result = run_cli("track", chain["trajectory"], "--robot", "0=udp://127.0.0.1:9")
+    assert_clean_failure(result, out, code=1, match="--key-file")
+    (tmp_path / "short.key").write_text("short")
+    result = run_cli(
+        "track", chain["trajectory"], "--robot", "0=udp://127.0.0.1:9", "--key-file", tmp_path / "short.key"
+    )
+    assert_clean_failure(result, out, code=1, match="at least 16 bytes")
+    result = run_cli("sim-robot", "--udp", "127.0.0.1:0")
+    assert_clean_failure(result, out, code=1, match="--insecure")

@@ -13,11 +13,13 @@ import random
 import select
 import shutil
 import socket
+import struct
 import subprocess
 import sys
 import threading
 import time
 import tty
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -68,10 +70,13 @@ def test_cobs_round_trip_has_no_zero_bytes(data):
 
 @settings(max_examples=300, deadline=None)
 @given(st.integers(1, 13), st.integers(0, 65535), st.integers(0, 2**32 - 1), st.binary(max_size=P.MAX_PAYLOAD),
-       st.integers(0, 2**31))  # fmt: skip
-def test_frames_round_trip_and_any_damage_is_caught(msg_type, robot, seq, payload, seed):
-    frame = P.encode_frame(msg_type, robot, seq, payload)
-    assert P.decode_frame(frame) == (msg_type, robot, seq, payload)
+       st.integers(0, 2**31), st.integers(0, 2**64 - 1), st.sampled_from([b"", b"k" * 16, b"another key 1234"]))  # fmt: skip
+def test_frames_round_trip_and_any_damage_is_caught(msg_type, robot, seq, payload, seed, session, key):
+    frame = P.encode_frame(msg_type, robot, seq, payload, session, key, P.HOST)
+    assert P.decode_frame(frame, key, P.HOST) == (msg_type, robot, session, seq, payload)
+    for other_key, sender in ((key + b"x", P.HOST), (key, P.ROBOT)):  # another key; reflected back
+        with pytest.raises(P.FrameError, match="tag"):
+            P.decode_frame(frame, other_key, sender)
     rng = random.Random(seed)
     damaged = bytearray(frame)
     how = rng.randrange(3)
@@ -84,17 +89,27 @@ def test_frames_round_trip_and_any_damage_is_caught(msg_type, robot, seq, payloa
         damaged += bytes([rng.randrange(256)])
     if bytes(damaged) != frame:
         with pytest.raises(P.FrameError):
-            P.decode_frame(bytes(damaged))
+            P.decode_frame(bytes(damaged), key, P.HOST)
+
+
+def _v1_frame(msg_type, robot, seq, payload):
+    """A frame of protocol version 1 (header, payload, CRC32), as a robot of that version sends."""
+    body = struct.pack("<BBHIH", 1, msg_type, robot, seq, len(payload)) + payload
+    return body + struct.pack("<I", zlib.crc32(body))
 
 
 def test_a_frame_of_another_version_is_recognised_as_such():
-    frame = P.encode_frame(P.HELLO, 0, 1, b"{}", version=2)
+    frame = P.encode_frame(P.HELLO, 0, 1, b"{}", version=3)
     with pytest.raises(P.VersionError) as info:
         P.decode_frame(frame)
-    assert info.value.version == 2
-    # a damaged frame is not taken for a version mismatch
+    assert info.value.version == 3
+    old = _v1_frame(P.HELLO, 0, 1, b"{}")
+    with pytest.raises(P.VersionError) as info:
+        P.decode_frame(old)
+    assert info.value.version == 1
+    # a damaged frame of version 1 is not taken for a version mismatch
     with pytest.raises(P.FrameError) as info:
-        P.decode_frame(frame[:-1] + bytes([frame[-1] ^ 1]))
+        P.decode_frame(old[:-1] + bytes([old[-1] ^ 1]))
     assert not isinstance(info.value, P.VersionError)
 
 
@@ -109,7 +124,7 @@ def test_stream_deframer_splits_resynchronises_and_drops_garbage():
     for g in got:
         with contextlib.suppress(P.FrameError):
             decoded.append(P.decode_frame(g))
-    assert [d[2] for d in decoded] == [0, 1, 2, 3, 4]
+    assert [d[3] for d in decoded] == [0, 1, 2, 3, 4]
 
 
 # ------------------------------------------------------------------------------------------ knots
@@ -203,7 +218,7 @@ def start_sim_process(tmp_path, limit=120):
     """`covcli sim-robot` as its own process; returns (process, url)."""
     proc = subprocess.Popen(
         [sys.executable, "-m", "covcli", "sim-robot", "--udp", "127.0.0.1:0", "--speedup", str(SPEEDUP),
-         "--duration", str(limit), "--quiet"],
+         "--duration", str(limit), "--quiet", "--insecure"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     ready, _, _ = select.select([proc.stdout], [], [], 30)
@@ -223,7 +238,7 @@ def test_full_mission_three_udp_robots_and_one_serial(tmp_path, run_cli, arena_f
     try:
         with AgentThread(serial_link):
             log = tmp_path / "track.mcap"
-            args = ["track", traj_file, "--log", log, "--json"]
+            args = ["track", traj_file, "--log", log, "--json", "--insecure"]
             for i, (_, url) in enumerate(procs):
                 args += ["--robot", f"{i}={url}"]
             args += ["--robot", f"3=serial://{os.ttyname(slave)}?baud=115200"]
@@ -329,7 +344,7 @@ def test_mission_through_a_lossy_link(arena_one):
     assert r.state == "done" and r.checksum == r.robot_checksum and r.knots > 2 * P.KNOTS_PER_CHUNK
     assert min(relay.counts.values()) > 0, relay.counts
     counts = robot.agent.counts
-    assert counts["crc"] > 0 and counts["stale"] > 0
+    assert counts["tag"] > 0 and counts["stale"] > 0
     # everything the robot acted on is a frame the host sent, intact, in increasing order
     originals = set()
     for frame in relay.sent_by_host:
@@ -337,11 +352,11 @@ def test_mission_through_a_lossy_link(arena_one):
             originals.add(P.decode_frame(frame))
     seqs = [s for _, s, _ in robot.acted]
     assert seqs == sorted(set(seqs))
-    sent = {(o[0], o[2]): o[3] for o in originals}
+    sent = {(o[0], o[3]): o[4] for o in originals}
     for msg_type, seq, payload in robot.acted:
         original = sent[(msg_type, seq)]  # KeyError: acted on a frame the host never sent
         assert payload == (original if msg_type == P.TRAJ_CHUNK else P.json_payload(json.loads(original)))
-    assert result.robots[0].dropped["host"]["crc"] > 0
+    assert result.robots[0].dropped["host"]["tag"] > 0
 
 
 def test_cut_link_stops_the_robot_within_the_watchdog_time(arena_four):
@@ -409,7 +424,7 @@ def free_udp_port() -> int:
     ],
 )
 def test_track_bad_input(run_cli, one_robot_file, tmp_path, robots, message):
-    args = ["track", one_robot_file, "--log", tmp_path / "log.mcap", "--connect-timeout", "0.5"]
+    args = ["track", one_robot_file, "--log", tmp_path / "log.mcap", "--connect-timeout", "0.5", "--insecure"]
     for r in robots:
         args += ["--robot", r]
     result = run_cli(*args)
@@ -421,8 +436,9 @@ def test_track_bad_input(run_cli, one_robot_file, tmp_path, robots, message):
 
 def test_track_unreachable_robot(run_cli, one_robot_file):
     result = run_cli(
-        "track", one_robot_file, "--robot", f"0=udp://127.0.0.1:{free_udp_port()}", "--connect-timeout", "0.5"
-    )
+        "track", one_robot_file, "--robot", f"0=udp://127.0.0.1:{free_udp_port()}", "--connect-timeout", "0.5",
+        "--insecure",
+    )  # fmt: skip
     assert result.exit_code == 1 and "robot 0 at udp://127.0.0.1:" in result.stderr
     assert "does not answer" in result.stderr and len(result.stderr.strip().splitlines()) == 1
 
@@ -430,16 +446,18 @@ def test_track_unreachable_robot(run_cli, one_robot_file):
 def test_track_wrong_kind_of_artefact(run_cli, tmp_path):
     mm = movement_map(load_map(ARENA), cell_size=0.6)
     save_artefact(mm, tmp_path / "mm.json")
-    result = run_cli("track", tmp_path / "mm.json", "--robot", "0=udp://127.0.0.1:9000")
+    result = run_cli("track", tmp_path / "mm.json", "--robot", "0=udp://127.0.0.1:9000", "--insecure")
     assert result.exit_code == 1 and "covcli.trajectory" in result.stderr
 
 
 def test_robot_of_another_protocol_version_is_refused(run_cli, one_robot_file):
-    robot, url = udp_agent(version=2)
+    robot, url = udp_agent(version=3)
     with robot:
-        result = run_cli("track", one_robot_file, "--robot", f"0={url}", "--connect-timeout", "1")
+        result = run_cli(
+            "track", one_robot_file, "--robot", f"0={url}", "--connect-timeout", "1", "--insecure"
+        )
     assert result.exit_code == 1
-    assert "robot 0 at udp://127.0.0.1:" in result.stderr and "protocol version 2" in result.stderr
+    assert "robot 0 at udp://127.0.0.1:" in result.stderr and "protocol version 3" in result.stderr
     assert robot.agent.state == A.IDLE and not robot.sim.moving
 
 
@@ -450,12 +468,17 @@ def test_agent_refuses_a_host_of_another_version():
     host.bind(("127.0.0.1", 0))
     host.settimeout(2.0)
     with robot:
-        host.sendto(P.encode_frame(P.HELLO, 0, 1, P.json_payload({"session": "x"}), version=3), link.address)
+        host.sendto(
+            P.encode_frame(P.HELLO, 0, 1, P.json_payload({"nonce": "0" * 16}), version=3), link.address
+        )
         reply = host.recv(2048)
+        host.sendto(_v1_frame(P.HELLO, 0, 1, P.json_payload({"session": "x"})), link.address)
+        reply_v1 = host.recv(2048)
     host.close()
-    msg_type, _, _, payload = P.decode_frame(reply)
-    m = json.loads(payload)
-    assert msg_type == P.ERROR and m["code"] == "version" and m["got"] == 3 and m["speaks"] == [1]
+    for got, version in ((reply, 3), (reply_v1, 1)):
+        msg_type, _, _, _, payload = P.decode_frame(got, b"", P.ROBOT)
+        m = json.loads(payload)
+        assert msg_type == P.ERROR and m["code"] == "version" and m["got"] == version and m["speaks"] == [2]
     assert robot.agent.session is None  # nothing was acted on
 
 
@@ -509,12 +532,15 @@ def test_robot_agent_file_runs_a_mission_on_python_3_6(arena_one, tmp_path):
     port = free_udp_port()
     copy = tmp_path / "robot_agent.py"  # as on a robot: the file alone, away from covcli
     shutil.copy(AGENT_FILE, copy)
-    proc = subprocess.Popen([exe, str(copy), "--udp", f"127.0.0.1:{port}", "--motors", "none", "--speedup", "40"],
-                            stderr=subprocess.PIPE, text=True, cwd=tmp_path)  # fmt: skip
+    key = tmp_path / "robot.key"
+    key.write_text("a shared secret of the lab's robots\n")
+    proc = subprocess.Popen([exe, str(copy), "--udp", f"127.0.0.1:{port}", "--motors", "none", "--speedup", "40",
+                             "--key-file", str(key)], stderr=subprocess.PIPE, text=True, cwd=tmp_path)  # fmt: skip
     try:
         ready, _, _ = select.select([proc.stderr], [], [], 20)
         assert ready and "listening on" in proc.stderr.readline()
-        result = Host(arena_one, {0: f"udp://127.0.0.1:{port}"}).run()
+        keys = {0: b"a shared secret of the lab's robots"}
+        result = Host(arena_one, {0: f"udp://127.0.0.1:{port}"}, keys=keys).run()
     finally:
         proc.terminate()
         proc.wait(10)
@@ -532,7 +558,7 @@ def test_ctrl_c_stops_every_robot_and_closes_the_log(tmp_path, arena_four):
     robot1, url1 = udp_agent()
     log = tmp_path / "track.mcap"
     with robot0, robot1:
-        proc = subprocess.Popen([sys.executable, "-m", "covcli", "track", str(traj_file), "--robot", f"0={url0}",
+        proc = subprocess.Popen([sys.executable, "-m", "covcli", "track", str(traj_file), "--insecure", "--robot", f"0={url0}",
                                  "--robot", f"1={url1}", "--log", str(log)],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
         deadline = time.monotonic() + 30
@@ -579,7 +605,7 @@ def test_agent_serial_link_opens_a_device_by_path():
         ready, _, _ = select.select([master], [], [], 2)
         assert ready
         got = P.StreamDeframer().feed(os.read(master, 4096))
-        assert [P.decode_frame(g) for g in got] == [P.decode_frame(out)]
+        assert [P.decode_frame(g, b"", P.HOST) for g in got] == [P.decode_frame(out)]
         into = P.encode_frame(P.HEARTBEAT, 2, 8, b'{"state":"x"}')
         os.write(master, b"\x00" + P.cobs_encode(into) + b"\x00")
         ready, _, _ = select.select([link], [], [], 2)

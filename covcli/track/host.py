@@ -12,8 +12,9 @@
    MCAP; the mission ends when all robots are done, and is stopped for every robot when one
    faults, stops answering (``link_timeout``), passes ``max_error``, or on Ctrl-C.
 
-Every loop is bounded in time. Frames that fail the CRC, come from another protocol version,
-repeat or arrive out of order are dropped, counted and logged, never acted on.
+Every loop is bounded in time. Frames whose tag is not the robot's key (damaged, forged), that
+come from another protocol version or another session, repeat or arrive out of order are
+dropped, counted and logged, never acted on.
 """
 
 from __future__ import annotations
@@ -89,7 +90,9 @@ class RobotLink:
         self.poses = 0
         self.err_sq = 0.0
         self.err_max = 0.0
-        self.dropped = {"crc": 0, "version": 0, "stale": 0, "malformed": 0}
+        self.dropped = {"tag": 0, "version": 0, "stale": 0, "malformed": 0, "other_session": 0}
+        self.nonce = P.new_nonce()  # ours, for this mission's hello
+        self.session = None  # derived from both nonces once the robot answers
 
     @property
     def traj_id(self) -> int:
@@ -98,7 +101,8 @@ class RobotLink:
 
 class Host:
     def __init__(self, traj: TrajectoryV1, robots: dict[int, str], log_path=None, max_error=None,
-                 connect_timeout=3.0, link_timeout=1.0, start_delay=0.5, progress=None, upload_timeout=60.0):  # fmt: skip
+                 connect_timeout=3.0, link_timeout=1.0, start_delay=0.5, progress=None, upload_timeout=60.0,
+                 keys: dict[int, bytes] | None = None):  # fmt: skip
         indexes = sorted(r.index for r in traj.robots)
         if sorted(robots) != indexes:
             raise CovcliError(
@@ -121,6 +125,7 @@ class Host:
         self.progress = progress
         self.session = uuid.uuid4().hex
         self.t0 = time.monotonic()
+        self.keys = {i: (keys or {}).get(i, b"") for i in robots}  # b"": unauthenticated (--insecure)
         self.robots = {}
         for r in traj.robots:
             knots = P.setpoint_knots(r.t, r.x, r.y, r.heading)
@@ -141,7 +146,10 @@ class Host:
     def send(self, robot: RobotLink, msg_type: int, payload) -> int:
         robot.seq += 1
         data = payload if isinstance(payload, bytes) else P.json_payload(payload)
-        robot.link.send(P.encode_frame(msg_type, robot.index, robot.seq, data))
+        key = self.keys[robot.index]
+        robot.link.send(
+            P.encode_frame(msg_type, robot.index, robot.seq, data, robot.session or 0, key, P.HOST)
+        )
         if msg_type not in (P.HEARTBEAT,):
             robot.pending[robot.seq] = (msg_type, time.monotonic())
         self._log_frame("sent", robot.index, msg_type, robot.seq, payload)
@@ -165,7 +173,7 @@ class Host:
 
     def on_frame(self, robot: RobotLink, data: bytes) -> None:
         try:
-            msg_type, _, seq, payload = P.decode_frame(data)
+            msg_type, _, session, seq, payload = P.decode_frame(data, self.keys[robot.index], P.ROBOT)
         except P.VersionError as exc:
             robot.dropped["version"] += 1
             self._log_frame("dropped", robot.index, None, None, None, f"protocol version {exc.version}")
@@ -175,7 +183,7 @@ class Host:
             )
             return
         except P.FrameError as exc:
-            robot.dropped["crc" if "CRC" in str(exc) else "malformed"] += 1
+            robot.dropped["tag" if "tag" in str(exc) else "malformed"] += 1
             self._log_frame("dropped", robot.index, None, None, None, str(exc))
             return
         try:
@@ -184,7 +192,16 @@ class Host:
             robot.dropped["malformed"] += 1
             self._log_frame("dropped", robot.index, msg_type, seq, None, str(exc))
             return
-        if msg_type == P.HELLO_REPLY and m.get("session") == self.session and not robot.connected:
+        if msg_type == P.HELLO_REPLY and not robot.connected and m.get("nonce") == robot.nonce:
+            try:
+                offered = P.session_id(self.keys[robot.index], robot.nonce, m.get("robot_nonce"))
+            except P.FrameError:
+                offered = None
+            if offered is None or session != offered:
+                robot.dropped["malformed"] += 1
+                self._log_frame("dropped", robot.index, msg_type, seq, m, "hello reply with a wrong session")
+                return
+            robot.session = session  # the session starts: both nonces are in it
             robot.last_seq = seq - 1  # the robot's numbering is its own: start our window here
         elif msg_type == P.ERROR and not robot.connected:
             # before hello succeeds the robot's numbering is unknown: take its refusal as it is
@@ -198,6 +215,10 @@ class Host:
                 robot.errors.append(
                     f"robot {robot.index} at {robot.address}: {m.get('message', m.get('code'))}"
                 )
+            return
+        if robot.session is None or session != robot.session:
+            robot.dropped["other_session"] += 1
+            self._log_frame("dropped", robot.index, msg_type, seq, m, "another session")
             return
         if robot.last_seq is None or seq <= robot.last_seq:
             robot.dropped["stale"] += 1
@@ -220,7 +241,7 @@ class Host:
 
     def on_hello_reply(self, robot: RobotLink, m: dict) -> None:
         sent = robot.hello_sent.get(m.get("ack"))
-        if m.get("session") != self.session or sent is None:
+        if m.get("nonce") != robot.nonce or sent is None:
             return
         received = time.monotonic()
         try:
@@ -302,9 +323,7 @@ class Host:
             for r in waiting:
                 if now - last_sent.get(r.index, -1.0) >= 0.2:
                     seq = self.send(
-                        r,
-                        P.HELLO,
-                        {"session": self.session, "robot": r.index, "host": f"covcli {__version__}"},
+                        r, P.HELLO, {"nonce": r.nonce, "robot": r.index, "host": f"covcli {__version__}"}
                     )
                     r.hello_sent[seq] = time.monotonic()
                     last_sent[r.index] = now
@@ -395,6 +414,9 @@ class Host:
             ack = r.acks[P.START]
             if not ack.get("ok"):
                 self.fail(f"robot {r.index} at {r.address} refused to start: {ack.get('info', '')}")
+            # what the robot said before the start (its hello: "done" after an earlier mission)
+            # must not end this one
+            r.state, r.status = "waiting", {}
         self.started = True
         return start_host
 
@@ -568,12 +590,14 @@ def _list(values) -> str:
 
 
 def track(traj: TrajectoryV1, robots: dict[int, str], log_path=None, max_error=None, connect_timeout=3.0,
-          link_timeout=1.0, start_delay=0.5, progress=None) -> TrackResult:  # fmt: skip
-    """Run one mission (see the module docstring). ``robots`` maps robot index -> URL.
+          link_timeout=1.0, start_delay=0.5, progress=None, keys: dict[int, bytes] | None = None) -> TrackResult:  # fmt: skip
+    """Run one mission (see the module docstring). ``robots`` maps robot index -> URL, ``keys``
+    robot index -> the key it shares with the host (missing or b"": frames carry a tag anyone
+    can make, as with ``--insecure``).
 
     Errors before any robot moved raise CovcliError; once robots run, the result says whether
     the mission completed (``ok``) and why it ended, and every robot has been told to stop.
     """
     host = Host(traj, robots, log_path=log_path, max_error=max_error, connect_timeout=connect_timeout,
-                link_timeout=link_timeout, start_delay=start_delay, progress=progress)  # fmt: skip
+                link_timeout=link_timeout, start_delay=start_delay, progress=progress, keys=keys)  # fmt: skip
     return host.run()

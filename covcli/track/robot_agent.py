@@ -4,10 +4,10 @@
 One file, Python >= 3.6, standard library only, so it can be copied to a robot (a JetBot image
 has Python 3.6) and started with::
 
-    python3 robot_agent.py --udp 0.0.0.0:9000                  # UDP, pose from odometry
-    python3 robot_agent.py --serial /dev/ttyTHS1 --baud 115200   # serial link
-    python3 robot_agent.py --udp 0.0.0.0:9000 --mocap-udp 0.0.0.0:9100   # pose from motion capture
-    python3 robot_agent.py --udp 0.0.0.0:9000 --motors none      # dry run: no motors, odometry only
+    python3 robot_agent.py --udp 0.0.0.0:9000 --key-file robots.key      # UDP, pose from odometry
+    python3 robot_agent.py --serial /dev/ttyTHS1 --baud 115200 --key-file robots.key   # serial link
+    python3 robot_agent.py --udp 0.0.0.0:9000 --mocap-udp 0.0.0.0:9100 --key-file robots.key   # motion capture
+    python3 robot_agent.py --udp 0.0.0.0:9000 --motors none --insecure   # dry run: no motors, no key
 
 The wire protocol is described in docs/protocol.md; this file holds its one implementation
 (``covcli.track.protocol`` re-exports it for the host). Parts, top to bottom: frames (CRC32,
@@ -19,6 +19,7 @@ and the command line.
 import argparse
 import contextlib
 import hashlib
+import hmac
 import json
 import math
 import os
@@ -34,11 +35,11 @@ AGENT_VERSION = "0.1.0"
 # ----------------------------------------------------------------------------------------- frames
 
 #: The protocol version this file speaks. A frame's first byte is its version.
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 
 # message types
-HELLO = 1  # host -> robot: {"session", "robot", "host"}
-HELLO_REPLY = 2  # robot -> host: {"session", "robot", "agent", "clock", "state"}
+HELLO = 1  # host -> robot: {"nonce", "robot", "host"}
+HELLO_REPLY = 2  # robot -> host: {"nonce", "robot_nonce", "ack", "robot", "agent", "clock", "state"}
 TRAJ_BEGIN = 3  # host -> robot: {"traj", "knots", "chunks", "sha256"}
 TRAJ_CHUNK = 4  # host -> robot: binary, see pack_chunk
 TRAJ_END = 5  # host -> robot: {"traj"}
@@ -57,10 +58,15 @@ MESSAGE_NAMES = {
     HEARTBEAT: "heartbeat", STATUS: "status", ACK: "ack", ERROR: "error",
 }  # fmt: skip
 
-#: version u8, type u8, robot id u16, sequence u32, payload length u16 (little-endian)
-HEADER = struct.Struct("<BBHIH")
-CRC = struct.Struct("<I")
+#: version u8, type u8, robot id u16, session u64, sequence u32, payload length u16 (little-endian)
+HEADER = struct.Struct("<BBHQIH")
+#: HMAC-SHA256 of the frame, truncated: 128 bits, as RFC 2104 allows (at least half the hash)
+TAG_SIZE = 16
 MAX_PAYLOAD = 1400  # one frame per UDP datagram, under a 1500-byte MTU
+#: Who sent a frame; part of what the tag covers, so a robot's frame reflected back is refused.
+HOST, ROBOT = b"H", b"R"
+#: The version-1 frame, only to recognise a robot or host of that version (CRC32 at the end).
+_V1_HEADER, _V1_CRC = struct.Struct("<BBHIH"), struct.Struct("<I")
 
 
 class FrameError(ValueError):
@@ -75,39 +81,76 @@ class VersionError(FrameError):
         self.version = version
 
 
-def encode_frame(msg_type, robot, seq, payload, version=PROTOCOL_VERSION):
-    """The bytes of one frame: header, payload, CRC32 of both."""
+def _tag(key, sender, body):
+    return hmac.new(key, sender + body, hashlib.sha256).digest()[:TAG_SIZE]
+
+
+def encode_frame(msg_type, robot, seq, payload, session=0, key=b"", sender=HOST, version=PROTOCOL_VERSION):
+    """The bytes of one frame: header, payload, and the HMAC-SHA256 tag of both under ``key``
+    (with the empty key of ``--insecure`` the tag is only a checksum: anyone can make it)."""
     if len(payload) > MAX_PAYLOAD:
         raise ValueError(f"payload of {len(payload)} bytes is over {MAX_PAYLOAD}")
-    body = HEADER.pack(version, msg_type, robot, seq & 0xFFFFFFFF, len(payload)) + payload
-    return body + CRC.pack(zlib.crc32(body) & 0xFFFFFFFF)
+    body = HEADER.pack(version, msg_type, robot, session, seq & 0xFFFFFFFF, len(payload)) + payload
+    return body + _tag(key, sender, body)
 
 
-def decode_frame(data):
-    """(type, robot, seq, payload) of a frame; FrameError if it is damaged, VersionError if it is
-    of another protocol version (the version byte is read before anything else)."""
+def decode_frame(data, key=b"", sender=HOST):
+    """(type, robot, session, seq, payload) of a frame ``sender`` made with ``key``; FrameError if
+    it is damaged or its tag is not ``key``'s, VersionError if it is of another protocol version
+    (the version byte is read before anything else)."""
     if len(data) < 1:
         raise FrameError("empty frame")
     if data[0] != PROTOCOL_VERSION:
-        # only trust the version byte if the frame is otherwise intact
-        if len(data) >= HEADER.size + CRC.size and _crc_ok(data):
-            raise VersionError(data[0])
-        raise FrameError("bad CRC")
-    if len(data) < HEADER.size + CRC.size:
+        if data[0] == 1 and _v1_intact(data):
+            raise VersionError(1)
+        if data[0] > PROTOCOL_VERSION and len(data) >= HEADER.size + TAG_SIZE:
+            raise VersionError(data[0])  # a newer format this side cannot check: say so
+        raise FrameError("bad tag")
+    if len(data) < HEADER.size + TAG_SIZE:
         raise FrameError("truncated frame")
-    version, msg_type, robot, seq, length = HEADER.unpack_from(data, 0)
-    if len(data) != HEADER.size + length + CRC.size:
+    version, msg_type, robot, session, seq, length = HEADER.unpack_from(data, 0)
+    if len(data) != HEADER.size + length + TAG_SIZE:
         raise FrameError("length mismatch")
-    if not _crc_ok(data):
-        raise FrameError("bad CRC")
+    body = bytes(data[: len(data) - TAG_SIZE])
+    if not hmac.compare_digest(_tag(key, sender, body), bytes(data[len(data) - TAG_SIZE :])):
+        raise FrameError("bad tag")
     if msg_type not in MESSAGE_NAMES:
         raise FrameError(f"unknown message type {msg_type}")
-    return msg_type, robot, seq, bytes(data[HEADER.size : HEADER.size + length])
+    return msg_type, robot, session, seq, body[HEADER.size :]
 
 
-def _crc_ok(data):
-    (crc,) = CRC.unpack_from(data, len(data) - CRC.size)
-    return zlib.crc32(bytes(data[: len(data) - CRC.size])) & 0xFFFFFFFF == crc
+def _v1_intact(data):
+    if len(data) < _V1_HEADER.size + _V1_CRC.size:
+        return False
+    (crc,) = _V1_CRC.unpack_from(data, len(data) - _V1_CRC.size)
+    return zlib.crc32(bytes(data[: len(data) - _V1_CRC.size])) & 0xFFFFFFFF == crc
+
+
+def new_nonce():
+    """Eight random bytes as hex: each side's contribution to a session."""
+    return os.urandom(8).hex()
+
+
+def session_id(key, host_nonce, robot_nonce):
+    """The session both sides derive from the hello's and the reply's nonces (never 0, which
+    marks a hello): fresh for every hello, so frames captured in another session never fit."""
+    try:
+        material = bytes.fromhex(host_nonce) + bytes.fromhex(robot_nonce)
+    except (TypeError, ValueError):
+        raise FrameError("bad nonce") from None
+    digest = hmac.new(key, b"session" + material, hashlib.sha256).digest()
+    return int.from_bytes(digest[:8], "little") | 1
+
+
+def read_key_file(path):
+    """The shared key in a key file: its bytes without surrounding white space, at least 16."""
+    with open(path, "rb") as f:
+        key = f.read(4097).strip()
+    if len(key) < 16:
+        raise ValueError(f"{path}: a key file must hold at least 16 bytes (e.g. 32 random bytes as base64)")
+    if len(key) > 4096:
+        raise ValueError(f"{path}: a key file holds at most 4096 bytes")
+    return key
 
 
 def json_payload(obj):
@@ -463,8 +506,12 @@ class UdpLink:
 
     def send(self, frame):
         if self.peer is not None:
-            with contextlib.suppress(OSError):
-                self.sock.sendto(frame, self.peer)
+            self.send_to(frame, self.peer)
+
+    def send_to(self, frame, addr):
+        """Answer one address (a hello) without making it the peer."""
+        with contextlib.suppress(OSError):
+            self.sock.sendto(frame, addr)
 
     def close(self):
         self.sock.close()
@@ -525,6 +572,9 @@ class SerialLink:
         except (BlockingIOError, OSError):
             pass  # a full or closed line: the frame is lost, as on a real wire
 
+    def send_to(self, frame, addr):
+        self.send(frame)  # one line, one peer
+
     def close(self):
         with contextlib.suppress(OSError):
             os.close(self.fd)
@@ -538,6 +588,11 @@ IDLE, LOADING, READY, WAITING, RUNNING, DONE, STOPPED, ESTOPPED, FAULT = (
 )  # fmt: skip
 
 
+#: Hello replies whose session the host may still take up (a host resends hello until one reply
+#: arrives, so several can be in flight).
+OFFERS = 16
+
+
 class Agent:
     """The robot side of the protocol: one loop over the link, the controller and the watchdog.
 
@@ -547,11 +602,12 @@ class Agent:
     """
 
     def __init__(self, link, motors, pose_source, robot=None, controller=None, control_rate=20.0,
-                 status_rate=10.0, watchdog=0.5, speedup=1.0, version=PROTOCOL_VERSION, log=None):  # fmt: skip
+                 status_rate=10.0, watchdog=0.5, speedup=1.0, version=PROTOCOL_VERSION, log=None, key=b""):  # fmt: skip
         self.link = link
         self.motors = motors
         self.pose_source = pose_source
-        self.robot = robot  # None: take the id the host says hello with
+        self.fixed_id = robot  # --id; None: take the id the host's session says hello with
+        self.robot = robot
         self.controller = controller or TrackingController()
         self.control_period = 1.0 / control_rate
         self.status_period = 1.0 / status_rate
@@ -559,8 +615,10 @@ class Agent:
         self.speedup = speedup
         self.version = version
         self.log = log or (lambda message: None)
+        self.key = key  # shared with the host; b"" only with --insecure
         self.state = IDLE
-        self.session = None
+        self.session = None  # the session frames are accepted in
+        self.offered = {}  # session -> robot id of the last OFFERS hello replies; adopted on first use
         self.last_seq = None
         self.seq = 0
         self.last_valid = None  # monotonic time of the last valid host frame
@@ -573,45 +631,68 @@ class Agent:
         self.error = self.err_max = self.err_sq = 0.0
         self.err_n = 0
         self.stop_reason = ""
-        self.counts = {"crc": 0, "version": 0, "stale": 0, "malformed": 0, "other_robot": 0, "valid": 0}
+        self.counts = {"tag": 0, "version": 0, "stale": 0, "malformed": 0, "other_robot": 0, "other_session": 0,
+                       "valid": 0}  # fmt: skip
         self.running = True
 
     # -- sending
-    def send(self, msg_type, obj):
+    def frame(self, msg_type, obj, session, robot=None):
         self.seq += 1
         payload = obj if isinstance(obj, bytes) else json_payload(obj)
-        self.link.send(encode_frame(msg_type, self.robot or 0, self.seq, payload, self.version))
+        robot = (self.robot or 0) if robot is None else robot
+        return encode_frame(msg_type, robot, self.seq, payload, session, self.key, ROBOT, self.version)
+
+    def send(self, msg_type, obj):
+        self.link.send(self.frame(msg_type, obj, self.session or 0))
 
     def ack(self, seq, msg_type, ok=True, info=""):
         self.send(ACK, {"ack": seq, "type": msg_type, "ok": ok, "info": info})
 
+    def reply(self, addr, msg_type, obj, session=0, robot=None):
+        """Answer the sender of one frame (a hello, a frame of another version) without taking
+        it as the host: a stranger replaying a hello must not divert the robot's frames."""
+        frame = self.frame(msg_type, obj, session, robot)
+        self.link.send_to(frame, addr) if addr is not None else self.link.send(frame)
+
     # -- receiving
     def handle(self, data, addr):
+        """Act on one frame. Only frames that carry the key's tag are read at all; of those, a hello
+        is only answered, and every other frame must belong to the current session (or adopt the
+        session the last hello reply offered) with a sequence number above the last one."""
         try:
             if self.version != PROTOCOL_VERSION and data and data[0] == PROTOCOL_VERSION:
                 raise VersionError(data[0])  # a test double that speaks another version
-            msg_type, robot, seq, payload = decode_frame(data)
+            msg_type, robot, session, seq, payload = decode_frame(data, self.key, HOST)
         except VersionError as exc:
             self.counts["version"] += 1
-            self.link.accept_peer(addr) if addr is not None else None
-            self.send(ERROR, {"code": "version", "got": exc.version, "speaks": [self.version],
-                              "message": f"this agent speaks protocol version {self.version}"})  # fmt: skip
+            self.reply(addr, ERROR, {"code": "version", "got": exc.version, "speaks": [self.version],
+                                     "message": f"this agent speaks protocol version {self.version}"})  # fmt: skip
             return
         except FrameError as exc:
-            self.counts["crc" if "CRC" in str(exc) else "malformed"] += 1
-            return
-        if self.robot is not None and robot != self.robot and msg_type != HELLO:
-            self.counts["other_robot"] += 1
+            self.counts["tag" if "tag" in str(exc) else "malformed"] += 1
             return
         try:
             if msg_type == HELLO:
                 self.on_hello(seq, robot, parse_json_payload(payload), addr)
                 return
-            if self.session is None or (self.last_seq is not None and seq <= self.last_seq):
-                self.counts["stale"] += 1  # duplicate, reordered, or from before our session
+            if session in self.offered and session != self.session:
+                if robot != self.offered[session]:
+                    self.counts["other_robot"] += 1
+                    return
+                self.adopt(session, robot)
+            elif session == 0 or session != self.session:
+                self.counts["other_session"] += 1  # another host, an old session, a replay
+                return
+            elif robot != self.robot:
+                self.counts["other_robot"] += 1
+                return
+            if self.last_seq is not None and seq <= self.last_seq:
+                self.counts["stale"] += 1  # duplicate, reordered
                 return
             self.last_seq = seq
             self.last_valid = time.monotonic()
+            if addr is not None:
+                self.link.accept_peer(addr)
             self.counts["valid"] += 1
             if msg_type == TRAJ_CHUNK:
                 self.on_chunk(seq, payload)
@@ -620,34 +701,36 @@ class Agent:
         except FrameError:
             self.counts["malformed"] += 1
 
+    def adopt(self, session, robot):
+        """The host answered our hello reply: its session starts (and any other one ends)."""
+        if self.state in (RUNNING, WAITING):
+            self.halt(STOPPED, "a new host session started")
+        self.session = session
+        self.robot = robot
+        self.offered = {}
+        self.last_seq = None
+        self.reset_trajectory()
+        self.state = IDLE if self.state not in (ESTOPPED,) else ESTOPPED
+
     def on_hello(self, seq, robot, m, addr):
-        session = m.get("session")
-        if not isinstance(session, str):
-            raise FrameError("hello without a session")
-        if self.robot is not None and robot != self.robot:
-            if addr is not None:
-                self.link.accept_peer(addr)
-            self.send(ERROR, {"code": "robot_id", "message": f"this is robot {self.robot}, not {robot}"})
+        """Answer with a fresh nonce of ours; the session starts when the host uses it. A hello
+        changes nothing else: replayed ones (they carry a valid tag) are harmless."""
+        nonce = m.get("nonce")
+        if not isinstance(nonce, str) or len(nonce) != 16:
+            raise FrameError("hello without a nonce")
+        if self.fixed_id is not None and robot != self.fixed_id:
+            self.reply(addr, ERROR, {"code": "robot_id", "message": f"this is robot {self.fixed_id}, not {robot}"},
+                       robot=self.fixed_id)  # fmt: skip
             return
-        if session != self.session:
-            if self.state in (RUNNING, WAITING):
-                self.halt(STOPPED, "a new host session said hello")
-            self.session = session
-            self.last_seq = seq
-            self.robot = robot
-            self.reset_trajectory()
-            self.state = IDLE if self.state not in (ESTOPPED,) else ESTOPPED
-        elif self.last_seq is not None and seq <= self.last_seq:
-            self.counts["stale"] += 1
-            return
-        self.last_seq = max(seq, self.last_seq or 0)
-        self.last_valid = time.monotonic()
-        if addr is not None:
-            self.link.accept_peer(addr)
+        mine = new_nonce()
+        offer = session_id(self.key, nonce, mine)
+        self.offered[offer] = robot
+        while len(self.offered) > OFFERS:  # the oldest go first (dicts keep insertion order)
+            del self.offered[next(iter(self.offered))]
         self.counts["valid"] += 1
-        self.send(HELLO_REPLY, {"session": session, "ack": seq, "robot": self.robot, "agent": AGENT_VERSION,
-                                "protocol": self.version, "clock": time.monotonic(), "state": self.state,
-                                "speedup": self.speedup})  # fmt: skip
+        reply = {"nonce": nonce, "robot_nonce": mine, "ack": seq, "robot": robot, "agent": AGENT_VERSION,
+                 "protocol": self.version, "clock": time.monotonic(), "state": self.state, "speedup": self.speedup}  # fmt: skip
+        self.reply(addr, HELLO_REPLY, reply, offer, robot)
 
     def reset_trajectory(self):
         self.traj = None
@@ -853,6 +936,10 @@ def build_parser():
         default=1.0,
         help="mission seconds per real second (dry runs with --motors none only)",
     )
+    p.add_argument("--key-file", metavar="FILE", help="the key shared with the host (at least 16 bytes)")
+    p.add_argument(
+        "--insecure", action="store_true", help="run without a key: any host on the link can drive this robot"
+    )
     p.add_argument("--quiet", action="store_true")
     return p  # fmt: skip
 
@@ -871,6 +958,12 @@ def main(argv=None):
         if not getattr(args, name) > 0:
             sys.exit("robot_agent.py: error: --{} must be positive".format(name.replace("_", "-")))
     log = (lambda message: None) if args.quiet else (lambda message: print("robot_agent: " + message, file=sys.stderr, flush=True))  # fmt: skip
+    if (args.key_file is None) == (not args.insecure):
+        sys.exit("robot_agent.py: error: give --key-file FILE (the key shared with the host) or --insecure")
+    try:
+        key = read_key_file(args.key_file) if args.key_file else b""
+    except (OSError, ValueError) as exc:
+        sys.exit(f"robot_agent.py: error: {exc}")
     try:
         link = make_link(args)
         motors = JetBotMotors() if args.motors == "jetbot" else NoMotors()
@@ -882,7 +975,7 @@ def main(argv=None):
         sys.exit(f"robot_agent.py: error: {exc}")
     controller = TrackingController(wheel_base=args.wheel_base, max_wheel_speed=args.max_wheel_speed)
     agent = Agent(link, motors, pose, robot=args.id, controller=controller, control_rate=args.control_rate,
-                  watchdog=args.watchdog, speedup=args.speedup, log=log)  # fmt: skip
+                  watchdog=args.watchdog, speedup=args.speedup, log=log, key=key)  # fmt: skip
     log(f"listening on {link.address} (protocol {PROTOCOL_VERSION})")
     try:
         agent.run()

@@ -100,12 +100,12 @@ class SimRobot(agent_module.Motors):
 
 
 def sim_agent(link, robot=None, speedup=1.0, noise=0.0, latency=0.0, max_wheel_speed=0.3, max_accel=2.0,
-              wheel_base=0.12, watchdog=0.5, control_rate=20.0, seed=0, version=None, log=None):  # fmt: skip
+              wheel_base=0.12, watchdog=0.5, control_rate=20.0, seed=0, version=None, log=None, key=b""):  # fmt: skip
     """The robot agent of ``robot_agent.py`` wired to a :class:`SimRobot` (motors and pose)."""
     sim = SimRobot(wheel_base=wheel_base, max_wheel_speed=max_wheel_speed, max_accel=max_accel, latency=latency,
                    noise=noise, speedup=speedup, seed=seed)  # fmt: skip
     controller = agent_module.TrackingController(wheel_base=wheel_base, max_wheel_speed=max_wheel_speed)
     agent = agent_module.Agent(link, sim, sim, robot=robot, controller=controller, control_rate=control_rate,
-                               watchdog=watchdog, speedup=speedup, log=log,
+                               watchdog=watchdog, speedup=speedup, log=log, key=key,
                                version=agent_module.PROTOCOL_VERSION if version is None else version)  # fmt: skip
     return agent, sim
