@@ -804,3 +804,24 @@ def test_track_needs_a_key_or_insecure(chain, run_cli, tmp_path):
     assert_clean_failure(result, out, code=1, match="at least 16 bytes")
     result = run_cli("sim-robot", "--udp", "127.0.0.1:0")
     assert_clean_failure(result, out, code=1, match="--insecure")
+
+
+def test_image_bombs_are_refused_before_decoding(tmp_path, run_cli):
+    """A few hundred bytes of PNG or PGM that claim 60,000 x 60,000 pixels."""
+    import struct
+    import zlib
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    ihdr = struct.pack(">IIBBBBB", 60000, 60000, 8, 0, 0, 0, 0)
+    (tmp_path / "bomb.png").write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr)
+                                        + chunk(b"IDAT", zlib.compress(b"\0" * 100)) + chunk(b"IEND", b""))  # fmt: skip
+    (tmp_path / "bomb.pgm").write_bytes(b"P5\n60000 60000\n255\n" + b"\0" * 100)
+    out = tmp_path / "mm.json"
+    for image in ("bomb.png", "bomb.pgm"):
+        (tmp_path / "ros.yaml").write_text(
+            f"image: {image}\nresolution: 0.05\norigin: [0, 0, 0]\nfree_thresh: 0.196\noccupied_thresh: 0.65\n"
+        )
+        result = run_cli("movemap", tmp_path / "ros.yaml", "--robot-radius", "0.2", "-o", out)
+        assert_clean_failure(result, out, code=1, match="too large" if image.endswith("png") else "at most")

@@ -66,6 +66,10 @@ def read_pgm(path: Path, blob: bytes) -> np.ndarray:
         raise CovcliError(f"{path}: malformed PGM header") from None
     if width < 1 or height < 1 or not (1 <= maxval <= 65535):
         raise CovcliError(f"{path}: PGM header has impossible size {width}x{height} or maxval {maxval}")
+    if width * height > MAX_IMAGE_PIXELS:
+        raise CovcliError(
+            f"{path}: image of {width} x {height} pixels: covcli reads at most {MAX_IMAGE_PIXELS:,} pixels"
+        )
     if magic == b"P5":
         pos += 1  # exactly one whitespace byte ends the header
         dtype = np.dtype(">u2") if maxval > 255 else np.dtype("u1")
@@ -88,6 +92,10 @@ def read_pgm(path: Path, blob: bytes) -> np.ndarray:
     return (values / maxval).reshape(height, width)
 
 
+#: Largest occupancy image covcli reads (it is held as floats: about 40 bytes a pixel at the peak).
+MAX_IMAGE_PIXELS = 64_000_000
+
+
 def _read_image(path: Path) -> tuple[np.ndarray, np.ndarray | None, bytes]:
     """(grey 0..1, alpha 0..1 or None, raw bytes) of an occupancy image, first row = top."""
     from covcli.input_files import read_regular_file
@@ -103,11 +111,24 @@ def _read_image(path: Path) -> tuple[np.ndarray, np.ndarray | None, bytes]:
     if blob[:2] in (b"P5", b"P2"):
         return read_pgm(path, blob), None, blob
     import io
+    import warnings
 
     from PIL import Image, UnidentifiedImageError
 
     try:
-        with Image.open(io.BytesIO(blob)) as img:
+        with warnings.catch_warnings():
+            # Pillow warns (a second stderr line) above 89 M pixels and refuses above 179 M
+            warnings.simplefilter("error", Image.DecompressionBombWarning)
+            img = Image.open(io.BytesIO(blob))
+    except (Image.DecompressionBombWarning, Image.DecompressionBombError):
+        img = None
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
+        raise CovcliError(f"{path}: unreadable or truncated image ({exc})") from None
+    if img is None or img.width * img.height > MAX_IMAGE_PIXELS:
+        size = f" ({img.width} x {img.height} pixels)" if img is not None else ""
+        raise CovcliError(f"{path}: image too large{size}: covcli reads at most {MAX_IMAGE_PIXELS:,} pixels")
+    try:
+        with img:
             img.load()
             if img.mode.startswith("I;16") or img.mode in ("I", "F"):
                 # 16-bit and wider grey images: converting to RGBA would clip every value above 255
