@@ -71,6 +71,20 @@ def popcount(moves: np.ndarray) -> int:
 # --------------------------------------------------------------------------------------- kinds
 
 
+def _numbers_in_range(check):
+    """An integer beyond 64 bits (JSON allows any) cannot become an array index: say so."""
+
+    def checked(artefact) -> None:
+        try:
+            check(artefact)
+        except OverflowError:
+            raise ValueError("a whole number is out of range (more than 64 bits)") from None
+
+    checked.__doc__, checked.__name__ = check.__doc__, check.__name__
+    return checked
+
+
+@_numbers_in_range
 def movemap(m) -> None:
     g = m.grid
     grid_size(g.nx, g.ny)
@@ -96,6 +110,7 @@ def _cell_of(g, x: float, y: float) -> tuple[int, int] | None:
     return GridGeometry(g.xmin, g.ymin, g.cell_size, g.nx, g.ny).cell_of(x, y)
 
 
+@_numbers_in_range
 def division(d) -> None:
     g, n = d.grid, len(d.robots)
     grid_size(g.nx, g.ny)
@@ -120,6 +135,7 @@ def division(d) -> None:
             raise ValueError(f"robot {r.index}: 'cells' is {r.cells}, but its region has {sizes[r.index]}")
 
 
+@_numbers_in_range
 def plan(p) -> None:
     g, n, sub = p.grid, len(p.robots), p.subdivision
     grid_size(g.nx, g.ny)
@@ -156,6 +172,7 @@ def plan(p) -> None:
                 raise ValueError(f"{where}: uncovered cell {list(cell)} is not a cell of its region")
 
 
+@_numbers_in_range
 def trajectory(t) -> None:
     g = t.grid
     grid_size(g.nx, g.ny)
