@@ -266,6 +266,21 @@ class Candidate(_Strict):
     turns: int
 
 
+class Improvement(_Strict):
+    """What the improved planner did to one robot's path (covcli.plan.improve)."""
+
+    method: str
+    tried: int = Field(ge=0, description="greedy candidates improved")
+    from_candidate: int = Field(ge=0, description="index in 'candidates' of the one the kept path came from")
+    passes: int = Field(ge=0)
+    moves: int = Field(ge=0, description="2-opt and Or-opt moves applied to the kept path")
+    action_cost_before: float = Field(ge=0, description="eq. 4.3 of the best greedy candidate")
+    action_cost_after: float = Field(ge=0)
+    kept: bool = Field(description="False: no improvement beat the greedy path, which is kept")
+    seconds: float = Field(ge=0)
+    skipped: str | None = None
+
+
 class RobotPath(_Strict):
     index: int = Field(ge=0)
     pose: Pose
@@ -278,6 +293,7 @@ class RobotPath(_Strict):
     )
     waypoints: list[tuple[int, int]] = Field(min_length=1, description="cells [ix, iy] in visiting order")
     candidates: list[Candidate] = Field(description="every (heuristic, weight) tried, in the order tried")
+    improvement: Improvement | None = None
 
 
 class TeamMetrics(_Strict):
@@ -300,7 +316,7 @@ class PlanV1(Envelope):
 
     kind: Literal["covcli.plan"] = "covcli.plan"
     version: Literal[1] = 1
-    planner: Literal["greedy", "stc"]
+    planner: Literal["greedy", "improved", "stc"]
     subdivision: int = Field(1, ge=1, description="waypoints index cells of cell_size / subdivision (STC: 2)")
     map: MapInfo
     grid: GridSpec

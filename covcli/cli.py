@@ -288,7 +288,11 @@ def plan_command(
     division_file: Annotated[str, typer.Argument(help="division.json ('-' reads stdin).")],
     output: OutputOpt,
     planner: Annotated[
-        str, typer.Option(help="greedy (the report's epsilon*-based planner) or stc (spanning tree).")
+        str,
+        typer.Option(
+            help="greedy (the report's epsilon*-based planner), improved (greedy, then 2-opt/Or-opt on the "
+            "order of first visits) or stc (spanning tree)."
+        ),
     ] = "greedy",
     heuristics: Annotated[
         str | None, typer.Option(help="Comma-separated heuristics to try (default: all ten).")
@@ -381,7 +385,7 @@ def run_command(
     shares: Annotated[str | None, typer.Option(help="divide: share of the cells per robot.")] = None,
     update: Annotated[str | None, typer.Option(help="divide: offset or darp.")] = None,
     seed: Annotated[int | None, typer.Option(help="divide: random seed.")] = None,
-    planner: Annotated[str | None, typer.Option(help="plan: greedy or stc.")] = None,
+    planner: Annotated[str | None, typer.Option(help="plan: greedy, improved or stc.")] = None,
     heuristics: Annotated[str | None, typer.Option(help="plan: heuristics to try.")] = None,
     weights: Annotated[str | None, typer.Option(help="plan: action-cost weights to try.")] = None,
     distance: Annotated[str | None, typer.Option(help="divide: geodesic or euclidean.")] = None,

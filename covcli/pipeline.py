@@ -122,8 +122,12 @@ def check_params(params: dict[str, dict]) -> None:
     ):
         raise CovcliError(f"divide: shares must be a list of positive numbers, got {shares!r}")
     pp = params["plan"]
-    if pp["planner"] not in ("greedy", "stc"):
-        raise CovcliError(f"plan: planner must be 'greedy' or 'stc', not {pp['planner']!r}")
+    from covcli.plan import PLANNERS
+
+    if pp["planner"] not in PLANNERS:
+        raise CovcliError(
+            f"plan: planner must be one of {', '.join(map(repr, PLANNERS))}, not {pp['planner']!r}"
+        )
     for name in ("heuristics", "weights"):
         if pp[name] is not None and not isinstance(pp[name], (list, tuple)):
             raise CovcliError(f"plan: {name} must be a list, got {pp[name]!r}")

@@ -21,6 +21,7 @@ from covcli.artefacts import (
     PRODUCER,
     Candidate,
     DivisionV1,
+    Improvement,
     PathMetrics,
     PlanV1,
     RobotPath,
@@ -32,7 +33,10 @@ from covcli.grid import MOVE_DX, MOVE_DY
 #: Bumped whenever the plan of the same inputs changes (part of the `run` cache key).
 STAGE_VERSION = 2  # 2: least-turning escapes
 
-__all__ = ["plan", "STAGE_VERSION"]
+#: The planners: the report's greedy one, greedy + 2-opt/Or-opt improvement, spanning-tree coverage.
+PLANNERS = ("greedy", "improved", "stc")
+
+__all__ = ["plan", "STAGE_VERSION", "PLANNERS"]
 
 
 def _check_connected(division: DivisionV1, a: np.ndarray, moves: np.ndarray) -> None:
@@ -73,8 +77,10 @@ def plan(
     """
     from covcli.plan.heuristics import candidates
 
-    if planner not in ("greedy", "stc"):
-        raise CovcliError(f"planner must be 'greedy' or 'stc', not {planner!r}")
+    if planner not in PLANNERS:
+        raise CovcliError(
+            f"planner must be {', '.join(map(repr, PLANNERS[:-1]))} or {PLANNERS[-1]!r}, not {planner!r}"
+        )
     a = np.array(division.assignment, dtype=np.int64)
     moves = np.array(division.moves, dtype=np.uint8)
     if planner == "stc":
@@ -90,7 +96,31 @@ def plan(
         "heuristics": list(dict.fromkeys(h for h, _ in pairs)),
         "weights": sorted({w for _, w in pairs}),
     }
-    return _artefact(division, a, "greedy", paths, pairs, params)
+    improved = _improve_all(division, a, moves, paths) if planner == "improved" else None
+    return _artefact(division, a, planner, paths, pairs, params, improved=improved)
+
+
+#: Greedy candidates (best first by the report's rule) that the improved planner starts from.
+IMPROVE_FROM = 5
+
+
+def _improve_all(division, a, moves, per_robot) -> dict:
+    """robot -> (candidate index, path, record): 2-opt/Or-opt on the best greedy candidates."""
+    from covcli.plan.improve import improve_paths
+
+    nx = a.shape[1]
+    flat_moves = moves.ravel()
+    out = {}
+    for robot in division.robots:
+        runs = per_robot[robot.index]
+        ranked = sorted(range(len(runs)), key=lambda i: (runs[i][1][1], runs[i][1][3], i))[:IMPROVE_FROM]
+        region = (a == robot.index).ravel()
+        index, path, record = improve_paths(
+            [runs[i][0] for i in ranked], flat_moves, nx, region, robot.pose[2]
+        )
+        record["from_candidate"] = ranked[index]
+        out[robot.index] = (ranked[index], path, record)
+    return out
 
 
 def _greedy_all(division, a, moves, pairs, jobs):
@@ -125,9 +155,10 @@ def _greedy_all(division, a, moves, pairs, jobs):
     return per_robot
 
 
-def _artefact(division, a, planner, per_robot, pairs, params, subdivision: int = 1) -> PlanV1:
+def _artefact(division, a, planner, per_robot, pairs, params, subdivision: int = 1, improved=None) -> PlanV1:
     """The plan artefact from every robot's candidate paths (flat indices on the grid subdivided
-    ``subdivision`` times): the best candidate per robot, its metrics, the team's."""
+    ``subdivision`` times): the best candidate per robot (or its improvement), its metrics, the team's."""
+    from covcli.plan.greedy import candidate_stats
     from covcli.plan.metrics import team_metrics
 
     nx = a.shape[1] * subdivision
@@ -146,7 +177,11 @@ def _artefact(division, a, planner, per_robot, pairs, params, subdivision: int =
             best = min(range(len(runs)), key=lambda i: (runs[i][1][4], runs[i][1][3], i))
         else:  # the report's rule: least overlap, then lowest action cost (then the first tried)
             best = min(range(len(runs)), key=lambda i: (runs[i][1][1], runs[i][1][3], i))
-        path = runs[best][0]
+        path, stats, improvement = runs[best][0], runs[best][1], None
+        if improved is not None:
+            best, path, record = improved[robot.index]
+            stats = candidate_stats(path, nx, robot.pose[2])
+            improvement = Improvement(**record)
         covered = {(int(v % nx) // subdivision, int(v // nx) // subdivision) for v in path}
         region = np.argwhere(a == robot.index)
         uncovered = [(int(ix), int(iy)) for iy, ix in region if (int(ix), int(iy)) not in covered]
@@ -155,7 +190,7 @@ def _artefact(division, a, planner, per_robot, pairs, params, subdivision: int =
                 f"region of robot {robot.index} is not connected: {len(uncovered)} of its cells cannot be "
                 "reached from its start"
             )
-        n, revisits, length, action, turns, turning = runs[best][1]
+        n, revisits, length, action, turns, turning = stats
         m = {
             "waypoints": int(n),
             "revisits": int(revisits),
@@ -177,6 +212,7 @@ def _artefact(division, a, planner, per_robot, pairs, params, subdivision: int =
                 uncovered=uncovered,
                 waypoints=[(int(v % nx), int(v // nx)) for v in path],
                 candidates=table,
+                improvement=improvement,
             )
         )
     # the lower bound counts waypoints on the planner's grid: subdivision^2 per cell

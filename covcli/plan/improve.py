@@ -1,0 +1,326 @@
+"""Improving a coverage path: its order of first visits, by 2-opt and Or-opt on exact distances.
+
+What a coverage path costs is fixed by the order in which it first reaches each cell: between two
+consecutive first visits it can always take a shortest path through the region (that is what the
+greedy planner's dead-end escapes do, less well). So a path is improved by improving that order,
+an open travelling-salesman path from the start cell under the region's shortest-path metric
+(moves of length 1 and sqrt 2 over the region's own legal moves):
+
+1. :func:`_region_distances` - the exact distance between every two cells of the region
+   (Dijkstra from each cell, numba; an N x N float32 matrix, hence :data:`MAX_CELLS`);
+2. :func:`_improve_order` - 2-opt (reverse a stretch of the order) and Or-opt (move a run of 1-3
+   cells elsewhere, also reversed), trying for each cell only its :data:`NEIGHBOURS` nearest
+   cells as new neighbours, first improvement, until no move shortens the order or the work
+   bound is spent;
+3. :func:`_expand` - consecutive cells joined again by a shortest path (Dijkstra).
+
+:func:`improve_path` keeps the result only if it is better by the report's own measure (eq. 4.3's
+action cost: length plus turning), so the greedy path is never made worse.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from numba import njit
+
+from covcli._heap import heap_pop, heap_push
+from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY
+
+#: Largest region improved (its distance matrix takes 4 N^2 bytes: 100 MB at 5,000 cells).
+MAX_CELLS = 5000
+#: New neighbours tried per cell in 2-opt and Or-opt.
+NEIGHBOURS = 10
+#: Passes over the order at most (each pass tries every cell once).
+MAX_PASSES = 60
+
+_DX = MOVE_DX.astype(np.int64)
+_DY = MOVE_DY.astype(np.int64)
+_LEN = np.where(DIAGONAL, math.sqrt(2.0), 1.0)
+
+
+@njit(cache=True)
+def _region_distances(cells, local, moves, nx, dx, dy, length):
+    """dist[i, j]: shortest path length from cells[i] to cells[j] over the moves (inf if none)."""
+    n = cells.shape[0]
+    dist = np.full((n, n), np.inf, dtype=np.float32)
+    best = np.empty(n, dtype=np.float64)
+    hd = np.empty(8 * n + 8, dtype=np.float64)
+    hv = np.empty(8 * n + 8, dtype=np.int64)
+    for s in range(n):
+        best[:] = np.inf
+        best[s] = 0.0
+        size = heap_push(hd, hv, 0, 0.0, s)
+        while size > 0:
+            d, i, size = heap_pop(hd, hv, size)
+            if d > best[i]:
+                continue
+            v = cells[i]
+            m = moves[v]
+            for k in range(8):
+                if (m >> k) & 1:
+                    j = local[v + dy[k] * nx + dx[k]]
+                    if j >= 0:
+                        nd = d + length[k]
+                        if nd < best[j] - 1e-12:
+                            best[j] = nd
+                            size = heap_push(hd, hv, size, nd, j)
+        for j in range(n):
+            dist[s, j] = best[j]
+    return dist
+
+
+@njit(cache=True)
+def _nearest(dist, k):
+    """For each cell the k others nearest to it (ties: lower index), as an (n, k) array."""
+    n = dist.shape[0]
+    k = min(k, n - 1)
+    out = np.empty((n, max(k, 0)), dtype=np.int64)
+    for i in range(n):
+        bd = np.full(k, np.inf)
+        bi = np.full(k, -1, dtype=np.int64)
+        for j in range(n):
+            if j == i:
+                continue
+            d = dist[i, j]
+            if d < bd[k - 1]:
+                p = k - 1
+                while p > 0 and bd[p - 1] > d:
+                    bd[p] = bd[p - 1]
+                    bi[p] = bi[p - 1]
+                    p -= 1
+                bd[p] = d
+                bi[p] = j
+        out[i, :] = bi
+    return out
+
+
+@njit(cache=True)
+def _cost(order, dist):
+    c = 0.0
+    for t in range(order.shape[0] - 1):
+        c += dist[order[t], order[t + 1]]
+    return c
+
+
+@njit(cache=True)
+def _reverse(order, pos, i, j):
+    while i < j:
+        a, b = order[i], order[j]
+        order[i], order[j] = b, a
+        pos[b], pos[a] = i, j
+        i += 1
+        j -= 1
+
+
+@njit(cache=True)
+def _two_opt(order, pos, dist, near, eps):
+    """One pass of 2-opt moves; returns how many were applied."""
+    n = order.shape[0]
+    applied = 0
+    for i in range(n - 1):
+        a = order[i]
+        b = order[i + 1]
+        dab = dist[a, b]
+        for q in range(near.shape[1]):
+            c = near[a, q]
+            dac = dist[a, c]
+            if dac >= dab - eps:
+                break  # neighbours come nearest first: no later one can help
+            j = pos[c]
+            if j > i + 1:  # new edges (a, c) and (b, after c): reverse order[i+1 .. j]
+                delta = dac - dab
+                if j + 1 < n:
+                    e = order[j + 1]
+                    delta += dist[b, e] - dist[c, e]
+                if delta < -eps:
+                    _reverse(order, pos, i + 1, j)
+                    applied += 1
+                    break
+            elif j < i and j >= 0:  # new edges (c, a) and (after c, b): reverse order[j+1 .. i]
+                f = order[j + 1]
+                delta = dac + dist[f, b] - dist[c, f] - dab
+                if delta < -eps:
+                    _reverse(order, pos, j + 1, i)
+                    applied += 1
+                    break
+    return applied
+
+
+@njit(cache=True)
+def _or_opt(order, pos, dist, near, eps, scratch):
+    """One pass of Or-opt moves (runs of 1-3 cells, never the start); returns how many were applied."""
+    n = order.shape[0]
+    applied = 0
+    for length in range(1, 4):
+        i = 1
+        while i + length <= n:
+            s0 = order[i]
+            s1 = order[i + length - 1]
+            p = order[i - 1]
+            gain = dist[p, s0]
+            if i + length < n:
+                nxt = order[i + length]
+                gain += dist[s1, nxt] - dist[p, nxt]
+            best = -eps
+            where = -1
+            flip = False
+            for end in range(2):
+                anchor = s0 if end == 0 else s1
+                for q in range(near.shape[1]):
+                    c = near[anchor, q]
+                    t = pos[c]
+                    if i - 1 <= t < i + length:  # inside the run, or where it already is
+                        continue
+                    # insert between order[t] and order[t+1] (or after the last cell); t + 1 is
+                    # never in the run, since t != i - 1
+                    d_next = order[t + 1] if t + 1 < n else -1
+                    for rev in range(2):
+                        first = s0 if rev == 0 else s1
+                        last = s1 if rev == 0 else s0
+                        add = dist[c, first]
+                        if d_next >= 0:
+                            add += dist[last, d_next] - dist[c, d_next]
+                        if add - gain < best:
+                            best = add - gain
+                            where = t
+                            flip = rev == 1
+            if where >= 0:
+                # rebuild: order without the run, the run inserted after position `where`
+                m = 0
+                for t in range(n):
+                    if i <= t < i + length:
+                        continue
+                    scratch[m] = order[t]
+                    m += 1
+                    if t == where:
+                        for r in range(length):
+                            scratch[m] = order[i + length - 1 - r] if flip else order[i + r]
+                            m += 1
+                for t in range(n):
+                    order[t] = scratch[t]
+                    pos[order[t]] = t
+                applied += 1
+            i += 1
+    return applied
+
+
+@njit(cache=True)
+def _improve_order(order, dist, near, max_passes):
+    """2-opt and Or-opt passes until neither shortens the order; returns (passes, moves applied)."""
+    n = order.shape[0]
+    pos = np.empty(n, dtype=np.int64)
+    for t in range(n):
+        pos[order[t]] = t
+    scratch = np.empty(n, dtype=np.int64)
+    eps = 1e-6
+    moves = 0
+    passes = 0
+    while passes < max_passes:
+        passes += 1
+        got = _two_opt(order, pos, dist, near, eps) + _or_opt(order, pos, dist, near, eps, scratch)
+        moves += got
+        if got == 0:
+            break
+    return passes, moves
+
+
+@njit(cache=True)
+def _shortest_path(cells, local, moves, nx, dx, dy, length, a, b):
+    """The cells (local indices) of one shortest path from a to b, both included."""
+    n = cells.shape[0]
+    best = np.full(n, np.inf)
+    prev = np.full(n, -1, dtype=np.int64)
+    hd = np.empty(8 * n + 8, dtype=np.float64)
+    hv = np.empty(8 * n + 8, dtype=np.int64)
+    best[a] = 0.0
+    size = heap_push(hd, hv, 0, 0.0, a)
+    while size > 0:
+        d, i, size = heap_pop(hd, hv, size)
+        if i == b:
+            break
+        if d > best[i]:
+            continue
+        v = cells[i]
+        for k in range(8):
+            if (moves[v] >> k) & 1:
+                j = local[v + dy[k] * nx + dx[k]]
+                if j >= 0 and d + length[k] < best[j] - 1e-12:
+                    best[j] = d + length[k]
+                    prev[j] = i
+                    size = heap_push(hd, hv, size, best[j], j)
+    steps = 0
+    at = b
+    while at != a:
+        steps += 1
+        at = prev[at]
+    out = np.empty(steps + 1, dtype=np.int64)
+    at = b
+    for t in range(steps, -1, -1):
+        out[t] = at
+        at = prev[at]
+    return out
+
+
+def _expand(order, cells, local, moves, nx, dist):
+    """Flat cells of the path that visits ``order`` (local indices) joined by shortest paths."""
+    out = [int(cells[order[0]])]
+    for a, b in zip(order[:-1], order[1:]):
+        if dist[a, b] <= math.sqrt(2.0) + 1e-6 and _is_move(cells[a], cells[b], moves, nx):
+            out.append(int(cells[b]))
+            continue
+        leg = _shortest_path(cells, local, moves, nx, _DX, _DY, _LEN, int(a), int(b))
+        out.extend(int(cells[v]) for v in leg[1:])
+    return np.array(out, dtype=np.int64)
+
+
+def _is_move(a: int, b: int, moves: np.ndarray, nx: int) -> bool:
+    ddx, ddy = b % nx - a % nx, b // nx - a // nx
+    for k in range(8):
+        if MOVE_DX[k] == ddx and MOVE_DY[k] == ddy:
+            return bool((moves[a] >> k) & 1)
+    return False
+
+
+def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading_deg: float):
+    """(index, path, record): the best by eq. 4.3's action cost of the given paths (greedy
+    candidates over one region from one start) and their improvements; never worse than the best
+    given. ``moves`` are the flat allowed moves, ``region`` the flat mask of the robot's cells.
+    Regions above :data:`MAX_CELLS` cells are left as they are (the record says so)."""
+    from covcli.plan.metrics import path_metrics
+
+    t0 = time.perf_counter()
+    paths = [np.ascontiguousarray(p, dtype=np.int64) for p in paths]
+    costs = [path_metrics(p, nx, 1.0, heading_deg)["action_cost"] for p in paths]
+    best = int(np.argmin(costs))
+    record = {"method": "2-opt + or-opt", "tried": 0, "from_candidate": best, "passes": 0, "moves": 0,
+              "action_cost_before": costs[best], "action_cost_after": costs[best], "kept": False}  # fmt: skip
+    cells = np.flatnonzero(region).astype(np.int64)
+    if len(cells) < 3 or len(cells) > MAX_CELLS:
+        record["skipped"] = "region too small" if len(cells) < 3 else f"region above {MAX_CELLS} cells"
+        record["seconds"] = time.perf_counter() - t0
+        return best, paths[best], record
+    local = np.full(region.shape[0], -1, dtype=np.int64)
+    local[cells] = np.arange(len(cells))
+    flat_moves = np.ascontiguousarray(moves, dtype=np.uint8)
+    dist = _region_distances(cells, local, flat_moves, int(nx), _DX, _DY, _LEN)
+    near = _nearest(dist, NEIGHBOURS)
+    winner, winner_cost = paths[best], costs[best]
+    for index, path in enumerate(paths):
+        first = list(dict.fromkeys(int(v) for v in path))  # the order of first visits
+        order = local[np.array(first, dtype=np.int64)]
+        passes, applied = _improve_order(order, dist, near, MAX_PASSES)
+        new = _expand(order, cells, local, flat_moves, int(nx), dist)
+        cost = path_metrics(new, nx, 1.0, heading_deg)["action_cost"]
+        record["tried"] += 1
+        if cost < winner_cost - 1e-9:
+            winner, winner_cost = new, cost
+            record.update(from_candidate=index, passes=int(passes), moves=int(applied), kept=True,
+                          action_cost_after=cost)  # fmt: skip
+    record["seconds"] = time.perf_counter() - t0
+    return int(record["from_candidate"]), winner, record
+
+
+__all__ = ["improve_paths", "MAX_CELLS"]

@@ -1,0 +1,163 @@
+"""covcli.plan.improve: the kernels against plain references, and the improved planner's invariants."""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import math
+
+import numpy as np
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from covcli.artefacts import parse_artefact, to_text
+from covcli.divide import divide
+from covcli.grid import MOVE_DX, MOVE_DY
+from covcli.maps import load_map
+from covcli.movemap import movement_map
+from covcli.plan import improve as I
+from covcli.plan import plan
+from covcli.plan.greedy import plan_path
+from covcli.plan.heuristics import heuristic_field
+from covcli.plan.metrics import path_metrics
+
+from .conftest import ARENA
+
+
+def _region(seed: int, n: int = 9, p: float = 0.25):
+    """(region, moves, n, start): the largest connected part of a random n x n grid with 8-moves
+    (no move cuts a blocked corner), and its lowest cell."""
+    rng = np.random.default_rng(seed)
+    free = rng.random((n, n)) > p
+    moves = np.zeros((n, n), dtype=np.uint8)
+    for y in range(n):
+        for x in range(n):
+            if not free[y, x]:
+                continue
+            for k in range(8):
+                tx, ty = x + MOVE_DX[k], y + MOVE_DY[k]
+                if 0 <= tx < n and 0 <= ty < n and free[ty, tx] and free[y, tx] and free[ty, x]:
+                    moves[y, x] |= 1 << k
+    flat = moves.ravel().copy()
+    best: set = set()
+    for source in np.flatnonzero(free.ravel()):
+        if any(int(source) in part for part in (best,)):
+            continue
+        seen, stack = {int(source)}, [int(source)]
+        while stack:
+            v = stack.pop()
+            for k in range(8):
+                if (flat[v] >> k) & 1:
+                    u = v + MOVE_DY[k] * n + MOVE_DX[k]
+                    if u not in seen:
+                        seen.add(u)
+                        stack.append(u)
+        if len(seen) > len(best):
+            best = seen
+    region = np.zeros(n * n, dtype=bool)
+    region[list(best)] = True
+    flat[~region] = 0
+    return region, flat, n, int(min(best))
+
+
+def _dijkstra(region, moves, nx, source):
+    dist = {source: 0.0}
+    heap = [(0.0, source)]
+    while heap:
+        d, v = heapq.heappop(heap)
+        if d > dist[v]:
+            continue
+        for k in range(8):
+            if (moves[v] >> k) & 1:
+                u = v + MOVE_DY[k] * nx + MOVE_DX[k]
+                nd = d + math.hypot(MOVE_DX[k], MOVE_DY[k])
+                if region[u] and nd < dist.get(u, math.inf) - 1e-12:
+                    dist[u] = nd
+                    heapq.heappush(heap, (nd, u))
+    return dist
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10_000))
+def test_region_distances_match_plain_dijkstra(seed):
+    region, moves, n, _start = _region(seed)
+    cells = np.flatnonzero(region).astype(np.int64)
+    local = np.full(region.size, -1, dtype=np.int64)
+    local[cells] = np.arange(len(cells))
+    dist = I._region_distances(cells, local, moves, n, I._DX, I._DY, I._LEN)
+    for i in range(0, len(cells), max(1, len(cells) // 5)):
+        ref = _dijkstra(region, moves, n, int(cells[i]))
+        for j, c in enumerate(cells):
+            assert math.isclose(dist[i, j], ref[int(c)], rel_tol=1e-6, abs_tol=1e-6)
+
+
+def _greedy(region, moves, n, start, weight=0.5):
+    field = heuristic_field("vertical", (n, n), (start % n, start // n)).ravel()
+    return plan_path(moves, n, region, start, 0.0, field, weight)
+
+
+def _legal(path, region, moves, n):
+    for a, b in zip(path[:-1], path[1:]):
+        ddx, ddy = b % n - a % n, b // n - a // n
+        k = next(k for k in range(8) if MOVE_DX[k] == ddx and MOVE_DY[k] == ddy)
+        assert (moves[a] >> k) & 1 and region[a] and region[b]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 10_000), st.sampled_from([0.1, 0.5, 1.5]))
+def test_improved_paths_cover_the_same_cells_legally_and_are_never_worse(seed, weight):
+    region, moves, n, start = _region(seed)
+    assert region.sum() >= 20
+    greedy = _greedy(region, moves, n, start, weight=weight)
+    index, path, record = I.improve_paths([greedy], moves, n, region, 0.0)
+    assert index == 0 and path[0] == greedy[0]
+    assert set(path.tolist()) == set(np.flatnonzero(region).tolist())
+    _legal(path.tolist(), region, moves, n)
+    before = path_metrics(greedy, n, 1.0, 0.0)["action_cost"]
+    after = path_metrics(path, n, 1.0, 0.0)["action_cost"]
+    assert after <= before + 1e-9
+    assert record["kept"] == (after < before - 1e-9)
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
+@given(st.integers(0, 10_000))
+def test_the_improved_order_is_no_longer_than_the_greedy_and_no_shorter_than_the_optimum(seed):
+    """Brute force on regions of at most 7 cells: optimum <= improved order <= greedy's order."""
+    region, moves, n, start = _region(seed, n=4, p=0.45)
+    cells = np.flatnonzero(region).astype(np.int64)
+    assume(3 <= len(cells) <= 7)
+    local = np.full(region.size, -1, dtype=np.int64)
+    local[cells] = np.arange(len(cells))
+    dist = I._region_distances(cells, local, moves, n, I._DX, I._DY, I._LEN)
+    greedy = _greedy(region, moves, n, start)
+    first = local[np.array(list(dict.fromkeys(int(v) for v in greedy)), dtype=np.int64)]
+    before = I._cost(first, dist)
+    order = first.copy()
+    I._improve_order(order, dist, I._nearest(dist, I.NEIGHBOURS), I.MAX_PASSES)
+    assert sorted(order.tolist()) == list(range(len(cells))) and order[0] == first[0]
+    after = I._cost(order, dist)
+    rest = [v for v in range(len(cells)) if v != first[0]]
+    optimum = min(I._cost(np.array([first[0], *p]), dist) for p in itertools.permutations(rest))
+    assert optimum - 1e-6 <= after <= before + 1e-6
+
+
+def test_the_improved_planner_on_the_arena_beats_greedy_and_its_artefact_reads():
+    mm = movement_map(load_map(ARENA), cell_size=0.2)
+    d = divide(mm, [tuple(p) for p in mm.start_sets["good"]])
+    greedy, improved = plan(d), plan(d, planner="improved")
+    again = parse_artefact(to_text(improved), "improved plan")
+    assert again.planner == "improved"
+    for g, i in zip(greedy.robots, improved.robots):
+        assert i.improvement is not None and i.improvement.tried >= 1
+        assert i.metrics.action_cost <= g.metrics.action_cost + 1e-9
+        assert {tuple(w) for w in i.waypoints} == {tuple(w) for w in g.waypoints}
+        assert i.waypoints[0] == g.waypoints[0]
+    assert improved.team.action_cost < greedy.team.action_cost
+
+
+def test_regions_too_large_are_left_as_they_are(monkeypatch):
+    region, moves, n, start = _region(3)
+    greedy = _greedy(region, moves, n, start)
+    monkeypatch.setattr(I, "MAX_CELLS", 2)
+    _, path, record = I.improve_paths([greedy], moves, n, region, 0.0)
+    assert np.array_equal(path, greedy) and not record["kept"] and "above" in record["skipped"]
