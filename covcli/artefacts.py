@@ -21,7 +21,7 @@ import tempfile
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_serializer, model_validator
 
 from covcli import CovcliError, __version__, artefact_checks
 from covcli.canonical import dumps_pretty, sha256_of_data
@@ -293,7 +293,14 @@ class RobotPath(_Strict):
     )
     waypoints: list[tuple[int, int]] = Field(min_length=1, description="cells [ix, iy] in visiting order")
     candidates: list[Candidate] = Field(description="every (heuristic, weight) tried, in the order tried")
-    improvement: Improvement | None = None
+    improvement: Improvement | None = Field(default=None, description="only in plans of the improved planner")
+
+    @model_serializer(mode="wrap")
+    def _without_empty_improvement(self, handler):
+        data = handler(self)
+        if data.get("improvement") is None:
+            data.pop("improvement", None)  # greedy and STC plans keep their bytes
+        return data
 
 
 class TeamMetrics(_Strict):

@@ -36,7 +36,7 @@ def metrics_of(artefact: Envelope, with_candidates: bool = False) -> dict:
         out.update(artefact.team.model_dump())
         out["per_robot"] = [
             {"robot": r.index, "heuristic": r.heuristic, "weight": r.weight, "cells": r.region_cells,
-             "uncovered": len(r.uncovered), **r.metrics.model_dump()}
+             "uncovered": len(r.uncovered), **r.metrics.model_dump(), **_improvement(r)}
             for r in artefact.robots
         ]  # fmt: skip
         if with_candidates:
@@ -44,6 +44,14 @@ def metrics_of(artefact: Envelope, with_candidates: bool = False) -> dict:
                 {"robot": r.index, **c.model_dump()} for r in artefact.robots for c in r.candidates
             ]
     return out
+
+
+def _improvement(robot) -> dict:
+    """The improved planner's columns: greedy's action cost, whether the improvement was kept."""
+    imp = robot.improvement
+    if imp is None:
+        return {}
+    return {"greedy_action_cost": imp.action_cost_before, "improved": imp.kept, "improve_s": round(imp.seconds, 3)}
 
 
 def _format(value) -> str:

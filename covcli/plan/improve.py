@@ -14,8 +14,9 @@ an open travelling-salesman path from the start cell under the region's shortest
    bound is spent;
 3. :func:`_expand` - consecutive cells joined again by a shortest path (Dijkstra).
 
-:func:`improve_path` keeps the result only if it is better by the report's own measure (eq. 4.3's
-action cost: length plus turning), so the greedy path is never made worse.
+:func:`improve_paths` keeps a result only if it is no longer than the greedy path and lower in
+the report's own measure of time (eq. 4.3's action cost: length plus turning), so the greedy path
+is never made worse by either.
 """
 
 from __future__ import annotations
@@ -285,18 +286,20 @@ def _is_move(a: int, b: int, moves: np.ndarray, nx: int) -> bool:
 
 
 def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading_deg: float):
-    """(index, path, record): the best by eq. 4.3's action cost of the given paths (greedy
-    candidates over one region from one start) and their improvements; never worse than the best
-    given. ``moves`` are the flat allowed moves, ``region`` the flat mask of the robot's cells.
-    Regions above :data:`MAX_CELLS` cells are left as they are (the record says so)."""
+    """(index, path, record): of the improvements of the given paths (greedy candidates over one
+    region from one start, the one the report's rule chose first), the one lowest in eq. 4.3's
+    action cost among those no longer than the first path - or the first path itself when none is
+    lower: never longer, never higher in action cost. ``moves`` are the flat allowed moves,
+    ``region`` the flat mask of the robot's cells. Regions above :data:`MAX_CELLS` cells are left
+    as they are (the record says so)."""
     from covcli.plan.metrics import path_metrics
 
     t0 = time.perf_counter()
     paths = [np.ascontiguousarray(p, dtype=np.int64) for p in paths]
-    costs = [path_metrics(p, nx, 1.0, heading_deg)["action_cost"] for p in paths]
-    best = int(np.argmin(costs))
-    record = {"method": "2-opt + or-opt", "tried": 0, "from_candidate": best, "passes": 0, "moves": 0,
-              "action_cost_before": costs[best], "action_cost_after": costs[best], "kept": False}  # fmt: skip
+    base = path_metrics(paths[0], nx, 1.0, heading_deg)
+    record = {"method": "2-opt + or-opt", "tried": 0, "from_candidate": 0, "passes": 0, "moves": 0,
+              "action_cost_before": base["action_cost"], "action_cost_after": base["action_cost"], "kept": False}  # fmt: skip
+    best = 0
     cells = np.flatnonzero(region).astype(np.int64)
     if len(cells) < 3 or len(cells) > MAX_CELLS:
         record["skipped"] = "region too small" if len(cells) < 3 else f"region above {MAX_CELLS} cells"
@@ -307,18 +310,20 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
     flat_moves = np.ascontiguousarray(moves, dtype=np.uint8)
     dist = _region_distances(cells, local, flat_moves, int(nx), _DX, _DY, _LEN)
     near = _nearest(dist, NEIGHBOURS)
-    winner, winner_cost = paths[best], costs[best]
+    winner, winner_cost = paths[0], base["action_cost"]
     for index, path in enumerate(paths):
         first = list(dict.fromkeys(int(v) for v in path))  # the order of first visits
         order = local[np.array(first, dtype=np.int64)]
         passes, applied = _improve_order(order, dist, near, MAX_PASSES)
         new = _expand(order, cells, local, flat_moves, int(nx), dist)
-        cost = path_metrics(new, nx, 1.0, heading_deg)["action_cost"]
+        m = path_metrics(new, nx, 1.0, heading_deg)
         record["tried"] += 1
-        if cost < winner_cost - 1e-9:
-            winner, winner_cost = new, cost
+        # never longer than the first path (mission time without turning time), and lower in
+        # eq. 4.3 (length plus turning, the report's measure of time)
+        if m["length_m"] <= base["length_m"] + 1e-9 and m["action_cost"] < winner_cost - 1e-9:
+            winner, winner_cost = new, m["action_cost"]
             record.update(from_candidate=index, passes=int(passes), moves=int(applied), kept=True,
-                          action_cost_after=cost)  # fmt: skip
+                          action_cost_after=m["action_cost"])  # fmt: skip
     record["seconds"] = time.perf_counter() - t0
     return int(record["from_candidate"]), winner, record
 
