@@ -614,7 +614,11 @@ def _mutations(draw, data):
 
 _COMMANDS = {
     "movemap": [("divide", "{f}", "--start-set", "good", "-o", "{o}"), ("render", "{f}", "-o", "{o}.png")],
-    "division": [("plan", "{f}", "-o", "{o}"), ("plan", "{f}", "--planner", "stc", "-o", "{o}")],
+    "division": [
+        ("plan", "{f}", "-o", "{o}"),
+        ("plan", "{f}", "--planner", "stc", "-o", "{o}"),
+        ("plan", "{f}", "--planner", "improved", "-o", "{o}"),
+    ],
     "plan": [("trajectory", "{f}", "-o", "{o}"), ("report", "{f}")],
     "trajectory": [("report", "{f}"), ("inspect", "{f}"), ("diff", "{f}", "{f}")],
 }
