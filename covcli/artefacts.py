@@ -74,6 +74,13 @@ class PolygonSpec(_Strict):
     exterior: list[Point] = Field(min_length=3)
     holes: list[list[Point]] = Field(default_factory=list)
 
+    @model_validator(mode="after")
+    def _rings(self) -> PolygonSpec:
+        if any(len(h) < 3 for h in self.holes):
+            raise ValueError("every hole needs at least 3 points")
+        artefact_checks.coordinates("obstacles", [v for p in self.exterior for v in p])
+        return self
+
 
 class RasterSpec(_Strict):
     """Blocked pixels of a raster map: ``rows[j][i]`` is '#' (blocked) or '.' (free).
@@ -102,7 +109,7 @@ class ObstacleSpec(_Strict):
     polygons: list[PolygonSpec] = Field(default_factory=list)
     raster: RasterSpec | None = None
     boundary: list[Point] | None = Field(
-        default=None, description="outer boundary polygon, if the map has one"
+        default=None, min_length=3, description="outer boundary polygon, if the map has one"
     )
     boundary_is_wall: bool = Field(
         description="True when the robot's disk must stay inside the bounds/boundary"
@@ -274,7 +281,11 @@ class Improvement(_Strict):
     from_candidate: int = Field(ge=0, description="index in 'candidates' of the one the kept path came from")
     passes: int = Field(ge=0)
     moves: int = Field(ge=0, description="2-opt and Or-opt moves applied to the kept path")
-    action_cost_before: float = Field(ge=0, description="eq. 4.3 of the best greedy candidate")
+    mission_time_before: float = Field(
+        ge=0, description="s, of the greedy path (plan params speed, turn_rate)"
+    )
+    mission_time_after: float = Field(ge=0)
+    action_cost_before: float = Field(ge=0, description="eq. 4.3 of the greedy path")
     action_cost_after: float = Field(ge=0)
     kept: bool = Field(description="False: no improvement beat the greedy path, which is kept")
     seconds: float = Field(ge=0)

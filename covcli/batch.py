@@ -450,6 +450,12 @@ def _local(specs: list[dict], args: tuple, jobs: int) -> Iterator[tuple[dict, di
                 yield futures[future], future.result()
             except BrokenProcessPool:
                 orphans.append(futures[future])
+    except (GeneratorExit, KeyboardInterrupt):
+        # interrupted (Ctrl-C, SIGTERM): the running jobs are not waited for; a SIGTERM reaches
+        # only this process, so its workers are stopped here
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.terminate()
+        raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
     for spec in sorted(orphans, key=lambda s: s["index"]):

@@ -303,6 +303,10 @@ def plan_command(
     jobs: Annotated[
         int | None, typer.Option(help="Threads for the candidates (default: all cores).", min=1)
     ] = None,
+    speed: Annotated[float, typer.Option(help="improved: the robot's speed, m/s (as trajectory's).")] = 0.1,
+    turn_rate: Annotated[
+        float, typer.Option(help="improved: the robot's turn rate in place, degrees/s.")
+    ] = 90.0,
     quiet: QuietOpt = False,
 ) -> None:
     """Plan one coverage path per robot inside its region."""
@@ -316,7 +320,8 @@ def plan_command(
         raise CovcliError(f"--weights must be numbers separated by commas, got {weights!r}") from None
     _check_output(output, division_file)
     division = load_artefact(division_file, expect="covcli.division")
-    result = plan(division, planner=planner, heuristics=names, weights=values, jobs=jobs)
+    result = plan(division, planner=planner, heuristics=names, weights=values, jobs=jobs, speed=speed,
+                  turn_rate=turn_rate)  # fmt: skip
     save_artefact(result, output)
     t = result.team
     _info(
@@ -880,11 +885,17 @@ def schemas_command(
         typer.echo(str(path), err=True)
 
 
-class _Terminated(BaseException):
-    """SIGTERM as an exception, so that clean-up (temporary files, a run's staging folder) runs."""
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM as an exception, so that clean-up (temporary files, a run's staging folder) runs,
+    and whatever stops cleanly on Ctrl-C (batch keeps its finished jobs, track stops the robots)
+    does so here too."""
+
+
+_TERMINATED = []  # set by SIGTERM: an interruption is then reported as one, with exit 143
 
 
 def _on_sigterm(signum, frame) -> None:
+    _TERMINATED.append(signum)
     raise _Terminated()
 
 
@@ -905,8 +916,8 @@ def main(argv: list[str] | None = None) -> None:
         typer.echo(f"covcli: error: {exc}", err=True)
         sys.exit(EXIT_ERROR)
     except KeyboardInterrupt:
-        typer.echo("covcli: interrupted", err=True)
-        sys.exit(130)
+        typer.echo("covcli: terminated" if _TERMINATED else "covcli: interrupted", err=True)
+        sys.exit(143 if _TERMINATED else 130)
     except BrokenPipeError:
         sys.exit(EXIT_ERROR)
     except OSError as exc:  # the file system said no (full disk, permissions, /proc, ...): the user's to fix
@@ -914,9 +925,9 @@ def main(argv: list[str] | None = None) -> None:
         typer.echo(f"covcli: error: {exc.strerror or exc}{where}", err=True)
         sys.exit(EXIT_ERROR)
     except Exception as exc:  # noqa: BLE001 - the last line of defence against tracebacks
-        if type(exc).__name__ == "Abort":  # what typer makes of Ctrl-C inside a command
-            typer.echo("covcli: interrupted", err=True)
-            sys.exit(130)
+        if type(exc).__name__ == "Abort":  # what typer makes of Ctrl-C (and SIGTERM) inside a command
+            typer.echo("covcli: terminated" if _TERMINATED else "covcli: interrupted", err=True)
+            sys.exit(143 if _TERMINATED else 130)
         usage = getattr(exc, "format_message", None)
         if callable(usage) and hasattr(exc, "exit_code"):  # typer/click usage errors
             ctx = getattr(exc, "ctx", None)
@@ -931,6 +942,9 @@ def main(argv: list[str] | None = None) -> None:
             err=True,
         )
         sys.exit(70)
+    if rc == 130 and _TERMINATED:
+        typer.echo("covcli: terminated", err=True)
+        sys.exit(143)
     if rc == 130:  # click turns Ctrl-C inside a command into exit code 130, silently
         typer.echo("covcli: interrupted", err=True)
     sys.exit(rc if isinstance(rc, int) else 0)

@@ -123,6 +123,8 @@ def _unique_key_loader():
     def mapping(loader, node, deep=False):
         seen = set()
         for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":  # '<<: *anchor' merges, it names no key
+                continue
             key = loader.construct_object(key_node, deep=deep)
             try:
                 repeated = key in seen
@@ -166,6 +168,8 @@ def parse_yaml(text: str | bytes, where: str, expect: str = "YAML"):
         mark = getattr(exc, "problem_mark", None)
         at = f" at line {mark.line + 1} column {mark.column + 1}" if mark is not None else ""
         raise CovcliError(f"{where}: malformed {expect}{at}") from None
+    except (ValueError, TypeError, OverflowError) as exc:  # a value YAML cannot build: 2001-13-45, !!int "0x"
+        raise CovcliError(f"{where}: malformed {expect} ({exc})"[:300]) from None
     check_structure(data, where)
     return data
 

@@ -239,7 +239,12 @@ class McapStream:
         check_writable(self.target)
         self.tmp = str(self.target) + ".partial"
         try:
-            self.stream = open(self.tmp, "wb")  # noqa: SIM115 - closed in close()
+            if os.path.lexists(self.tmp):  # a stale log of a killed run: replaced, never followed
+                if os.path.islink(self.tmp) or not os.path.isfile(self.tmp):
+                    raise CovcliError(f"{self.tmp} exists and is not a log file: move it away first")
+                os.unlink(self.tmp)
+            flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0)
+            self.stream = os.fdopen(os.open(self.tmp, flags, 0o666), "wb")
         except OSError as exc:
             raise CovcliError(f"cannot write {self.tmp}: {exc.strerror or exc}") from None
         self._clock = time.monotonic
@@ -372,8 +377,17 @@ def read_summary(path: str | Path) -> dict:
 
     A file without its summary (the ``.partial`` log of a killed ``covcli track``) is read
     record by record up to where it ends; the result then says ``"complete": false``."""
+    import stat
+
     from mcap.reader import make_reader
 
+    try:
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            raise CovcliError(f"{path} is not a regular file: give an MCAP file on disk")
+    except FileNotFoundError:
+        raise CovcliError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise CovcliError(f"cannot read {path}: {exc.strerror or exc}") from None
     try:
         with open(path, "rb") as f:
             f.seek(-8, os.SEEK_END)

@@ -175,16 +175,26 @@ class _Cache:
     def path(self, key: str, ext: str) -> Path:
         return self.folder / key[:2] / f"{key}.{ext}"
 
+    @staticmethod
+    def seal(key: str, blob: bytes) -> str:
+        """What the ``.sha256`` file holds: the sha256 of the key and the bytes together, so an
+        entry copied under another key (with its seal) does not pass either."""
+        return sha256_of_bytes(key.encode("ascii") + b"\n" + blob)
+
     def get(self, key: str, ext: str) -> bytes | None:
-        """The stored bytes, or None when absent or damaged (their sha256 no longer matches)."""
+        """The stored bytes, or None when absent, unreadable or damaged (their seal no longer matches)."""
         if self.folder is None:
             return None
         p = self.path(key, ext)
         check = p.with_name(p.name + ".sha256")
-        if not (p.is_file() and check.is_file()):
-            return None
-        blob = p.read_bytes()
-        if sha256_of_bytes(blob) != check.read_text().strip():
+        try:
+            if not (p.is_file() and check.is_file()):
+                return None
+            blob = p.read_bytes()
+            sealed = check.read_bytes().decode("ascii").strip() == self.seal(key, blob)
+        except (OSError, ValueError):
+            sealed = False
+        if not sealed:
             self.damaged.append(p)
             return None
         return blob
@@ -202,7 +212,7 @@ class _Cache:
         if meta is not None:  # before the entry: an entry without its meta is still usable
             write_text_atomic(p.with_name(p.name + ".meta.json"), json.dumps(meta, sort_keys=True) + "\n")
         write_text_atomic(p, blob)
-        write_text_atomic(p.with_name(p.name + ".sha256"), sha256_of_bytes(blob) + "\n")
+        write_text_atomic(p.with_name(p.name + ".sha256"), self.seal(key, blob) + "\n")
 
     def verified(self, key: str, ext: str, check: Callable[[bytes], object] | None):
         """(bytes, what ``check`` made of them) of a usable entry, else (None, None). ``check``
@@ -237,6 +247,11 @@ class _Cache:
         return meta
 
 
+#: Stage parameters whose None the stage replaces by a value of its own (and records that value):
+#: the map's cell size and radius, equal shares, every heuristic and weight.
+RESOLVED_DEFAULTS = frozenset({"cell_size", "robot_radius", "shares", "heuristics", "weights"})
+
+
 def artefact_check(kind: str, inputs: dict, params: dict, map_name: str | None = None):
     """A cache check for a JSON stage: the entry parses as an artefact of ``kind`` whose inputs are
     ``inputs`` and whose recorded parameters agree with every given (not None) stage parameter."""
@@ -247,11 +262,11 @@ def artefact_check(kind: str, inputs: dict, params: dict, map_name: str | None =
         if artefact.inputs != inputs:
             raise CovcliError("cache entry made from other inputs")
         for name, value in params.items():
-            if (
-                value is not None
-                and name in artefact.params
-                and dumps_jcs(artefact.params[name]) != dumps_jcs(value)
-            ):
+            if name not in artefact.params:
+                continue
+            if value is None and name in RESOLVED_DEFAULTS:
+                continue  # None asks the stage for its default; the artefact records the value it took
+            if dumps_jcs(artefact.params[name]) != dumps_jcs(value):
                 raise CovcliError(f"cache entry made with another {name}")
         if map_name is not None and artefact.map.name != map_name:
             raise CovcliError("cache entry made from a map of another name")
@@ -434,13 +449,18 @@ def run(
         warn(unfair)
     report.starts = [list(map(float, s)) for s in starts]
 
-    pp = params["plan"]
+    pp = dict(params["plan"])
+    tp = params["trajectory"]
+    if (
+        pp["planner"] == "improved"
+    ):  # it makes the trajectory stage's robot quick (turn rate: 90 deg/s if none)
+        pp.update(speed=float(tp["speed"]), turn_rate=float(tp["max_turn_rate"] or 90.0))
+    extra = {k: pp[k] for k in ("speed", "turn_rate") if k in pp}
     _, p_blob, plan = json_stage("plan", plan_stage.STAGE_VERSION, pp, {"division": content_hash(division)},
                                  lambda: to_text(plan_stage.plan(division, planner=pp["planner"], heuristics=pp["heuristics"],
-                                                                 weights=pp["weights"])).encode(), "covcli.plan")  # fmt: skip
+                                                                 weights=pp["weights"], **extra)).encode(), "covcli.plan")  # fmt: skip
     report.artefacts["plan"] = plan
 
-    tp = params["trajectory"]
     t_key, t_blob, traj = json_stage("trajectory", trajectory_stage.STAGE_VERSION, tp, {"plan": content_hash(plan)},
                                      lambda: to_text(trajectory_stage.trajectory(plan, tp["speed"], tp["dt"], tp["max_turn_rate"], tp["smooth"])).encode(),
                                      "covcli.trajectory")  # fmt: skip

@@ -51,7 +51,11 @@ def _improvement(robot) -> dict:
     imp = robot.improvement
     if imp is None:
         return {}
-    return {"greedy_action_cost": imp.action_cost_before, "improved": imp.kept, "improve_s": round(imp.seconds, 3)}
+    return {
+        "greedy_action_cost": imp.action_cost_before,
+        "improved": imp.kept,
+        "improve_s": round(imp.seconds, 3),
+    }
 
 
 def _format(value) -> str:

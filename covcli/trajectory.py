@@ -216,6 +216,8 @@ def check_params(speed: float, dt: float, max_turn_rate: float | None, smooth: f
     for name, value in (("speed", speed), ("dt", dt)):
         if not (math.isfinite(value) and value > 0):
             raise CovcliError(f"{name} must be a positive number, got {value:g}")
+    if dt < 1e-6:  # times are kept to the microsecond: a shorter step would repeat a time
+        raise CovcliError(f"dt must be at least 1e-06 s (times are kept to the microsecond), got {dt:g}")
     if max_turn_rate is not None and not (math.isfinite(max_turn_rate) and max_turn_rate > 0):
         raise CovcliError(
             f"max turn rate must be a positive number (degrees per second), got {max_turn_rate:g}"

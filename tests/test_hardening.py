@@ -7,6 +7,7 @@ traceback, nothing written. The fuzz property at the end mutates valid artefacts
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -523,7 +524,6 @@ def _entries(k: Path, ext: str) -> list[Path]:
 
 def test_cache_entries_that_are_not_what_their_key_says_are_recomputed(tmp_path):
     from covcli import pipeline
-    from covcli.canonical import sha256_of_bytes
 
     k = tmp_path / "k"
     params = _fast_params()
@@ -541,7 +541,10 @@ def test_cache_entries_that_are_not_what_their_key_says_are_recomputed(tmp_path)
     }
     for what, blob in cases.items():
         plan_entry.write_bytes(blob)
-        plan_entry.with_name(plan_entry.name + ".sha256").write_text(sha256_of_bytes(blob) + "\n")
+        seal = pipeline._Cache.seal(
+            first.keys["plan"], blob
+        )  # forged, as anyone could: the envelope check refuses
+        plan_entry.with_name(plan_entry.name + ".sha256").write_text(seal + "\n")
         plan_entry.with_name(plan_entry.name + ".meta.json").write_text(
             '{"seconds": "abc", "peak_bytes": []}'
         )
@@ -555,7 +558,9 @@ def test_cache_entries_that_are_not_what_their_key_says_are_recomputed(tmp_path)
         entry = pipeline._Cache(k).path(first.keys[name], ext)
         blob = (tmp_path / "o2" / ("plan.png" if ext == "png" else "trajectory.mcap")).read_bytes()
         entry.write_bytes(blob)
-        entry.with_name(entry.name + ".sha256").write_text(sha256_of_bytes(blob) + "\n")
+        entry.with_name(entry.name + ".sha256").write_text(
+            pipeline._Cache.seal(first.keys[name], blob) + "\n"
+        )
         again = pipeline.run(ARENA, tmp_path / "o4", start_set="good", params=params, cache_dir=k)
         assert not again.cached[name], name
         written = tmp_path / "o4" / ("plan.png" if ext == "png" else "trajectory.mcap")
@@ -829,3 +834,126 @@ def test_image_bombs_are_refused_before_decoding(tmp_path, run_cli):
         )
         result = run_cli("movemap", tmp_path / "ros.yaml", "--robot-radius", "0.2", "-o", out)
         assert_clean_failure(result, out, code=1, match="too large" if image.endswith("png") else "at most")
+
+
+def test_a_cache_entry_copied_under_another_key_is_not_served(tmp_path):
+    """The smoothed trajectory's entry (and its seal) under the key of the run without smoothing:
+    the seal does not fit the key; forged to fit, the recorded smoothing does not fit the key."""
+    from covcli import pipeline
+
+    k = tmp_path / "k"
+    plain = pipeline.merge_params(None, {"movemap": {"cell_size": 0.5}})
+    smooth = pipeline.merge_params(None, {"movemap": {"cell_size": 0.5}, "trajectory": {"smooth": 0.1}})
+    first = pipeline.run(ARENA, tmp_path / "a", start_set="good", params=plain, cache_dir=k, pictures=False)
+    second = pipeline.run(ARENA, tmp_path / "b", start_set="good", params=smooth, cache_dir=k, pictures=False)
+    cache = pipeline._Cache(k)
+    target = cache.path(first.keys["trajectory"], "json")
+    source = cache.path(second.keys["trajectory"], "json")
+    for forged in (False, True):
+        target.write_bytes(source.read_bytes())
+        seal = pipeline._Cache.seal(first.keys["trajectory"], source.read_bytes()) if forged else None
+        target.with_name(target.name + ".sha256").write_text(
+            (seal or source.with_name(source.name + ".sha256").read_text().strip()) + "\n"
+        )
+        again = pipeline.run(
+            ARENA, tmp_path / "c", start_set="good", params=plain, cache_dir=k, pictures=False
+        )
+        assert not again.cached["trajectory"], forged
+        assert (tmp_path / "c" / "trajectory.json").read_bytes() == (
+            tmp_path / "a" / "trajectory.json"
+        ).read_bytes()
+
+
+def test_damaged_seals_and_unreadable_entries_are_recomputed(tmp_path):
+    from covcli import pipeline
+
+    k = tmp_path / "k"
+    params = _fast_params()
+    first = pipeline.run(ARENA, tmp_path / "a", start_set="good", params=params, cache_dir=k, pictures=False)
+    entry = pipeline._Cache(k).path(first.keys["plan"], "json")
+    entry.with_name(entry.name + ".sha256").write_bytes(b"\xff\xfe")
+    again = pipeline.run(ARENA, tmp_path / "b", start_set="good", params=params, cache_dir=k, pictures=False)
+    assert not again.cached["plan"] and again.cached["divide"]
+
+
+def test_hostile_yaml_values_and_merge_keys(tmp_path, run_cli):
+    out = tmp_path / "o"
+    for text in ("divide: {seed: 2001-13-45}\n", 'divide: {seed: !!int "0x"}\n'):
+        (tmp_path / "c.yaml").write_text(text + "start_set: good\n")
+        assert_clean_failure(run_cli("run", ARENA, "--config", tmp_path / "c.yaml", "-o", out), out, code=1,
+                             match="malformed")  # fmt: skip
+    # a merge key is no repeated key
+    (tmp_path / "m.yaml").write_text(
+        "robot_radius: 0.1\nbounds: [0, 0, 4, 4]\nbase: &b {circle: [1, 1], radius: 0.3}\n"
+        "obstacles:\n  - {<<: *b, circle: [3, 3]}\n"
+    )
+    result = run_cli("movemap", tmp_path / "m.yaml", "-o", tmp_path / "mm.json")
+    assert "malformed" not in result.stderr and "given twice" not in result.stderr, result.stderr
+
+
+def test_degenerate_rings_and_huge_moving_ai_headers(chain, tmp_path, run_cli):
+    def hole(p):
+        p["obstacles"]["polygons"][0]["holes"] = [[[0, 0]]]
+
+    bad = edited(chain, "plan", tmp_path, hole)
+    assert_clean_failure(run_cli("trajectory", bad, "-o", tmp_path / "t.json"), tmp_path / "t.json", code=1)
+    for width in ("10000000000000000000", "10000000000000"):
+        (tmp_path / "big.map").write_text(f"type octile\nheight 1\nwidth {width}\nmap\n....\n")
+        out = tmp_path / "mm.json"
+        assert_clean_failure(run_cli("movemap", tmp_path / "big.map", "-o", out), out, code=1, match="width")
+
+
+def test_fifos_are_refused_by_inspect_and_key_files(tmp_path, run_cli):
+    fifo = tmp_path / "x.mcap"
+    os.mkfifo(fifo)
+    t0 = time.perf_counter()
+    assert_clean_failure(run_cli("inspect", fifo), tmp_path / "none", code=1, match="regular file")
+    result = run_cli("sim-robot", "--udp", "127.0.0.1:0", "--key-file", fifo)
+    assert_clean_failure(result, tmp_path / "none", code=1, match="regular file")
+    assert time.perf_counter() - t0 < 10
+
+
+def test_a_planted_partial_log_link_is_not_followed(chain, tmp_path, run_cli):
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me")
+    (tmp_path / "log.mcap.partial").symlink_to(victim)
+    result = run_cli("track", chain["trajectory"], "--robot", "0=udp://127.0.0.1:9", "--insecure",
+                     "--connect-timeout", "0.3", "--log", tmp_path / "log.mcap")  # fmt: skip
+    assert result.exit_code == 1
+    assert victim.read_text() == "keep me"
+
+
+def test_a_spoofed_frame_of_another_version_does_not_end_a_mission():
+    """41 junk bytes whose first byte says 'version 3', from anywhere: dropped and counted."""
+    import threading
+
+    from covcli.track import robot_agent as A
+    from covcli.track.host import Host
+
+    from .test_track import AgentThread, make_trajectory
+
+    traj = make_trajectory([(2.6, -1.2, 180.0)], cell_size=0.6)
+    link = A.UdpLink("127.0.0.1", 0)
+    robot = AgentThread(link, key=KEY, speedup=40.0)
+    stop = threading.Event()
+    host = Host(traj, {0: f"udp://127.0.0.1:{link.address[1]}"}, keys={0: KEY})
+
+    def spoof():
+        # from the robot's own address (a connected UDP socket takes nothing else): as if spoofed
+        while not stop.is_set():
+            r = host.robots[0]
+            if r.link is not None:
+                with contextlib.suppress(AttributeError, OSError):
+                    link.sock.sendto(bytes([3]) + b"\x00" * 40, r.link.sock.getsockname())
+            time.sleep(0.01)
+
+    with robot:
+        t = threading.Thread(target=spoof, daemon=True)
+        t.start()
+        try:
+            result = host.run()
+        finally:
+            stop.set()
+            t.join(5)
+    assert result.ok, result.reason
+    assert result.robots[0].dropped["host"]["version"] > 0  # the junk arrived, and was dropped

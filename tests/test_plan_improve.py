@@ -114,9 +114,10 @@ def test_improved_paths_cover_the_same_cells_legally_and_are_never_worse(seed, w
     assert set(path.tolist()) == set(np.flatnonzero(region).tolist())
     _legal(path.tolist(), region, moves, n)
     before, after = path_metrics(greedy, n, 1.0, 0.0), path_metrics(path, n, 1.0, 0.0)
-    assert after["action_cost"] <= before["action_cost"] + 1e-9
+    t_before, t_after = I.mission_time(before, 0.1, 90.0), I.mission_time(after, 0.1, 90.0)
+    assert t_after <= t_before + 1e-9
     assert after["length_m"] <= before["length_m"] + 1e-9
-    assert record["kept"] == (after["action_cost"] < before["action_cost"] - 1e-9)
+    assert record["kept"] == (t_after < t_before - 1e-9)
 
 
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
@@ -149,11 +150,12 @@ def test_the_improved_planner_on_the_arena_beats_greedy_and_its_artefact_reads()
     assert again.planner == "improved"
     for g, i in zip(greedy.robots, improved.robots):
         assert i.improvement is not None and i.improvement.tried >= 1
-        assert i.metrics.action_cost <= g.metrics.action_cost + 1e-9
+        time_g = I.mission_time(g.metrics.model_dump(), 0.1, 90.0)
+        assert I.mission_time(i.metrics.model_dump(), 0.1, 90.0) <= time_g + 1e-9
         assert i.metrics.length_m <= g.metrics.length_m + 1e-9
         assert {tuple(w) for w in i.waypoints} == {tuple(w) for w in g.waypoints}
         assert i.waypoints[0] == g.waypoints[0]
-    assert improved.team.action_cost < greedy.team.action_cost
+    assert improved.team.length_m < greedy.team.length_m
 
 
 def test_regions_too_large_are_left_as_they_are(monkeypatch):

@@ -75,9 +75,12 @@ def map_model_from_artefact(artefact) -> MapModel:
     else:
         import shapely
 
-        polygons = [shapely.Polygon(p.exterior, p.holes or None) for p in obs.polygons]
-        if obs.boundary is not None:
-            boundary = shapely.Polygon(obs.boundary)
+        try:
+            polygons = [shapely.Polygon(p.exterior, p.holes or None) for p in obs.polygons]
+            if obs.boundary is not None:
+                boundary = shapely.Polygon(obs.boundary)
+        except (ValueError, TypeError, shapely.errors.ShapelyError) as exc:
+            raise CovcliError(f"the artefact's obstacles are damaged: {exc}"[:300]) from None
     return MapModel(
         name=artefact.map.name,
         format=artefact.map.format,

@@ -55,6 +55,11 @@ def read_movingai(path: Path, blob: bytes) -> MapModel:
         rows.pop()
     if len(rows) != height:
         raise CovcliError(f"{path}: header says height {height} but the map has {len(rows)} lines")
+    if any(len(row) != width for row in rows):  # before the array: a header may claim 10^19 columns
+        j = next(j for j, row in enumerate(rows) if len(row) != width)
+        raise CovcliError(
+            f"{path}: map line {j + 1} has {len(rows[j])} characters, header says width {width}"
+        )
     blocked = np.zeros((height, width), dtype=bool)
     for j, row in enumerate(rows):
         if len(row) != width:

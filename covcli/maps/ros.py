@@ -92,6 +92,8 @@ def read_pgm(path: Path, blob: bytes) -> np.ndarray:
     return (values / maxval).reshape(height, width)
 
 
+#: Image formats read (what map_server's image loader is used with); others are refused unopened.
+IMAGE_FORMATS = ["PNG", "PPM", "BMP", "JPEG", "TIFF", "GIF"]
 #: Largest occupancy image covcli reads (it is held as floats: about 40 bytes a pixel at the peak).
 MAX_IMAGE_PIXELS = 64_000_000
 
@@ -113,22 +115,24 @@ def _read_image(path: Path) -> tuple[np.ndarray, np.ndarray | None, bytes]:
     import io
     import warnings
 
-    from PIL import Image, UnidentifiedImageError
+    from PIL import Image
 
     try:
         with warnings.catch_warnings():
             # Pillow warns (a second stderr line) above 89 M pixels and refuses above 179 M
             warnings.simplefilter("error", Image.DecompressionBombWarning)
-            img = Image.open(io.BytesIO(blob))
+            warnings.simplefilter("ignore")  # anything else Pillow says about odd files: not for the user
+            img = Image.open(io.BytesIO(blob), formats=IMAGE_FORMATS)
     except (Image.DecompressionBombWarning, Image.DecompressionBombError):
         img = None
-    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
-        raise CovcliError(f"{path}: unreadable or truncated image ({exc})") from None
+    except Exception as exc:  # noqa: BLE001 - Pillow's decoders raise many kinds for damaged files
+        raise CovcliError(f"{path}: unreadable or truncated image ({type(exc).__name__})") from None
     if img is None or img.width * img.height > MAX_IMAGE_PIXELS:
         size = f" ({img.width} x {img.height} pixels)" if img is not None else ""
         raise CovcliError(f"{path}: image too large{size}: covcli reads at most {MAX_IMAGE_PIXELS:,} pixels")
     try:
-        with img:
+        with img, warnings.catch_warnings():
+            warnings.simplefilter("ignore")
             img.load()
             if img.mode.startswith("I;16") or img.mode in ("I", "F"):
                 # 16-bit and wider grey images: converting to RGBA would clip every value above 255
@@ -137,8 +141,10 @@ def _read_image(path: Path) -> tuple[np.ndarray, np.ndarray | None, bytes]:
                 return np.clip(grey, 0.0, 1.0), None, blob
             has_alpha = "A" in img.getbands()
             rgba = np.asarray(img.convert("RGBA"), dtype=np.float64) / 255.0
-    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
-        raise CovcliError(f"{path}: unreadable or truncated image ({exc})") from None
+    except Exception as exc:  # noqa: BLE001 - Pillow's decoders raise many kinds for damaged files
+        raise CovcliError(
+            f"{path}: unreadable or truncated image ({type(exc).__name__}: {exc})"[:300]
+        ) from None
     grey = rgba[..., :3].mean(axis=2)  # map_server averages the colour channels
     return grey, (rgba[..., 3] if has_alpha else None), blob
 

@@ -69,11 +69,15 @@ def plan(
     heuristics: Sequence[str] | None = None,
     weights: Sequence[float] | None = None,
     jobs: int | None = None,
+    speed: float = 0.1,
+    turn_rate: float = 90.0,
 ) -> PlanV1:
     """Plan one coverage path per robot of a division.
 
     ``heuristics``/``weights`` narrow the greedy planner's candidates (default: all 55);
-    ``jobs`` is the number of threads (the result does not depend on it).
+    ``jobs`` is the number of threads (the result does not depend on it). ``speed`` (m/s) and
+    ``turn_rate`` (degrees/s) are the robot the improved planner makes quick (the trajectory
+    stage's ``speed`` and ``max_turn_rate``).
     """
     from covcli.plan.heuristics import candidates
 
@@ -96,7 +100,13 @@ def plan(
         "heuristics": list(dict.fromkeys(h for h, _ in pairs)),
         "weights": sorted({w for _, w in pairs}),
     }
-    improved = _improve_all(division, a, moves, paths) if planner == "improved" else None
+    improved = None
+    if planner == "improved":
+        for name, value in (("speed", speed), ("turn rate", turn_rate)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise CovcliError(f"{name} must be a positive number, got {value!r}")
+        improved = _improve_all(division, a, moves, paths, float(speed), float(turn_rate))
+        params = {**params, "speed": float(speed), "turn_rate": float(turn_rate)}
     return _artefact(division, a, planner, paths, pairs, params, improved=improved)
 
 
@@ -104,7 +114,7 @@ def plan(
 IMPROVE_FROM = 5
 
 
-def _improve_all(division, a, moves, per_robot) -> dict:
+def _improve_all(division, a, moves, per_robot, speed: float, turn_rate: float) -> dict:
     """robot -> (candidate index, path, record): 2-opt/Or-opt on the best greedy candidates."""
     from covcli.plan.improve import improve_paths
 
@@ -115,9 +125,8 @@ def _improve_all(division, a, moves, per_robot) -> dict:
         runs = per_robot[robot.index]
         ranked = sorted(range(len(runs)), key=lambda i: (runs[i][1][1], runs[i][1][3], i))[:IMPROVE_FROM]
         region = (a == robot.index).ravel()
-        index, path, record = improve_paths(
-            [runs[i][0] for i in ranked], flat_moves, nx, region, robot.pose[2]
-        )
+        index, path, record = improve_paths([runs[i][0] for i in ranked], flat_moves, nx, region, robot.pose[2],
+                                            division.grid.cell_size, speed, turn_rate)  # fmt: skip
         record["from_candidate"] = ranked[index]
         out[robot.index] = (ranked[index], path, record)
     return out

@@ -14,9 +14,9 @@ an open travelling-salesman path from the start cell under the region's shortest
    bound is spent;
 3. :func:`_expand` - consecutive cells joined again by a shortest path (Dijkstra).
 
-:func:`improve_paths` keeps a result only if it is no longer than the greedy path and lower in
-the report's own measure of time (eq. 4.3's action cost: length plus turning), so the greedy path
-is never made worse by either.
+:func:`improve_paths` keeps a result only if it is no longer than the greedy path and quicker
+for the trajectory stage's robot (length at its speed plus turning at its turn rate), so the
+greedy path is never made slower, with or without turning time.
 """
 
 from __future__ import annotations
@@ -285,19 +285,31 @@ def _is_move(a: int, b: int, moves: np.ndarray, nx: int) -> bool:
     return False
 
 
-def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading_deg: float):
+def mission_time(metrics: dict, speed: float, turn_rate: float) -> float:
+    """Seconds the trajectory stage's robot takes for a path: its length at ``speed`` (m/s) and
+    its turning at ``turn_rate`` (degrees/s, turns in place)."""
+    return metrics["length_m"] / speed + metrics["turning_deg"] / turn_rate
+
+
+def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading_deg: float,
+                  cell_size: float = 1.0, speed: float = 0.1, turn_rate: float = 90.0):  # fmt: skip
     """(index, path, record): of the improvements of the given paths (greedy candidates over one
-    region from one start, the one the report's rule chose first), the one lowest in eq. 4.3's
-    action cost among those no longer than the first path - or the first path itself when none is
-    lower: never longer, never higher in action cost. ``moves`` are the flat allowed moves,
-    ``region`` the flat mask of the robot's cells. Regions above :data:`MAX_CELLS` cells are left
-    as they are (the record says so)."""
+    region from one start, the one the report's rule chose first), the quickest for the robot
+    (:func:`mission_time`) among those no longer than the first path - or the first path itself
+    when none is quicker: never longer, never slower, with or without turning time. ``moves`` are
+    the flat allowed moves, ``region`` the flat mask of the robot's cells. Regions above
+    :data:`MAX_CELLS` cells are left as they are (the record says so)."""
     from covcli.plan.metrics import path_metrics
+
+    def measure(p):
+        m = path_metrics(p, nx, cell_size, heading_deg)
+        return m, mission_time(m, speed, turn_rate)
 
     t0 = time.perf_counter()
     paths = [np.ascontiguousarray(p, dtype=np.int64) for p in paths]
-    base = path_metrics(paths[0], nx, 1.0, heading_deg)
+    base, base_time = measure(paths[0])
     record = {"method": "2-opt + or-opt", "tried": 0, "from_candidate": 0, "passes": 0, "moves": 0,
+              "mission_time_before": base_time, "mission_time_after": base_time,
               "action_cost_before": base["action_cost"], "action_cost_after": base["action_cost"], "kept": False}  # fmt: skip
     best = 0
     cells = np.flatnonzero(region).astype(np.int64)
@@ -310,20 +322,20 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
     flat_moves = np.ascontiguousarray(moves, dtype=np.uint8)
     dist = _region_distances(cells, local, flat_moves, int(nx), _DX, _DY, _LEN)
     near = _nearest(dist, NEIGHBOURS)
-    winner, winner_cost = paths[0], base["action_cost"]
+    winner, winner_time = paths[0], base_time
     for index, path in enumerate(paths):
         first = list(dict.fromkeys(int(v) for v in path))  # the order of first visits
         order = local[np.array(first, dtype=np.int64)]
         passes, applied = _improve_order(order, dist, near, MAX_PASSES)
         new = _expand(order, cells, local, flat_moves, int(nx), dist)
-        m = path_metrics(new, nx, 1.0, heading_deg)
+        m, t = measure(new)
         record["tried"] += 1
-        # never longer than the first path (mission time without turning time), and lower in
-        # eq. 4.3 (length plus turning, the report's measure of time)
-        if m["length_m"] <= base["length_m"] + 1e-9 and m["action_cost"] < winner_cost - 1e-9:
-            winner, winner_cost = new, m["action_cost"]
+        # never longer than the first path (the mission time without turning time), and quicker
+        # with the turning time
+        if m["length_m"] <= base["length_m"] + 1e-9 and t < winner_time - 1e-9:
+            winner, winner_time = new, t
             record.update(from_candidate=index, passes=int(passes), moves=int(applied), kept=True,
-                          action_cost_after=m["action_cost"])  # fmt: skip
+                          action_cost_after=m["action_cost"], mission_time_after=t)  # fmt: skip
     record["seconds"] = time.perf_counter() - t0
     return int(record["from_candidate"]), winner, record
 

@@ -92,6 +92,7 @@ class RobotLink:
         self.err_max = 0.0
         self.dropped = {"tag": 0, "version": 0, "stale": 0, "malformed": 0, "other_session": 0}
         self.nonce = P.new_nonce()  # ours, for this mission's hello
+        self.other_version = None  # the version of the last frame of another protocol version
         self.session = None  # derived from both nonces once the robot answers
 
     @property
@@ -175,12 +176,11 @@ class Host:
         try:
             msg_type, _, session, seq, payload = P.decode_frame(data, self.keys[robot.index], P.ROBOT)
         except P.VersionError as exc:
+            # such a frame carries no tag this host can check (anyone can send one), so it ends
+            # nothing by itself: a robot that never answers in our version is reported with it
             robot.dropped["version"] += 1
+            robot.other_version = exc.version
             self._log_frame("dropped", robot.index, None, None, None, f"protocol version {exc.version}")
-            robot.errors.append(
-                f"robot {robot.index} at {robot.address} speaks protocol version {exc.version}; "
-                f"this covcli speaks version {P.PROTOCOL_VERSION}"
-            )
             return
         except P.FrameError as exc:
             robot.dropped["tag" if "tag" in str(exc) else "malformed"] += 1
@@ -204,7 +204,12 @@ class Host:
             robot.session = session  # the session starts: both nonces are in it
             robot.last_seq = seq - 1  # the robot's numbering is its own: start our window here
         elif msg_type == P.ERROR and not robot.connected:
-            # before hello succeeds the robot's numbering is unknown: take its refusal as it is
+            # before hello succeeds the robot's numbering is unknown: take its refusal of our
+            # hello as it is (it echoes the hello's nonce; anything else is dropped)
+            if m.get("nonce") != robot.nonce:
+                robot.dropped["other_session"] += 1
+                self._log_frame("dropped", robot.index, msg_type, seq, m, "an error about another hello")
+                return
             self._log_frame("received", robot.index, msg_type, seq, m)
             if m.get("code") == "version":
                 robot.errors.append(
@@ -314,6 +319,9 @@ class Host:
             now = time.monotonic()
             if now > deadline:
                 r = waiting[0]
+                if r.other_version is not None:
+                    self.fail(f"robot {r.index} at {r.address} speaks protocol version {r.other_version}; "
+                              f"this covcli speaks version {P.PROTOCOL_VERSION}")  # fmt: skip
                 why = (
                     "the connection is refused (nothing listens there)"
                     if r.link.refused

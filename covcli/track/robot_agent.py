@@ -144,7 +144,12 @@ def session_id(key, host_nonce, robot_nonce):
 
 def read_key_file(path):
     """The shared key in a key file: its bytes without surrounding white space, at least 16."""
-    with open(path, "rb") as f:
+    import stat
+
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))  # a FIFO must not block here
+    with os.fdopen(fd, "rb") as f:
+        if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
+            raise ValueError(f"{path}: a key file must be a regular file")
         key = f.read(4097).strip()
     if len(key) < 16:
         raise ValueError(f"{path}: a key file must hold at least 16 bytes (e.g. 32 random bytes as base64)")
@@ -680,6 +685,8 @@ class Agent:
                     self.counts["other_robot"] += 1
                     return
                 self.adopt(session, robot)
+                if addr is not None:  # the host is where its first frame of the session came from
+                    self.link.accept_peer(addr)
             elif session == 0 or session != self.session:
                 self.counts["other_session"] += 1  # another host, an old session, a replay
                 return
@@ -691,8 +698,6 @@ class Agent:
                 return
             self.last_seq = seq
             self.last_valid = time.monotonic()
-            if addr is not None:
-                self.link.accept_peer(addr)
             self.counts["valid"] += 1
             if msg_type == TRAJ_CHUNK:
                 self.on_chunk(seq, payload)
@@ -719,8 +724,8 @@ class Agent:
         if not isinstance(nonce, str) or len(nonce) != 16:
             raise FrameError("hello without a nonce")
         if self.fixed_id is not None and robot != self.fixed_id:
-            self.reply(addr, ERROR, {"code": "robot_id", "message": f"this is robot {self.fixed_id}, not {robot}"},
-                       robot=self.fixed_id)  # fmt: skip
+            self.reply(addr, ERROR, {"code": "robot_id", "nonce": nonce,
+                                     "message": f"this is robot {self.fixed_id}, not {robot}"}, robot=self.fixed_id)  # fmt: skip
             return
         mine = new_nonce()
         offer = session_id(self.key, nonce, mine)
