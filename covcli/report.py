@@ -47,15 +47,13 @@ def metrics_of(artefact: Envelope, with_candidates: bool = False) -> dict:
 
 
 def _improvement(robot) -> dict:
-    """The improved planner's columns: greedy's action cost, whether the improvement was kept."""
+    """The improved planner's columns: the robot's mission time for greedy's path and for the kept
+    one (seconds, at the plan's speed and turn rate), and whether the improvement was kept."""
     imp = robot.improvement
     if imp is None:
         return {}
-    return {
-        "greedy_action_cost": imp.action_cost_before,
-        "improved": imp.kept,
-        "improve_s": round(imp.seconds, 3),
-    }
+    return {"greedy_time_s": round(imp.mission_time_before, 3), "time_s": round(imp.mission_time_after, 3),
+            "improved": imp.kept, "improve_s": round(imp.seconds, 3)}  # fmt: skip
 
 
 def _format(value) -> str:
