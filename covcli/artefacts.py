@@ -281,6 +281,7 @@ class Improvement(_Strict):
     from_candidate: int = Field(ge=0, description="index in 'candidates' of the one the kept path came from")
     passes: int = Field(ge=0)
     moves: int = Field(ge=0, description="2-opt and Or-opt moves applied to the kept path")
+    kicks: int = Field(0, ge=0, description="segment swaps of the iterated local search tried")
     mission_time_before: float = Field(
         ge=0, description="s, of the greedy path (plan params speed, turn_rate)"
     )

@@ -36,6 +36,10 @@ MAX_CELLS = 5000
 NEIGHBOURS = 10
 #: Passes over the order at most (each pass tries every cell once).
 MAX_PASSES = 60
+#: Kicks of the iterated local search on the kept order: KICKS, fewer on large regions (at most
+#: KICK_WORK / cells), a count and not a time so that the same inputs give the same plan.
+KICKS = 200
+KICK_WORK = 200_000
 
 _DX = MOVE_DX.astype(np.int64)
 _DY = MOVE_DY.astype(np.int64)
@@ -322,20 +326,43 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
     flat_moves = np.ascontiguousarray(moves, dtype=np.uint8)
     dist = _region_distances(cells, local, flat_moves, int(nx), _DX, _DY, _LEN)
     near = _nearest(dist, NEIGHBOURS)
-    winner, winner_time = paths[0], base_time
+    winner, winner_time, winner_order = paths[0], base_time, None
+
+    def consider(order, index, passes, applied) -> None:
+        nonlocal winner, winner_time, winner_order
+        new = _expand(order, cells, local, flat_moves, int(nx), dist)
+        m, t = measure(new)
+        # never longer than the first path (the mission time without turning time), and quicker
+        # with the turning time
+        if m["length_m"] <= base["length_m"] + 1e-9 and t < winner_time - 1e-9:
+            winner, winner_time, winner_order = new, t, order.copy()
+            record.update(from_candidate=index, passes=int(passes), moves=int(applied), kept=True,
+                          action_cost_after=m["action_cost"], mission_time_after=t)  # fmt: skip
+
     for index, path in enumerate(paths):
         first = list(dict.fromkeys(int(v) for v in path))  # the order of first visits
         order = local[np.array(first, dtype=np.int64)]
         passes, applied = _improve_order(order, dist, near, MAX_PASSES)
-        new = _expand(order, cells, local, flat_moves, int(nx), dist)
-        m, t = measure(new)
         record["tried"] += 1
-        # never longer than the first path (the mission time without turning time), and quicker
-        # with the turning time
-        if m["length_m"] <= base["length_m"] + 1e-9 and t < winner_time - 1e-9:
-            winner, winner_time = new, t
-            record.update(from_candidate=index, passes=int(passes), moves=int(applied), kept=True,
-                          action_cost_after=m["action_cost"], mission_time_after=t)  # fmt: skip
+        consider(order, index, passes, applied)
+    if winner_order is not None:
+        # iterated local search from the kept order: a random segment swap, local search again;
+        # the kicked order is kept when it is shorter (then judged by the robot's time as above)
+        rng = np.random.default_rng(len(cells))
+        best, best_cost = winner_order.copy(), _cost(winner_order, dist)
+        kicks = 0
+        while kicks < min(KICKS, KICK_WORK // len(best)) and len(best) >= 8:
+            kicks += 1
+            a, b, c = np.sort(rng.choice(np.arange(1, len(best)), size=3, replace=False))
+            trial = np.concatenate([best[:a], best[b:c], best[a:b], best[c:]])
+            passes, applied = _improve_order(trial, dist, near, MAX_PASSES)
+            cost = _cost(trial, dist)
+            if cost < best_cost - 1e-6:
+                best, best_cost = trial, cost
+                consider(
+                    trial, record["from_candidate"], record["passes"] + passes, record["moves"] + applied
+                )
+        record["kicks"] = kicks
     record["seconds"] = time.perf_counter() - t0
     return int(record["from_candidate"]), winner, record
 
