@@ -5,4 +5,6 @@ maps: [../../maps/jetbot-arena.yaml]
 starts:
   - set: good
 cell_sizes: [0.2, 0.3, 0.4, 0.5]
+params:
+  plan: {planner: greedy}  # the report's planner, said explicitly
 pictures: true

@@ -7,7 +7,7 @@ starts:
     poses: [[-2.1, -1, 90]]
 cell_sizes: [0.2]
 params:
-  plan: {weights: [0.1]}
+  plan: {planner: greedy, weights: [0.1]}  # the report's planner
 sweep:
   plan:
     heuristics: [[vertical], [horizontal], [chebyshev], [manhattan], [euclidean], [diagonal-right],

@@ -7,4 +7,6 @@ starts:
   # in one cell and middle-cluster one on a blocked cell there (the sweep would be refused)
   - set: [good, two-left-one-right, all-middle, all-right, bad, all-middle-down, bad-for-0.2]
 cell_sizes: [0.6]
+params:
+  plan: {planner: greedy}  # the report's planner, said explicitly
 pictures: true

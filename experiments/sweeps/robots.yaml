@@ -5,4 +5,6 @@ maps: [../../maps/jetbot-arena.yaml]
 starts:
   - set: [seven-spread, six-middle-down]
 cell_sizes: [0.2, 0.4, 0.6]
+params:
+  plan: {planner: greedy}  # the report's planner, said explicitly
 pictures: true

@@ -7,7 +7,7 @@ starts:
     poses: [[-2.1, -1, 90]]
 cell_sizes: [0.2]
 params:
-  plan: {heuristics: [vertical]}
+  plan: {planner: greedy, heuristics: [vertical]}  # the report's planner
 sweep:
   plan:
     weights: [[0.1], [0.25], [0.5], [0.75], [1.0], [1.5]]
