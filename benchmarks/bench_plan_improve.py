@@ -18,24 +18,12 @@ Run: ``.venv/bin/python benchmarks/bench_plan_improve.py``.
 
 from __future__ import annotations
 
-import statistics
+import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-SHARED = ROOT.parent / "shared" / "maps"
-
-
-def _maps():
-    specs = []
-    if SHARED.exists():
-        for path in sorted((SHARED / "movingai").glob("*.map")) + sorted((SHARED / "ls-mcpp").glob("*.map")):
-            specs.append((f"{path.parent.name}/{path.stem}", path, 1.0, 0.25))
-        for path in sorted((SHARED / "ros").glob("*.yaml")):
-            specs.append((f"ros/{path.stem}", path, None, 0.2))
-    arena = ROOT / "maps" / "jetbot-arena.yaml"
-    specs += [("arena 0.1 m", arena, 0.1, None), ("arena 0.2 m", arena, 0.2, None)]
-    return specs
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from plan_regions import map_specs, spread  # noqa: E402  (benchmarks/ is not a package)
 
 
 def main() -> None:
@@ -49,7 +37,7 @@ def main() -> None:
     header = (f"{'region':34} {'cells':>6} | {'greedy len':>10} {'rev':>5} {'turns':>5} {'action':>8} | "
               f"{'improved len':>12} {'rev':>5} {'turns':>5} {'action':>8} | {'len/LB g':>8} {'i':>6} | {'s g':>5} {'s i':>5}")  # fmt: skip
     print(header)
-    for name, path, cell, radius in _maps():
+    for name, path, cell, radius in map_specs((0.1, 0.2)):
         mm = movement_map(load_map(path), cell_size=cell, robot_radius=radius)
         for k in (1, 2, 4):
             starts = random_starts(mm, k, 1)
@@ -73,9 +61,6 @@ def main() -> None:
                 print(f"{row['region']:34} {cells:6d} | {gl:10.1f} {g.metrics.revisits:5d} {g.metrics.turns:5d} "
                       f"{g.metrics.action_cost:8.1f} | {il:12.1f} {i.metrics.revisits:5d} {i.metrics.turns:5d} "
                       f"{i.metrics.action_cost:8.1f} | {gl / lb:8.3f} {il / lb:6.3f} | {t1 - t0:5.2f} {t2 - t1:5.2f}", flush=True)  # fmt: skip
-
-    def spread(values):
-        return f"median {statistics.median(values):.3f}, worst {max(values):.3f}"
 
     print()
     print(f"{len(rows)} regions ({skipped} above {MAX_CELLS} cells skipped)")

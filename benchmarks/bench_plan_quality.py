@@ -18,30 +18,18 @@ Summary: median and worst of length / LKH for greedy and improved, and of LKH / 
 
 from __future__ import annotations
 
-import statistics
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-SHARED = ROOT.parent / "shared" / "maps"
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from plan_regions import map_specs, spread  # noqa: E402  (benchmarks/ is not a package)
+
 SIZES = (50, 1000)
 #: LKH runs per region (elkai's default is 10; one run is already within a fraction of a percent here)
 RUNS = 1
-
-
-def _maps():
-    specs = []
-    if SHARED.exists():
-        for path in sorted((SHARED / "movingai").glob("*.map")) + sorted((SHARED / "ls-mcpp").glob("*.map")):
-            specs.append((f"{path.parent.name}/{path.stem}", path, 1.0, 0.25))
-        for path in sorted((SHARED / "ros").glob("*.yaml")):
-            specs.append((f"ros/{path.stem}", path, None, 0.2))
-    arena = ROOT / "maps" / "jetbot-arena.yaml"
-    specs += [(f"arena {c} m", arena, c, None) for c in (0.1, 0.2, 0.4)]
-    return specs
 
 
 def lkh_path(dist: np.ndarray, start: int) -> np.ndarray:
@@ -77,7 +65,7 @@ def main() -> None:
     rows = []
     print(f"{'region':40} {'cells':>5} | {'greedy':>7} {'improved':>8} {'LKH':>7} | {'turns g/i/L':>13} | "
           f"{'action g/i/L':>20} | {'s g':>5} {'s i':>5} {'s L':>5}")  # fmt: skip
-    for name, path, cell, radius in _maps():
+    for name, path, cell, radius in map_specs((0.1, 0.2, 0.4)):
         mm = movement_map(load_map(path), cell_size=cell, robot_radius=radius)
         for k in (1, 2, 4, 8):
             if len(rows) >= limit:
@@ -121,9 +109,6 @@ def main() -> None:
                 print(f"{row['region']:40} {row['cells']:5d} | {row['g']:7.1f} {row['i']:8.1f} {row['L']:7.1f} | "
                       f"{t[0]:4d}/{t[1]:4d}/{t[2]:4d} | {ac[0]:6.0f}/{ac[1]:6.0f}/{ac[2]:6.0f} | "
                       f"{s[0]:5.2f} {s[1]:5.2f} {s[2]:5.2f}", flush=True)  # fmt: skip
-
-    def spread(values):
-        return f"median {statistics.median(values):.3f}, worst {max(values):.3f}"
 
     print()
     print(f"{len(rows)} regions of {SIZES[0]}-{SIZES[1]} cells")
