@@ -324,10 +324,14 @@ def plan_command(
                   turn_rate=turn_rate)  # fmt: skip
     save_artefact(result, output)
     t = result.team
+    cells = sum(r.region_cells for r in result.robots)
+    covered = f"coverage {100 * (cells - t.uncovered_cells) / max(cells, 1):.1f} % ({t.uncovered_cells} cells uncovered)"
+    ratio = (
+        f" ({t.makespan_ratio:.2f} x the lower bound)" if not t.uncovered_cells else ""
+    )  # no bound for part of the cells
     _info(
         f"{_shown(output)}: {t.robots} paths, {t.waypoints} waypoints, overlap {100 * t.overlap:.1f} %, "
-        f"makespan {t.makespan_waypoints} waypoints ({t.makespan_ratio:.2f} x the lower bound)"
-        + (f", {t.uncovered_cells} cells uncovered" if t.uncovered_cells else ""),
+        f"makespan {t.makespan_waypoints} waypoints{ratio}" + (f", {covered}" if t.uncovered_cells else ""),
         quiet,
     )
 
