@@ -456,7 +456,8 @@ def load_artefact(path: str | Path, expect: str | None = None) -> Envelope:
     return parse_artefact(read_input(source, "artefact file"), source, expect)
 
 
-def _umask() -> int:
+def current_umask() -> int:
+    """The process's file-mode mask (read without changing it for long)."""
     mask = os.umask(0)
     os.umask(mask)
     return mask
@@ -502,7 +503,7 @@ def write_text_atomic(path: str | Path, text: str | bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(blob)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; outputs get the usual mode
+        os.chmod(tmp, 0o666 & ~current_umask())  # mkstemp makes 0600; outputs get the usual mode
         os.replace(tmp, target)
     except OSError as exc:
         Path(tmp).unlink(missing_ok=True)

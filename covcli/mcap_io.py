@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from covcli import CovcliError, __version__
-from covcli.artefacts import Envelope, PlanV1, TrajectoryV1, check_writable, to_text
+from covcli.artefacts import Envelope, PlanV1, TrajectoryV1, check_writable, current_umask, to_text
 
 ROBOT_RGB = [(214, 39, 40), (44, 160, 44), (148, 103, 189), (255, 127, 14), (23, 190, 207), (227, 119, 194),
              (140, 86, 75), (188, 189, 34), (127, 127, 127), (31, 119, 180)]  # fmt: skip
@@ -359,17 +359,11 @@ def write_mcap(path: str | Path, plan: PlanV1, traj: TrajectoryV1, sources: dict
                 writer.add_attachment(create_time=0, log_time=0, name=name, media_type="application/json",
                                       data=text)  # fmt: skip
             writer.finish()
-        os.chmod(tmp, 0o666 & ~_umask())
+        os.chmod(tmp, 0o666 & ~current_umask())
         os.replace(tmp, target)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def read_summary(path: str | Path) -> dict:

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from covcli import CovcliError, __version__, _memory
-from covcli.artefacts import content_hash, parse_artefact, to_text, write_text_atomic
+from covcli.artefacts import content_hash, current_umask, parse_artefact, to_text, write_text_atomic
 from covcli.canonical import sha256_of_bytes, sha256_of_data
 
 #: Parameters of every stage, with their defaults; a YAML config may set them per stage.
@@ -319,12 +319,6 @@ def stage_key(stage: str, version: int, params: dict, inputs: dict) -> str:
                            "params": params, "inputs": inputs})  # fmt: skip
 
 
-def _movemap_text(map_model, mp: dict) -> bytes:
-    from covcli.movemap import movement_map
-
-    return to_text(movement_map(map_model, mp["cell_size"], mp["robot_radius"])).encode()
-
-
 def cached_movemap(map_model, movemap_params: dict, cache_dir: Path | None):
     """(movement map, store): the movement map ``run`` would make from this map and these movemap
     parameters, read from the cache when it is there; ``store()`` puts a freshly computed one into
@@ -340,9 +334,12 @@ def cached_movemap(map_model, movemap_params: dict, cache_dir: Path | None):
         return movemap, lambda: None
     t0 = time.perf_counter()
     _memory.reset_peak()
-    blob = _movemap_text(map_model, movemap_params)
+    movemap = movemap_stage.movement_map(
+        map_model, movemap_params["cell_size"], movemap_params["robot_radius"]
+    )
+    blob = to_text(movemap).encode()
     meta = {"seconds": time.perf_counter() - t0, "peak_bytes": _memory.peak_bytes()}
-    return parse_artefact(blob, "movemap"), lambda: cache.put(key, "json", blob, meta)
+    return movemap, lambda: cache.put(key, "json", blob, meta)
 
 
 def run(
@@ -408,9 +405,17 @@ def run(
         return key, blob, parsed
 
     def json_stage(name, version, stage_params, inputs, compute, kind, **extra):
+        """stage() for a stage whose ``compute`` returns an artefact: (key, its text, the artefact),
+        the artefact as made (no second parse of what was just written) or as read from the cache."""
         check = artefact_check(kind, inputs, stage_params, extra.pop("map_name", None))
-        key, blob, parsed = stage(name, version, stage_params, inputs, compute, check=check, **extra)
-        return key, blob, parsed if parsed is not None else parse_artefact(blob, name)
+        made = []
+
+        def compute_text() -> bytes:
+            made.append(compute())
+            return to_text(made[0]).encode()
+
+        key, blob, parsed = stage(name, version, stage_params, inputs, compute_text, check=check, **extra)
+        return key, blob, parsed if parsed is not None else made[0]
 
     map_model = load_map(map_path)
     if sum(v is not None for v in (starts, start_set, random_starts)) != 1:
@@ -420,7 +425,8 @@ def run(
         raise CovcliError(f"no start set {start_set!r} in {map_path} (known: {known})")
     mp = params["movemap"]
     _, mm_blob, movemap = json_stage("movemap", movemap_stage.STAGE_VERSION, mp, map_model.source_hashes,
-                                     lambda: _movemap_text(map_model, mp), "covcli.movemap",
+                                     lambda: movemap_stage.movement_map(map_model, mp["cell_size"], mp["robot_radius"]),
+                                     "covcli.movemap",
                                      key_inputs=movemap_inputs(map_model), map_name=map_model.name)  # fmt: skip
     report.artefacts["movemap"] = movemap
 
@@ -438,8 +444,8 @@ def run(
         from covcli.divide.darp import DarpParams
 
         fields = {k: v for k, v in dp.items() if k not in ("shares", "ignore_unreachable")}
-        return to_text(divide_stage.divide(movemap, starts, shares=dp["shares"], params=DarpParams(**fields),
-                                           ignore_unreachable=dp["ignore_unreachable"], warn=say)).encode()  # fmt: skip
+        return divide_stage.divide(movemap, starts, shares=dp["shares"], params=DarpParams(**fields),
+                                   ignore_unreachable=dp["ignore_unreachable"], warn=say)  # fmt: skip
 
     _, d_blob, division = json_stage("divide", divide_stage.STAGE_VERSION, d_params,
                                      {"movemap": content_hash(movemap)}, compute_division, "covcli.division")  # fmt: skip
@@ -457,12 +463,12 @@ def run(
         pp.update(speed=float(tp["speed"]), turn_rate=float(tp["max_turn_rate"] or 90.0))
     extra = {k: pp[k] for k in ("speed", "turn_rate") if k in pp}
     _, p_blob, plan = json_stage("plan", plan_stage.STAGE_VERSION, pp, {"division": content_hash(division)},
-                                 lambda: to_text(plan_stage.plan(division, planner=pp["planner"], heuristics=pp["heuristics"],
-                                                                 weights=pp["weights"], **extra)).encode(), "covcli.plan")  # fmt: skip
+                                 lambda: plan_stage.plan(division, planner=pp["planner"], heuristics=pp["heuristics"],
+                                                         weights=pp["weights"], **extra), "covcli.plan")  # fmt: skip
     report.artefacts["plan"] = plan
 
     t_key, t_blob, traj = json_stage("trajectory", trajectory_stage.STAGE_VERSION, tp, {"plan": content_hash(plan)},
-                                     lambda: to_text(trajectory_stage.trajectory(plan, tp["speed"], tp["dt"], tp["max_turn_rate"], tp["smooth"])).encode(),
+                                     lambda: trajectory_stage.trajectory(plan, tp["speed"], tp["dt"], tp["max_turn_rate"], tp["smooth"]),
                                      "covcli.trajectory")  # fmt: skip
     report.artefacts["trajectory"] = traj
 
@@ -538,7 +544,7 @@ def write_folder(out: Path, files: dict[str, bytes]) -> None:
     try:
         for name, blob in files.items():
             write_text_atomic(staging / name, blob)
-        os.chmod(staging, 0o777 & ~_umask())  # mkdtemp makes 0700; the folder gets the usual mode
+        os.chmod(staging, 0o777 & ~current_umask())  # mkdtemp makes 0700; the folder gets the usual mode
         if not out.exists():
             try:
                 os.rename(staging, out)
@@ -551,9 +557,3 @@ def write_folder(out: Path, files: dict[str, bytes]) -> None:
     finally:
         if staging.exists():
             shutil.rmtree(staging, ignore_errors=True)
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
