@@ -211,3 +211,11 @@ def trajectory(t) -> None:
                 )
     if t.robots and abs(t.makespan - max(r.mission_time for r in t.robots)) > 1e-6:
         raise ValueError("'makespan' is not the largest mission time")
+    n = len(t.robots)
+    for w in t.waits:
+        if w.robot >= n or w.gives_way_to >= n or w.robot == w.gives_way_to:
+            raise ValueError(f"a wait names robots {w.robot} and {w.gives_way_to} of a team of {n}")
+        if w.time + w.duration > t.robots[w.robot].mission_time + 1e-6:
+            raise ValueError(f"a wait of robot {w.robot} ends after its mission")
+    if t.priority is not None and sorted(t.priority) != list(range(n)):
+        raise ValueError("'priority' must list every robot once")

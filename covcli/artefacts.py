@@ -376,6 +376,29 @@ class RobotTrajectory(_Strict):
         return self
 
 
+class TrajectoryWait(_Strict):
+    """A robot holding its pose and heading so that another can pass (covcli.trajectory.collisions)."""
+
+    robot: int = Field(ge=0)
+    time: float = Field(ge=0, description="s, when the robot starts holding its pose")
+    duration: float = Field(gt=0, description="s")
+    x: float
+    y: float
+    heading: float = Field(ge=-180, le=180)
+    gives_way_to: int = Field(ge=0, description="the robot that passes")
+    reason: str
+
+
+class TrajectoryDetour(_Strict):
+    """A diagonal step of the plan driven as two straight ones, through a corner cell of the robot's
+    own region, where no waits could keep two robots apart (covcli.trajectory)."""
+
+    robot: int = Field(ge=0)
+    after_waypoint: int = Field(ge=0, description="index in the plan's waypoints of the step's first cell")
+    via: tuple[int, int] = Field(description="the corner cell [ix, iy] driven through")
+    reason: str
+
+
 class TrajectoryV1(Envelope):
     """Stage 4 output: timed reference setpoints per robot."""
 
@@ -386,9 +409,28 @@ class TrajectoryV1(Envelope):
     robot_radius: float = Field(ge=0)
     makespan: float = Field(ge=0, description="seconds until the last robot is done")
     min_robot_distance: float | None = Field(
-        description="smallest distance (m) between two robots at the same instant; null for one robot"
+        description="smallest distance (m) between two robots at the same instant, exact over continuous "
+        "time (the motion between knots); null for one robot"
     )
     robots: list[RobotTrajectory] = Field(min_length=1)
+    waits: list[TrajectoryWait] = Field(
+        default_factory=list, description="waits inserted to keep the robots apart (left out when none)"
+    )
+    makespan_without_waits: float | None = Field(default=None, ge=0, description="only when there are waits")
+    priority: list[int] | None = Field(
+        default=None, description="the order in which robots were given the right of way (only with waits)"
+    )
+    detours: list[TrajectoryDetour] = Field(default_factory=list, description="left out when none")
+
+    @model_serializer(mode="wrap")
+    def _without_empty_waits(self, handler):
+        data = handler(self)
+        if not data.get("detours"):
+            data.pop("detours", None)
+        if not data.get("waits") and "detours" not in data:  # trajectories without conflicts keep their bytes
+            for name in ("waits", "makespan_without_waits", "priority"):
+                data.pop(name, None)
+        return data
 
     @model_validator(mode="after")
     def _consistent(self) -> TrajectoryV1:

@@ -352,9 +352,17 @@ def trajectory_command(
     smooth: Annotated[
         float | None, typer.Option(help="Round corners with arcs of this radius (m) where it is safe.")
     ] = None,
+    clearance: Annotated[
+        float,
+        typer.Option(help="Keep robots this much further apart than touching (m); waits resolve conflicts."),
+    ] = 0.0,
     quiet: QuietOpt = False,
 ) -> None:
-    """Timed setpoints (t, x, y, heading) per robot along its path; optionally an MCAP file."""
+    """Timed setpoints (t, x, y, heading) per robot along its path; optionally an MCAP file.
+
+    Robots that would come closer than two radii (plus --clearance) wait for each other; the
+    artefact lists every wait. It fails only when no waits resolve a conflict.
+    """
     from covcli.artefacts import load_artefact, save_artefact
     from covcli.trajectory import trajectory
 
@@ -364,7 +372,9 @@ def trajectory_command(
     if mcap is not None:
         _check_output(mcap, plan_file, output)
     plan = load_artefact(plan_file, expect="covcli.plan")
-    result = trajectory(plan, speed=speed, dt=dt, max_turn_rate=max_turn_rate, smooth=smooth)
+    result = trajectory(
+        plan, speed=speed, dt=dt, max_turn_rate=max_turn_rate, smooth=smooth, clearance=clearance
+    )
     if mcap is not None:
         from covcli.mcap_io import write_mcap
 
@@ -375,8 +385,19 @@ def trajectory_command(
         f"{_shown(output)}: {len(result.robots)} robots, makespan {result.makespan:.1f} s, "
         f"{sum(r.setpoints for r in result.robots)} setpoints"
         + (f", closest approach {d:.3f} m" if d is not None else "")
+        + _waits_summary(result)
         + (f"; {mcap} for Foxglove" if mcap else ""),
         quiet,
+    )
+
+
+def _waits_summary(traj) -> str:
+    if not traj.waits:
+        return ""
+    cost = traj.makespan - traj.makespan_without_waits
+    return (
+        f", {len(traj.waits)} wait{'s' if len(traj.waits) > 1 else ''} of "
+        f"{sum(w.duration for w in traj.waits):.1f} s in all (makespan +{cost:.1f} s)"
     )
 
 
@@ -416,6 +437,9 @@ def run_command(
     dt: Annotated[float | None, typer.Option(help="trajectory: time step, s.")] = None,
     max_turn_rate: Annotated[float | None, typer.Option(help="trajectory: turn rate, degrees/s.")] = None,
     smooth: Annotated[float | None, typer.Option(help="trajectory: corner radius, m.")] = None,
+    clearance: Annotated[
+        float | None, typer.Option(help="trajectory: margin kept between robots beyond touching, m.")
+    ] = None,
     cache_dir: Annotated[
         Path | None, typer.Option(help="Cache folder (default $COVCLI_CACHE or ~/.cache/covcli).")
     ] = None,
@@ -452,7 +476,8 @@ def run_command(
                    "cc_variation": cc_variation, "random_level": random_level,
                    "ignore_unreachable": ignore_unreachable},
         "plan": {"planner": planner, "heuristics": split(heuristics) if heuristics else None, "weights": weight_values},
-        "trajectory": {"speed": speed, "dt": dt, "max_turn_rate": max_turn_rate, "smooth": smooth},
+        "trajectory": {"speed": speed, "dt": dt, "max_turn_rate": max_turn_rate, "smooth": smooth,
+                       "clearance": clearance},
     })  # fmt: skip
     if starts is None and start_set is None:
         start_set = data.get("start_set")

@@ -36,7 +36,7 @@ DEFAULTS: dict[str, dict] = {
         "random_level": 0.0001, "seed": 0, "shares": None, "ignore_unreachable": False,
     },
     "plan": {"planner": "greedy", "heuristics": None, "weights": None},
-    "trajectory": {"speed": 0.1, "dt": 0.02, "max_turn_rate": None, "smooth": None},
+    "trajectory": {"speed": 0.1, "dt": 0.02, "max_turn_rate": None, "smooth": None, "clearance": 0.0},
 }  # fmt: skip
 
 
@@ -140,12 +140,12 @@ def check_params(params: dict[str, dict]) -> None:
     except CovcliError as exc:
         raise CovcliError(f"plan: {exc}") from None
     tp = params["trajectory"]
-    for name in ("speed", "dt", "max_turn_rate", "smooth"):
+    for name in ("speed", "dt", "max_turn_rate", "smooth", "clearance"):
         value = tp[name]
         if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
             raise CovcliError(f"trajectory: {name} must be a number, got {value!r}")
     try:
-        check_trajectory(tp["speed"], tp["dt"], tp["max_turn_rate"], tp["smooth"])
+        check_trajectory(tp["speed"], tp["dt"], tp["max_turn_rate"], tp["smooth"], tp["clearance"])
     except CovcliError as exc:
         raise CovcliError(f"trajectory: {exc}") from None
 
@@ -468,7 +468,7 @@ def run(
     report.artefacts["plan"] = plan
 
     t_key, t_blob, traj = json_stage("trajectory", trajectory_stage.STAGE_VERSION, tp, {"plan": content_hash(plan)},
-                                     lambda: trajectory_stage.trajectory(plan, tp["speed"], tp["dt"], tp["max_turn_rate"], tp["smooth"]),
+                                     lambda: trajectory_stage.trajectory(plan, tp["speed"], tp["dt"], tp["max_turn_rate"], tp["smooth"], tp["clearance"]),
                                      "covcli.trajectory")  # fmt: skip
     report.artefacts["trajectory"] = traj
 

@@ -28,9 +28,17 @@ def metrics_of(artefact: Envelope, with_candidates: bool = False) -> dict:
     elif isinstance(artefact, TrajectoryV1):
         out.update({"robots": len(artefact.robots), "makespan": artefact.makespan,
                     "min_robot_distance": artefact.min_robot_distance,
-                    "setpoints": sum(r.setpoints for r in artefact.robots)})  # fmt: skip
-        out["per_robot"] = [{"robot": r.index, "mission_time": r.mission_time, "setpoints": r.setpoints}
+                    "setpoints": sum(r.setpoints for r in artefact.robots),
+                    "waits": len(artefact.waits),
+                    "wait_cost_s": round(artefact.makespan - (artefact.makespan_without_waits or artefact.makespan), 6)})  # fmt: skip
+        waited = {}
+        for w in artefact.waits:
+            waited[w.robot] = waited.get(w.robot, 0.0) + w.duration
+        out["per_robot"] = [{"robot": r.index, "mission_time": r.mission_time, "setpoints": r.setpoints,
+                             "waiting_s": round(waited.get(r.index, 0.0), 6)}
                             for r in artefact.robots]  # fmt: skip
+        if artefact.waits:
+            out["wait_list"] = [w.model_dump() for w in artefact.waits]
     elif isinstance(artefact, PlanV1):
         out["planner"] = artefact.planner
         out.update(artefact.team.model_dump())

@@ -81,7 +81,8 @@ def test_crossing_robots_are_refused():
     crossed = p.model_copy(deep=True)
     crossed.robots[0].waypoints = [(0, 0), (1, 0), (2, 0), (3, 0)]
     crossed.robots[1].waypoints = [(3, 0), (2, 0), (1, 0), (0, 0)]
-    with pytest.raises(CovcliError, match="robots 0 and 1 come within 0.000 m"):
+    # head-on in a corridor one cell wide, each through the other's start: no wait can resolve it
+    with pytest.raises(CovcliError, match=r"robots [01] and [01] come within .* no waits resolve it"):
         trajectory(crossed)
     ok = trajectory(p)
     assert ok.min_robot_distance >= 0.4 - 1e-9
@@ -120,6 +121,7 @@ def test_mcap_file_is_valid_and_follows_the_foxglove_layouts(tmp_path, arena_pla
     assert all(counts[f"/robot_{r.index}/pose"] == r.setpoints for r in traj.robots)
     assert json.loads(attachments["trajectory.json"])["kind"] == "covcli.trajectory"
     assert json.loads(metadata["covcli"]["params"]) == {
+        "clearance": 0.0,
         "dt": 0.2,
         "max_turn_rate": 120.0,
         "smooth": None,

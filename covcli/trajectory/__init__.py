@@ -8,10 +8,12 @@ next setpoint. A differential-drive robot turns in place at corners: with ``max_
 stands still and the heading changes linearly the short way round (the first turn is from the
 start pose's heading). Without it the heading jumps at corners.
 
-A robot that has finished waits at its last waypoint. The team is checked for the smallest
-distance between any two robots at the same instant: below two robot radii they would touch
-(touching exactly, as two robots of one cell's width in neighbouring cells do, is allowed), and the
-stage fails with the pair and the time.
+A robot that has finished stays at its last waypoint. Two robots closer than two robot radii
+(plus ``clearance``) at the same instant would touch (touching exactly, as two robots of one cell's
+width in neighbouring cells do, is allowed): :mod:`covcli.trajectory.collisions` tests the
+continuous motions exactly and resolves conflicts by waits (a robot holds its pose and heading at
+a knot until the way is clear); the artefact lists every wait and what it cost the makespan. The
+stage fails, naming the robots, the time and the place, only when no order of priorities works.
 """
 
 from __future__ import annotations
@@ -21,20 +23,68 @@ import math
 import numpy as np
 
 from covcli import CovcliError
-from covcli.artefacts import PRODUCER, PlanV1, RobotTrajectory, TrajectoryV1, content_hash
+from covcli.artefacts import (
+    PRODUCER,
+    PlanV1,
+    RobotTrajectory,
+    TrajectoryDetour,
+    TrajectoryV1,
+    TrajectoryWait,
+    content_hash,
+)
+from covcli.trajectory import collisions
 
 #: Bumped whenever the trajectory of the same inputs changes (part of the `run` cache key).
-STAGE_VERSION = 1
+STAGE_VERSION = 2  # 2: exact (continuous) closest approach, conflicts resolved by waits
 #: Decimal places kept in the artefact: micrometres, microseconds, 1e-4 degrees.
 _ROUND_XY, _ROUND_T, _ROUND_DEG = 6, 6, 4
 
 
 def waypoint_positions(plan: PlanV1, robot) -> np.ndarray:
     """Metric centres (n, 2) of a robot's waypoints."""
+    return _centres(plan, robot.waypoints)
+
+
+def _centres(plan: PlanV1, waypoints) -> np.ndarray:
     g = plan.grid
     step = g.cell_size / plan.subdivision
-    cells = np.asarray(robot.waypoints, dtype=float).reshape(-1, 2)
+    cells = np.asarray(waypoints, dtype=float).reshape(-1, 2)
     return np.stack([g.xmin + (cells[:, 0] + 0.5) * step, g.ymin + (cells[:, 1] + 0.5) * step], axis=1)
+
+
+def _detour(plan: PlanV1, cells: dict, exc, clear):
+    """A diagonal step to drive as two straight ones, for a conflict that waits cannot resolve:
+    (robot, index of the step in its cells, corner cell) or None. The step is one of the two robots'
+    at the conflict (the one with the right of way first); the corner must be a cell of the robot's
+    own region with both straight moves clear of obstacles, and the one further from the other robot."""
+    c = exc.conflict
+    sub = plan.subdivision
+    a = np.array(plan.assignment)
+    for who, mine, theirs in (
+        (c.other, exc.other_knots, exc.robot_knots),
+        (c.robot, exc.robot_knots, exc.other_knots),
+    ):
+        path = cells[who]
+        points = _centres(plan, path)
+        along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
+        driven = collisions.progress_at(mine, c.time)
+        here = collisions.positions(theirs, np.array([c.time]))[0]
+        tol = plan.grid.cell_size / sub
+        near = [i for i in range(len(path) - 1) if along[i] - tol <= driven <= along[i + 1] + tol]
+        for i in sorted(near, key=lambda i: abs(0.5 * (along[i] + along[i + 1]) - driven)):
+            (ax, ay), (bx, by) = path[i], path[i + 1]
+            if ax == bx or ay == by:
+                continue
+            options = []
+            for corner in ((bx, ay), (ax, by)):
+                if a[corner[1] // sub, corner[0] // sub] != who:
+                    continue
+                p = _centres(plan, [path[i], corner, path[i + 1]])
+                if clear(p[:-1], p[1:]).all():
+                    options.append((float(np.hypot(*(p[1] - here))), corner))
+            if options:
+                return who, i, max(options)[1]
+    return None
 
 
 ARC_CHORDS = 32  # an arc is driven as this many chords: within 0.05 % of the radius of the true arc
@@ -153,18 +203,6 @@ def _wrap(deg: np.ndarray) -> np.ndarray:
     return np.where(w == -180.0, 180.0, w)
 
 
-def closest_approach(tracks: list[np.ndarray]) -> tuple[float, int, int, int]:
-    """Smallest distance between two robots at the same sample, with the pair and the sample."""
-    best = (math.inf, -1, -1, -1)
-    for i in range(len(tracks)):
-        for j in range(i + 1, len(tracks)):
-            d = np.hypot(tracks[i][:, 0] - tracks[j][:, 0], tracks[i][:, 1] - tracks[j][:, 1])
-            k = int(np.argmin(d))
-            if d[k] < best[0]:
-                best = (float(d[k]), i, j, k)
-    return best
-
-
 def _segment_checker(plan: PlanV1):
     from covcli.maps import map_model_from_artefact
     from covcli.movemap import SegmentChecker
@@ -211,8 +249,12 @@ def _safety_checks(plan: PlanV1, clear):
     return for_robot
 
 
-def check_params(speed: float, dt: float, max_turn_rate: float | None, smooth: float | None) -> None:
+def check_params(
+    speed: float, dt: float, max_turn_rate: float | None, smooth: float | None, clearance: float = 0.0
+) -> None:
     """Refuse speeds, steps, turn rates and radii that are not positive finite numbers."""
+    if not (math.isfinite(clearance) and clearance >= 0):
+        raise CovcliError(f"clearance must be a number of metres >= 0, got {clearance:g}")
     for name, value in (("speed", speed), ("dt", dt)):
         if not (math.isfinite(value) and value > 0):
             raise CovcliError(f"{name} must be a positive number, got {value:g}")
@@ -232,27 +274,70 @@ def trajectory(
     dt: float = 0.02,
     max_turn_rate: float | None = None,
     smooth: float | None = None,
+    clearance: float = 0.0,
 ) -> TrajectoryV1:
     """Timed setpoints for every robot of a plan (see the module docstring).
 
     ``smooth`` rounds corners with arcs of that radius (metres) where :func:`smooth_corners` finds
     them safe: every point of the arc inside the robot's own region, and the arc clear of every
     obstacle by the robot radius (the movement map's own test, covcli.movemap.segments_clear).
+    ``clearance`` (metres) is kept between robots beyond touching. Robots that would come closer
+    wait for each other (:mod:`covcli.trajectory.collisions`); where no waits can help (two robots
+    that start side by side and each leave diagonally past the other's start), a diagonal step is
+    driven as two straight ones through a corner cell of the robot's own region (a detour), and
+    waits are sought again.
     """
-    check_params(speed, dt, max_turn_rate, smooth)
+    check_params(speed, dt, max_turn_rate, smooth, clearance)
     clear = _segment_checker(plan)
     check_steps(plan, clear)
-    knots, corners = [], []
     safety = _safety_checks(plan, clear) if smooth is not None else None
-    for r in plan.robots:
-        points = waypoint_positions(plan, r)
-        rolling = None
+    cells = {r.index: [tuple(c) for c in r.waypoints] for r in plan.robots}
+    origin = {r.index: list(range(len(r.waypoints))) for r in plan.robots}  # plan index of each cell
+
+    def motion(r):
+        points = _centres(plan, cells[r.index])
+        rolling, done, sharp = None, 0, 0
         if smooth is not None:
             points, rolling, done, sharp = smooth_corners(points, smooth, safety(r), max_turn_rate, speed)
-            corners.append((done, sharp))
+        return _knots(points, r.pose[2], speed, max_turn_rate, rolling), (done, sharp)
+
+    knots, corners = (list(v) for v in zip(*(motion(r) for r in plan.robots)))
+    planned_makespan = max(float(k[-1, 0]) for k in knots)
+    limit = 2.0 * plan.robot_radius + clearance
+    waits, order, detours = [], None, []
+    if len(knots) > 1:
+        for _attempt in range(4 * len(knots) + 4):
+            try:
+                knots, waits, order = collisions.resolve(knots, limit, quantum=dt)
+                break
+            except collisions.Unresolved as exc:
+                c = exc.conflict
+                found = _detour(plan, cells, exc, clear)
+                if found is None:
+                    raise CovcliError(
+                        f"robots {c.robot} and {c.other} come within {c.distance:.3f} m of each other at "
+                        f"t = {c.time:.2f} s near ({c.x:.2f}, {c.y:.2f}), less than {limit:.3f} m (two robot radii"
+                        + (f" + clearance {clearance:g} m" if clearance else "")
+                        + "), and no waits resolve it (try another division or planner)"
+                    ) from None
+                who, seg, via = found
+                cells[who].insert(seg + 1, via)
+                origin[who].insert(seg + 1, origin[who][seg])
+                detours.append(TrajectoryDetour(
+                    robot=who, after_waypoint=origin[who][seg], via=via,
+                    reason=f"robots {c.robot} and {c.other} would come within {c.distance:.3f} m at "
+                           f"t = {c.time:.2f} s and no waits resolve it",
+                ))  # fmt: skip
+                knots[who], corners[who] = motion(plan.robots[who])
         else:
-            corners.append((0, 0))
-        knots.append(_knots(points, r.pose[2], speed, max_turn_rate, rolling))
+            raise CovcliError(f"robots would collide and {len(detours)} detours did not resolve it")
+        distance, i, j, when = collisions.team_closest_approach(knots)
+        if distance < limit - 1e-9:  # resolve() guarantees this; checked again on the final motions
+            raise CovcliError(
+                f"internal error: robots {i} and {j} still meet at t = {when:.2f} s after the waits"
+            )
+    else:
+        distance = math.inf
     durations = [float(k[-1, 0]) for k in knots]
     makespan = max(durations)
     steps = int(math.ceil(makespan / dt - 1e-9))
@@ -260,13 +345,6 @@ def trajectory(
         raise CovcliError(f"{steps:,} time steps of {dt:g} s: choose a larger --dt")
     times = np.arange(steps + 1) * dt
     tracks = [sample(k, times) for k in knots]
-    distance, i, j, k = closest_approach(tracks) if len(tracks) > 1 else (math.inf, -1, -1, -1)
-    limit = 2.0 * plan.robot_radius
-    if distance < limit - 1e-9:
-        raise CovcliError(
-            f"robots {i} and {j} come within {distance:.3f} m of each other at t = {times[k]:.2f} s, less than "
-            f"two robot radii ({limit:.3f} m): they would collide (try another division or planner)"
-        )
     robots = []
     for r, track, duration, (done, sharp) in zip(plan.robots, tracks, durations, corners):
         n = int(math.ceil(duration / dt - 1e-9)) + 1  # this robot's own setpoints, up to its arrival
@@ -286,11 +364,36 @@ def trajectory(
     return TrajectoryV1(
         producer=PRODUCER,
         inputs={"plan": content_hash(plan)},
-        params={"speed": speed, "dt": dt, "max_turn_rate": max_turn_rate, "smooth": smooth},
+        params={
+            "speed": speed,
+            "dt": dt,
+            "max_turn_rate": max_turn_rate,
+            "smooth": smooth,
+            "clearance": clearance,
+        },
         map=plan.map,
         grid=plan.grid,
         robot_radius=plan.robot_radius,
         makespan=round(makespan, _ROUND_T),
         min_robot_distance=None if math.isinf(distance) else round(distance, _ROUND_XY),
         robots=robots,
+        waits=[
+            TrajectoryWait(
+                robot=w.robot,
+                time=round(w.time, _ROUND_T),
+                duration=round(w.duration, _ROUND_T),
+                x=round(w.x, _ROUND_XY),
+                y=round(w.y, _ROUND_XY),
+                heading=round(float(_wrap(np.array(w.heading))), _ROUND_DEG),
+                gives_way_to=w.gives_way_to,
+                reason=(
+                    f"robot {w.robot} would come within {w.conflict.distance:.3f} m of robot {w.gives_way_to} "
+                    f"at t = {w.conflict.time:.2f} s near ({w.conflict.x:.2f}, {w.conflict.y:.2f})"
+                ),
+            )
+            for w in waits
+        ],
+        makespan_without_waits=round(planned_makespan, _ROUND_T) if waits or detours else None,
+        priority=order if waits or detours else None,
+        detours=detours,
     )
