@@ -105,7 +105,9 @@ def _lane(axis: int, offset: float, speed: float, delay: float, length: float = 
 @settings(max_examples=60, deadline=None)
 @given(
     st.lists(
-        st.tuples(st.integers(0, 1), st.sampled_from([-1.5, -0.5, 0.5, 1.5]), st.floats(0.3, 2.0), st.floats(0, 3)),
+        st.tuples(
+            st.integers(0, 1), st.sampled_from([-1.5, -0.5, 0.5, 1.5]), st.floats(0.3, 2.0), st.floats(0, 3)
+        ),
         min_size=2,
         max_size=5,
         unique_by=lambda r: (r[0], r[1]),
@@ -163,7 +165,9 @@ def test_mg1_gets_a_trajectory_with_waits(mg1_plan):
         times = np.array(r.t)
         held = (times > w.time + 1e-6) & (times < w.time + w.duration - 1e-6)
         assert held.any()  # every wait is longer than a setpoint step here
-        assert np.allclose(np.array(r.x)[held], w.x, atol=1e-6) and np.allclose(np.array(r.y)[held], w.y, atol=1e-6)
+        assert np.allclose(np.array(r.x)[held], w.x, atol=1e-6) and np.allclose(
+            np.array(r.y)[held], w.y, atol=1e-6
+        )
         assert np.allclose(np.array(r.heading)[held], w.heading, atol=1e-3)
     # the same knots checked again by the slow reference, on the pair that had to wait
     w = t.waits[0]
@@ -185,7 +189,9 @@ def test_clearance_keeps_robots_further_apart(mg1_plan):
     with pytest.raises(CovcliError, match="clearance"):
         trajectory(p, clearance=-0.1)
     # neighbouring cells 0.2 m apart can never be 0.25 m apart: refused, naming robots, time and place
-    with pytest.raises(CovcliError, match=r"robots \d and \d come within .* at t = .* near \(.*\), less than 0.250 m"):
+    with pytest.raises(
+        CovcliError, match=r"robots \d and \d come within .* at t = .* near \(.*\), less than 0.250 m"
+    ):
         trajectory(mg1_plan, clearance=0.05)
 
 
@@ -199,4 +205,6 @@ def test_trajectory_command_reports_the_waits(run_cli, tmp_path, mg1_plan):
     report = run_cli("report", tmp_path / "t.json", "--json")
     assert report.exit_code == 0 and '"waits"' in report.stdout and "wait_cost_s" in report.stdout
     bad = run_cli("trajectory", tmp_path / "plan.json", "-o", tmp_path / "u.json", "--clearance", "-1")
-    assert bad.exit_code == 1 and bad.stderr.startswith("covcli: error:") and not (tmp_path / "u.json").exists()
+    assert (
+        bad.exit_code == 1 and bad.stderr.startswith("covcli: error:") and not (tmp_path / "u.json").exists()
+    )
