@@ -327,6 +327,15 @@ class TeamMetrics(_Strict):
     makespan_m: float
     lower_bound_waypoints: float = Field(description="cells to cover / robots")
     makespan_ratio: float = Field(description="makespan_waypoints / lower_bound_waypoints")
+    bound_any_division_m: float = Field(
+        0.0, ge=0, description="the longest path of any division is at least (cells - robots) x cell / robots"
+    )
+    bound_this_division_m: float = Field(
+        0.0,
+        ge=0,
+        description="... of this division at least max over robots of (cells - 1) x cell and the way "
+        "to the farthest cell of its region",
+    )
     uncovered_cells: int = Field(ge=0)
 
 
@@ -408,6 +417,13 @@ class TrajectoryV1(Envelope):
     grid: GridSpec
     robot_radius: float = Field(ge=0)
     makespan: float = Field(ge=0, description="seconds until the last robot is done")
+    lower_bound_s: float | None = Field(
+        default=None,
+        ge=0,
+        description="the plan's lower bounds on the longest path (m) at this speed; "
+        "turning and waits only add to it (smoothed corners can cut below it)",
+    )
+    makespan_ratio: float | None = Field(default=None, ge=0, description="makespan / lower_bound_s")
     min_robot_distance: float | None = Field(
         description="smallest distance (m) between two robots at the same instant, exact over continuous "
         "time (the motion between knots); null for one robot"

@@ -331,7 +331,9 @@ def plan_command(
     )  # no bound for part of the cells
     _info(
         f"{_shown(output)}: {t.robots} paths, {t.waypoints} waypoints, overlap {100 * t.overlap:.1f} %, "
-        f"makespan {t.makespan_waypoints} waypoints{ratio}" + (f", {covered}" if t.uncovered_cells else ""),
+        f"makespan {t.makespan_waypoints} waypoints{ratio}"
+        + (f", {covered}" if t.uncovered_cells else "")
+        + _longest_path(t),
         quiet,
     )
 
@@ -382,13 +384,22 @@ def trajectory_command(
     save_artefact(result, output)
     d = result.min_robot_distance
     _info(
-        f"{_shown(output)}: {len(result.robots)} robots, makespan {result.makespan:.1f} s, "
+        f"{_shown(output)}: {len(result.robots)} robots, makespan {result.makespan:.1f} s"
+        + (f" ({result.makespan_ratio:.2f} x the lower bound)" if result.makespan_ratio else "")
+        + ", "
         f"{sum(r.setpoints for r in result.robots)} setpoints"
         + (f", closest approach {d:.3f} m" if d is not None else "")
         + _waits_summary(result)
         + (f"; {mcap} for Foxglove" if mcap else ""),
         quiet,
     )
+
+
+def _longest_path(team) -> str:
+    bound = max(team.bound_any_division_m, team.bound_this_division_m)
+    if bound <= 0:
+        return ""
+    return f", longest path {team.makespan_m:.1f} m ({team.makespan_m / bound:.2f} x its lower bound {bound:.1f} m)"
 
 
 def _waits_summary(traj) -> str:

@@ -27,6 +27,8 @@ def metrics_of(artefact: Envelope, with_candidates: bool = False) -> dict:
         out["per_robot"] = [{"robot": r.index, "cells": r.cells, "target": r.target} for r in artefact.robots]
     elif isinstance(artefact, TrajectoryV1):
         out.update({"robots": len(artefact.robots), "makespan": artefact.makespan,
+                    "lower_bound_s": artefact.lower_bound_s, "makespan_ratio": artefact.makespan_ratio,
+                    "mean_mission_time": round(sum(r.mission_time for r in artefact.robots) / len(artefact.robots), 6),
                     "min_robot_distance": artefact.min_robot_distance,
                     "setpoints": sum(r.setpoints for r in artefact.robots),
                     "waits": len(artefact.waits),
@@ -42,6 +44,8 @@ def metrics_of(artefact: Envelope, with_candidates: bool = False) -> dict:
     elif isinstance(artefact, PlanV1):
         out["planner"] = artefact.planner
         out.update(artefact.team.model_dump())
+        bound = max(artefact.team.bound_any_division_m, artefact.team.bound_this_division_m)
+        out["makespan_m_ratio"] = round(artefact.team.makespan_m / bound, 6) if bound > 0 else None
         out["per_robot"] = [
             {"robot": r.index, "heuristic": r.heuristic, "weight": r.weight, "cells": r.region_cells,
              "uncovered": len(r.uncovered), **r.metrics.model_dump(), **_improvement(r)}

@@ -137,10 +137,10 @@ def test_every_stage_parameter_reaches_run(run_cli, tmp_path):
     result = run_cli("run", ARENA, "--start-set", "good", "-o", out, "--cell-size", "0.5", "--no-cache",
                      "--no-pictures", "--distance", "euclidean", "--connectivity", "euclidean", "--update", "darp",
                      "--no-repair", "--max-iter", "500", "--c", "0.2", "--random-level", "0.001", "--dt", "0.1",
-                     "--smooth", "0.1", "--max-turn-rate", "120")  # fmt: skip
+                     "--smooth", "0.1", "--max-turn-rate", "120", "--clearance", "0.01")  # fmt: skip
     assert result.exit_code == 0, result.stderr
     d = json.loads((out / "division.json").read_text())["params"]
     assert (d["distance"], d["connectivity"], d["update"], d["repair"], d["max_iter"], d["c"]) == (
         "euclidean", "euclidean", "darp", False, 500, 0.2)  # fmt: skip
     t = json.loads((out / "trajectory.json").read_text())["params"]
-    assert t == {"dt": 0.1, "max_turn_rate": 120.0, "smooth": 0.1, "speed": 0.1}
+    assert t == {"clearance": 0.01, "dt": 0.1, "max_turn_rate": 120.0, "smooth": 0.1, "speed": 0.1}

@@ -221,6 +221,25 @@ def test_fifty_five_candidates_null_once():
 # ------------------------------------------------------------------------------ invariants
 
 
+def ref_farthest(moves, a, robot, start) -> float:
+    """Plain Dijkstra over the robot's own cells: the largest distance (cells) from its start."""
+    ny, nx = a.shape
+    dist = {start: 0.0}
+    heap = [(0.0, start)]
+    while heap:
+        d, (x, y) = heapq.heappop(heap)
+        if d > dist[(x, y)]:
+            continue
+        for k in range(8):
+            if (moves[y, x] >> k) & 1:
+                w = (x + int(MOVE_DX[k]), y + int(MOVE_DY[k]))
+                nd = d + (math.sqrt(2) if MOVE_DX[k] and MOVE_DY[k] else 1.0)
+                if a[w[1], w[0]] == robot and nd < dist.get(w, math.inf):
+                    dist[w] = nd
+                    heapq.heappush(heap, (nd, w))
+    return max(dist.values())
+
+
 def check_plan(p, division):
     a = np.array(division.assignment)
     allowed = np.array(division.moves, np.uint8)
@@ -242,6 +261,19 @@ def check_plan(p, division):
         best = min(robot.candidates, key=lambda c: (c.overlap, c.action_cost))
         assert best.overlap == robot.metrics.overlap
         assert math.isclose(best.action_cost, robot.metrics.action_cost, rel_tol=1e-12)
+    # the lower bounds in metres: against plain Dijkstra, and below the longest path
+    step = p.grid.cell_size
+    far = [
+        ref_farthest(allowed, a, r.index, tuple(region.cell)) * step
+        for r, region in zip(p.robots, division.robots)
+    ]
+    sizes = [int(np.count_nonzero(a == r.index)) for r in p.robots]
+    assert math.isclose(
+        p.team.bound_any_division_m, (sum(sizes) - len(sizes)) * step / len(sizes), abs_tol=1e-6
+    )
+    this = max(max((n - 1) * step, f) for n, f in zip(sizes, far))
+    assert math.isclose(p.team.bound_this_division_m, this, abs_tol=1e-6)
+    assert p.team.makespan_m >= max(p.team.bound_any_division_m, p.team.bound_this_division_m) - 1e-6
     longest = max(r.metrics.waypoints for r in p.robots)
     assert p.team.makespan_waypoints == longest
     assert math.isclose(

@@ -31,7 +31,7 @@ from covcli.artefacts import (
 from covcli.grid import MOVE_DX, MOVE_DY
 
 #: Bumped whenever the plan of the same inputs changes (part of the `run` cache key).
-STAGE_VERSION = 2  # 2: least-turning escapes
+STAGE_VERSION = 3  # 2: least-turning escapes; 3: lower bounds in metres in the team metrics
 
 #: The planners: the report's greedy one, greedy + 2-opt/Or-opt improvement, spanning-tree coverage.
 PLANNERS = ("greedy", "improved", "stc")
@@ -164,6 +164,25 @@ def _greedy_all(division, a, moves, pairs, jobs):
     return per_robot
 
 
+def _bounds(division, a, subdivision: int, uncovered: list[int]) -> tuple[float, float]:
+    """metrics.lower_bounds_m of this division for the cells the paths cover, on the planner's grid
+    (sub-cells for STC, whose farthest cell is reached half a cell sooner than its centre; a robot
+    that leaves cells uncovered gets no farthest-cell bound, the farthest may be one of those)."""
+    from covcli.plan.metrics import farthest_distances, lower_bounds_m
+
+    cell = division.grid.cell_size
+    starts = [r.cell for r in division.robots]
+    far = farthest_distances(np.array(division.moves), a, starts)
+    far_m = [
+        0.0 if u else max(f * cell - (cell / 2 if subdivision > 1 else 0.0), 0.0)
+        for f, u in zip(far, uncovered)
+    ]
+    cells = [
+        (int(np.count_nonzero(a == r.index)) - u) * subdivision**2 for r, u in zip(division.robots, uncovered)
+    ]
+    return lower_bounds_m(cells, far_m, cell / subdivision)
+
+
 def _artefact(division, a, planner, per_robot, pairs, params, subdivision: int = 1, improved=None) -> PlanV1:
     """The plan artefact from every robot's candidate paths (flat indices on the grid subdivided
     ``subdivision`` times): the best candidate per robot (or its improvement), its metrics, the team's."""
@@ -225,7 +244,11 @@ def _artefact(division, a, planner, per_robot, pairs, params, subdivision: int =
             )
         )
     # the lower bound counts waypoints on the planner's grid: subdivision^2 per cell
-    team = team_metrics(metrics_list, int(np.count_nonzero(a >= 0)) * subdivision**2)
+    team = team_metrics(
+        metrics_list,
+        int(np.count_nonzero(a >= 0)) * subdivision**2,
+        _bounds(division, a, subdivision, [len(r.uncovered) for r in robots]),
+    )
     return PlanV1(
         producer=PRODUCER,
         inputs={"division": content_hash(division)},

@@ -53,9 +53,45 @@ def path_metrics(path, nx: int, cell_size: float, heading_deg: float) -> dict:
     }
 
 
-def team_metrics(paths_metrics: list[dict], cells_to_cover: int) -> dict:
+def farthest_distances(moves, assignment, starts) -> list[float]:
+    """Per robot, the shortest-path distance (in cells; diagonals sqrt 2) from its start to the
+    farthest cell of its own region over the region's legal moves: its path is at least that long.
+
+    ``moves`` (ny, nx) bits of the division's moves, ``assignment`` (ny, nx) robot per cell,
+    ``starts`` [(ix, iy)] per robot."""
+    import numpy as np
+
+    from covcli.plan._bound_kernels import farthest_in_region
+
+    ny, nx = assignment.shape
+    flat_moves = np.ascontiguousarray(moves, dtype=np.uint8).ravel()
+    flat = np.ascontiguousarray(assignment, dtype=np.int64).ravel()
+    return [float(farthest_in_region(flat_moves, flat, nx, i, int(iy) * nx + int(ix)))
+            for i, (ix, iy) in enumerate(starts)]  # fmt: skip
+
+
+def lower_bounds_m(region_cells: list[int], farthest_m: list[float], step: float) -> tuple[float, float]:
+    """Two lower bounds on the metres the longest path of a team must drive.
+
+    - any division: each robot covers its cells with at least cells - 1 moves of at least one step,
+      so the longest path is at least the team's (cells - robots) x step / robots;
+    - this division: the robot with the most to do must drive at least max(its cells - 1 steps,
+      the way to its farthest cell).
+    """
+    n = len(region_cells)
+    if n == 0:
+        return 0.0, 0.0
+    any_division = max(sum(region_cells) - n, 0) * step / n
+    this_division = max(max(max(c - 1, 0) * step, f) for c, f in zip(region_cells, farthest_m))
+    return float(any_division), float(this_division)
+
+
+def team_metrics(
+    paths_metrics: list[dict], cells_to_cover: int, bounds_m: tuple[float, float] = (0.0, 0.0)
+) -> dict:
     """Whole-team figures: totals, the makespan (longest path) and its ratio to the lower bound
-    (cells to cover / robots: each cell visited once, no travel)."""
+    (cells to cover / robots: each cell visited once, no travel), and the longest path in metres
+    against :func:`lower_bounds_m`."""
     n = len(paths_metrics)
     waypoints = [m["waypoints"] for m in paths_metrics]
     total = sum(waypoints)
@@ -73,7 +109,9 @@ def team_metrics(paths_metrics: list[dict], cells_to_cover: int) -> dict:
         "makespan_m": float(max((m["length_m"] for m in paths_metrics), default=0.0)),
         "lower_bound_waypoints": float(lower),
         "makespan_ratio": float(makespan / lower) if lower else 0.0,
+        "bound_any_division_m": round(bounds_m[0], 6),
+        "bound_this_division_m": round(bounds_m[1], 6),
     }
 
 
-__all__ = ["path_metrics", "team_metrics", "move_index"]
+__all__ = ["path_metrics", "team_metrics", "move_index", "farthest_distances", "lower_bounds_m"]

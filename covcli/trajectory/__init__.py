@@ -35,7 +35,7 @@ from covcli.artefacts import (
 from covcli.trajectory import collisions
 
 #: Bumped whenever the trajectory of the same inputs changes (part of the `run` cache key).
-STAGE_VERSION = 2  # 2: exact (continuous) closest approach, conflicts resolved by waits
+STAGE_VERSION = 2  # 2: exact (continuous) closest approach, conflicts resolved by waits, lower bound
 #: Decimal places kept in the artefact: micrometres, microseconds, 1e-4 degrees.
 _ROUND_XY, _ROUND_T, _ROUND_DEG = 6, 6, 4
 
@@ -340,6 +340,7 @@ def trajectory(
         distance = math.inf
     durations = [float(k[-1, 0]) for k in knots]
     makespan = max(durations)
+    bound = max(plan.team.bound_any_division_m, plan.team.bound_this_division_m) / speed
     steps = int(math.ceil(makespan / dt - 1e-9))
     if steps > 20_000_000:
         raise CovcliError(f"{steps:,} time steps of {dt:g} s: choose a larger --dt")
@@ -375,6 +376,8 @@ def trajectory(
         grid=plan.grid,
         robot_radius=plan.robot_radius,
         makespan=round(makespan, _ROUND_T),
+        lower_bound_s=round(bound, _ROUND_T) if bound > 0 else None,
+        makespan_ratio=round(makespan / bound, 6) if bound > 0 else None,
         min_robot_distance=None if math.isinf(distance) else round(distance, _ROUND_XY),
         robots=robots,
         waits=[
