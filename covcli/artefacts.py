@@ -224,6 +224,33 @@ class DivisionMetrics(_Strict):
     steps: list[DivisionStep] | None = None
 
 
+class TimeBalanceRound(_Strict):
+    shares: list[float]
+    cells: list[int]
+    mission_times: list[float] = Field(description="s per robot: path length at speed, turning at turn_rate")
+    makespan: float
+    mean: float
+    connected: bool
+
+
+class TimeBalance(_Strict):
+    """Rounds of covcli.team.balance_times: the division's shares adjusted to balance mission times."""
+
+    planner: str
+    speed: float = Field(gt=0)
+    turn_rate: float = Field(gt=0)
+    rounds: list[TimeBalanceRound] = Field(min_length=1)
+    kept: int = Field(ge=0, description="index of the round the handovers started from")
+    handovers: int = Field(
+        0, ge=0, description="accepted handovers of cells from the slowest robot to a neighbour"
+    )
+    cells_moved: int = Field(0, ge=0)
+    evaluations: int = Field(0, ge=0, description="candidate handovers planned")
+    mission_times: list[float] = Field(description="s per robot, of this division")
+    makespan: float
+    mean: float
+
+
 class DivisionV1(Envelope):
     """Stage 2 output: one region per robot."""
 
@@ -244,6 +271,16 @@ class DivisionV1(Envelope):
         description="rows iy = 0 first; the legal moves that stay in the cell's own region and cross no "
         "other region's diagonal (report 3.2.2): what a coverage planner may use"
     )
+    time_balance: TimeBalance | None = Field(
+        default=None, description="only for divisions balanced by mission time (covcli.team)"
+    )
+
+    @model_serializer(mode="wrap")
+    def _without_empty_time_balance(self, handler):
+        data = handler(self)
+        if data.get("time_balance") is None:
+            data.pop("time_balance", None)  # cell-balanced divisions keep their bytes
+        return data
 
     @model_validator(mode="after")
     def _consistent(self) -> DivisionV1:

@@ -33,11 +33,17 @@ DEFAULTS: dict[str, dict] = {
     "divide": {
         "distance": "geodesic", "connectivity": "bfs", "update": "offset", "repair": True, "max_iter": 2000,
         "second_run_iter": 1000, "final_iter": 12000, "dcells": 2, "c": 0.1, "cc_variation": 0.01,
-        "random_level": 0.0001, "seed": 0, "shares": None, "ignore_unreachable": False,
+        "random_level": 0.0001, "seed": 0, "shares": None, "ignore_unreachable": False, "balance": "cells",
     },
     "plan": {"planner": "greedy", "heuristics": None, "weights": None},
     "trajectory": {"speed": 0.1, "dt": 0.02, "max_turn_rate": None, "smooth": None, "clearance": 0.0},
 }  # fmt: skip
+
+
+#: What the division balances: the cells (the report) or the robots' mission times (covcli.team).
+BALANCES = ("cells", "time")
+#: Divide parameters that are not DarpParams fields.
+_NOT_DARP = ("shares", "ignore_unreachable", "balance")
 
 
 def default_cache_dir() -> Path:
@@ -86,7 +92,11 @@ def check_params(params: dict[str, dict]) -> None:
     number("movemap", "cell_size", mp["cell_size"], 0, True)
     number("movemap", "robot_radius", mp["robot_radius"], 0, False)
     dp = params["divide"]
-    fields = {k: v for k, v in dp.items() if k not in ("shares", "ignore_unreachable")}
+    if dp["balance"] not in BALANCES:
+        raise CovcliError(
+            f"divide: balance must be {' or '.join(map(repr, BALANCES))}, not {dp['balance']!r}"
+        )
+    fields = {k: v for k, v in dp.items() if k not in _NOT_DARP}
     for name, value in fields.items():
         default = getattr(DarpParams, name)
         if isinstance(default, bool) and not isinstance(value, bool):
@@ -439,13 +449,38 @@ def run(
         starts = [tuple(p) for p in movemap.start_sets[start_set]]
     dp = dict(params["divide"])
     d_params = {**dp, "starts": [list(map(float, s)) for s in starts]}
+    pp = dict(params["plan"])
+    tp = params["trajectory"]
+    robot_model = {"speed": float(tp["speed"]), "turn_rate": float(tp["max_turn_rate"] or 90.0)}
+    if (
+        pp["planner"] == "improved"
+    ):  # it makes the trajectory stage's robot quick (turn rate: 90 deg/s if none)
+        pp.update(robot_model)
+    if dp["balance"] == "time":  # the division then depends on the planner and the robot too
+        d_params["balanced_with"] = {**pp, **robot_model}
 
     def compute_division():
         from covcli.divide.darp import DarpParams
 
-        fields = {k: v for k, v in dp.items() if k not in ("shares", "ignore_unreachable")}
-        return divide_stage.divide(movemap, starts, shares=dp["shares"], params=DarpParams(**fields),
-                                   ignore_unreachable=dp["ignore_unreachable"], warn=say)  # fmt: skip
+        fields = {k: v for k, v in dp.items() if k not in _NOT_DARP}
+
+        def cells_balanced(shares):
+            return divide_stage.divide(movemap, starts, shares=shares, params=DarpParams(**fields),
+                                       ignore_unreachable=dp["ignore_unreachable"], warn=say)  # fmt: skip
+
+        if dp["balance"] != "time":
+            return cells_balanced(dp["shares"])
+        from covcli.team import balance_times
+
+        timing_planner = pp["planner"] if pp["planner"] in ("greedy", "improved") else "greedy"
+
+        def region_times(division, assignment, moves, robots):
+            return plan_stage.region_mission_times(division, assignment, moves, robots, planner=timing_planner,
+                                                   heuristics=pp["heuristics"], weights=pp["weights"],
+                                                   **robot_model)  # fmt: skip
+
+        return balance_times(movemap, cells_balanced, region_times, robot_model["speed"], robot_model["turn_rate"],
+                             timing_planner, shares=dp["shares"], progress=say)  # fmt: skip
 
     _, d_blob, division = json_stage("divide", divide_stage.STAGE_VERSION, d_params,
                                      {"movemap": content_hash(movemap)}, compute_division, "covcli.division")  # fmt: skip
@@ -455,12 +490,6 @@ def run(
         warn(unfair)
     report.starts = [list(map(float, s)) for s in starts]
 
-    pp = dict(params["plan"])
-    tp = params["trajectory"]
-    if (
-        pp["planner"] == "improved"
-    ):  # it makes the trajectory stage's robot quick (turn rate: 90 deg/s if none)
-        pp.update(speed=float(tp["speed"]), turn_rate=float(tp["max_turn_rate"] or 90.0))
     extra = {k: pp[k] for k in ("speed", "turn_rate") if k in pp}
     _, p_blob, plan = json_stage("plan", plan_stage.STAGE_VERSION, pp, {"division": content_hash(division)},
                                  lambda: plan_stage.plan(division, planner=pp["planner"], heuristics=pp["heuristics"],

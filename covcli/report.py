@@ -25,6 +25,16 @@ def metrics_of(artefact: Envelope, with_candidates: bool = False) -> dict:
         out["ending"] = m.ending.description
         out["robots"] = len(artefact.robots)
         out["per_robot"] = [{"robot": r.index, "cells": r.cells, "target": r.target} for r in artefact.robots]
+        tb = artefact.time_balance
+        if tb is not None:  # covcli.team: the cell-balanced division's times beside the kept one's
+            first = tb.rounds[0]
+            out.update({"balance": "time", "cell_balanced_makespan_s": first.makespan,
+                        "cell_balanced_mean_s": first.mean, "makespan_s": tb.makespan, "mean_s": tb.mean,
+                        "makespan_per_mean": round(tb.makespan / tb.mean, 6) if tb.mean else None,
+                        "rounds": len(tb.rounds), "handovers": tb.handovers})  # fmt: skip
+            for row, t, t_first in zip(out["per_robot"], tb.mission_times, first.mission_times):
+                row.update(cell_balanced_cells=first.cells[row["robot"]], cell_balanced_time_s=t_first,
+                           mission_time_s=t)  # fmt: skip
     elif isinstance(artefact, TrajectoryV1):
         out.update({"robots": len(artefact.robots), "makespan": artefact.makespan,
                     "lower_bound_s": artefact.lower_bound_s, "makespan_ratio": artefact.makespan_ratio,

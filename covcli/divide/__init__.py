@@ -36,6 +36,8 @@ __all__ = [
     "parse_shares",
     "random_starts",
     "unfair_warning",
+    "with_assignment",
+    "region_moves",
     "STAGE_VERSION",
 ]
 
@@ -336,6 +338,40 @@ def divide(
         assignment=assignment.astype(int).tolist(),
         moves=region_moves(assignment, moves).astype(int).tolist(),
     )
+
+
+def with_assignment(
+    division: DivisionV1, movemap: MovemapV1, assignment: np.ndarray, step: DivisionStep
+) -> DivisionV1:
+    """The division with its cells handed out anew by a step after it (covcli.team's time balance):
+    the new regions' moves, sizes and metrics, every robot's share set to the cells it now has (so
+    the division is its own target), the step appended to ``metrics.steps``. The bound on the
+    cell difference no longer applies (the cells are unequal on purpose) and is left out."""
+    from covcli.divide.metrics import summary
+
+    a = np.asarray(assignment, dtype=np.int64)
+    sizes = np.array([int(np.count_nonzero(a == r.index)) for r in division.robots])
+    if (sizes == 0).any():
+        raise CovcliError("a region would be empty")
+    total = int(sizes.sum())
+    stats = summary(sizes)
+    m = division.metrics
+    metrics = m.model_copy(update={
+        "average": stats["average"], "std": stats["std"], "gini": 0.0, "cell_difference": 0.0, "fair": True,
+        "bound": None, "steps": [*m.steps, step],
+        "strategy": f"{m.strategy or 'darp'} + {step.name}",
+    })  # fmt: skip
+    robots = [
+        r.model_copy(update={"share": int(c) / total, "target": float(c), "cells": int(c)})
+        for r, c in zip(division.robots, sizes)
+    ]
+    moves = region_moves(a, np.array(movemap.moves, dtype=np.uint8))
+    data = division.model_dump()
+    data.update(
+        robots=[r.model_dump() for r in robots], metrics=metrics.model_dump(),
+        assignment=a.astype(int).tolist(), moves=moves.astype(int).tolist(),
+    )  # fmt: skip
+    return DivisionV1.model_validate(data)
 
 
 def unfair_warning(division: DivisionV1) -> str | None:

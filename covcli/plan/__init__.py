@@ -110,6 +110,52 @@ def plan(
     return _artefact(division, a, planner, paths, pairs, params, improved=improved)
 
 
+def region_mission_times(
+    division: DivisionV1,
+    assignment: np.ndarray,
+    moves: np.ndarray,
+    robots: Sequence[int],
+    planner: str = "greedy",
+    heuristics: Sequence[str] | None = None,
+    weights: Sequence[float] | None = None,
+    speed: float = 0.1,
+    turn_rate: float = 90.0,
+) -> dict[int, float]:
+    """Mission times (s: length at ``speed``, turning at ``turn_rate``) of the paths :func:`plan`
+    would give some robots of ``division`` if its cells were handed out as ``assignment`` with
+    region moves ``moves``: what a time-balancing search (covcli.team) asks of each candidate
+    division without building a plan of the whole team. Greedy or improved planner."""
+    from types import SimpleNamespace
+
+    from covcli.plan.greedy import candidate_stats
+    from covcli.plan.heuristics import candidates
+    from covcli.plan.metrics import mission_time
+
+    if planner not in ("greedy", "improved"):
+        raise CovcliError(f"mission times of regions need the greedy or improved planner, not {planner!r}")
+    a = np.asarray(assignment, dtype=np.int64)
+    m = np.asarray(moves, dtype=np.uint8)
+    wanted = set(robots)
+    subset = SimpleNamespace(robots=[r for r in division.robots if r.index in wanted], grid=division.grid)
+    pairs = candidates(heuristics, weights)
+    paths = _greedy_all(subset, a, m, pairs, os.cpu_count() or 1)
+    nx = a.shape[1]
+    step = division.grid.cell_size
+    out = {}
+    improved = (
+        _improve_all(subset, a, m, paths, float(speed), float(turn_rate)) if planner == "improved" else None
+    )
+    for r in subset.robots:
+        runs = paths[r.index]
+        if improved is not None:
+            stats = candidate_stats(improved[r.index][1], nx, r.pose[2])
+        else:
+            stats = runs[min(range(len(runs)), key=lambda i: (runs[i][1][1], runs[i][1][3], i))][1]
+        length, turning = stats[2] * step, math.degrees(stats[5])
+        out[r.index] = mission_time({"length_m": length, "turning_deg": turning}, speed, turn_rate)
+    return out
+
+
 #: Greedy candidates (best first by the report's rule) that the improved planner starts from.
 IMPROVE_FROM = 5
 

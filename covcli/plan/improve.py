@@ -29,6 +29,7 @@ from numba import njit
 
 from covcli._heap import heap_pop, heap_push
 from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY
+from covcli.plan.metrics import mission_time
 
 #: Largest region improved (its distance matrix takes 4 N^2 bytes: 100 MB at 5,000 cells).
 MAX_CELLS = 5000
@@ -287,12 +288,6 @@ def _is_move(a: int, b: int, moves: np.ndarray, nx: int) -> bool:
         if MOVE_DX[k] == ddx and MOVE_DY[k] == ddy:
             return bool((moves[a] >> k) & 1)
     return False
-
-
-def mission_time(metrics: dict, speed: float, turn_rate: float) -> float:
-    """Seconds the trajectory stage's robot takes for a path: its length at ``speed`` (m/s) and
-    its turning at ``turn_rate`` (degrees/s, turns in place)."""
-    return metrics["length_m"] / speed + metrics["turning_deg"] / turn_rate
 
 
 def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading_deg: float,

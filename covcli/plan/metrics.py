@@ -53,6 +53,12 @@ def path_metrics(path, nx: int, cell_size: float, heading_deg: float) -> dict:
     }
 
 
+def mission_time(metrics: dict, speed: float, turn_rate: float) -> float:
+    """Seconds the trajectory stage's robot takes for a path: its length at ``speed`` (m/s) and
+    its turning at ``turn_rate`` (degrees/s, turns in place)."""
+    return metrics["length_m"] / speed + metrics["turning_deg"] / turn_rate
+
+
 def farthest_distances(moves, assignment, starts) -> list[float]:
     """Per robot, the shortest-path distance (in cells; diagonals sqrt 2) from its start to the
     farthest cell of its own region over the region's legal moves: its path is at least that long.
@@ -114,4 +120,11 @@ def team_metrics(
     }
 
 
-__all__ = ["path_metrics", "team_metrics", "move_index", "farthest_distances", "lower_bounds_m"]
+__all__ = [
+    "mission_time",
+    "path_metrics",
+    "team_metrics",
+    "move_index",
+    "farthest_distances",
+    "lower_bounds_m",
+]

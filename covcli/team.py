@@ -1,0 +1,296 @@
+"""Time-balanced team missions (issue 15; the report's future work, section 6.1.2).
+
+The division balances cell counts, the report's goal. But the team waits for its slowest robot,
+and a region with a long corridor or many dead ends costs more path and more turning per cell than
+a compact one. :func:`balance_times` balances the robots' mission times instead (the trajectory
+stage's robot model: path length at ``speed``, turning in place at ``turn_rate``), in two steps:
+
+1. Shares (global). Divide with the current shares (equal, or the user's), plan every region and
+   scale each robot's share by (mean time / its time): a robot slower than the mean gets fewer
+   cells, a quicker one more. A robot whose region stayed smaller than its share asked (its start
+   fenced in by other starts or walls) keeps the cells it got and the others are balanced among
+   themselves. Up to ``rounds`` rounds; a round slower than the best so far halves the step. The
+   round with the smallest makespan is kept (the first, cell-balanced one when no later round
+   beats it), so the result is never slower than the cell-balanced division.
+2. Handovers (local). The slowest robot hands the cells of its region nearest to a quicker
+   neighbour's region over to it - a subtree of its region's breadth-first tree from its start,
+   about as many cells as half their time gap is worth, fewer if that fails - and both regions (and any region whose moves the change touches) are planned again. A handover
+   is kept only when every replanned robot is then quicker than the slowest robot was and every
+   region stays connected, so the makespan never grows. It stops when no neighbour can take cells
+   or after ``evaluations`` planned candidates. Plans are exact, not estimated: a region's time
+   depends on its shape, not only on its size.
+
+The division that comes out carries the record (``time_balance``: every round, the handovers,
+the mission times) and, when cells were handed over, a ``time-balance`` step in its metrics with
+each robot's share set to the cells it now has.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from covcli import CovcliError
+from covcli.artefacts import DivisionStep, DivisionV1, MovemapV1, TimeBalance, TimeBalanceRound
+from covcli.grid import MOVE_DX, MOVE_DY
+
+#: Stop when the makespan is at most this times the robots' mean mission time.
+TOLERANCE = 1.02
+#: Rounds of shares at most (each is one division and one plan of every region).
+ROUNDS = 6
+#: Candidate handovers planned at most (each plans two regions, sometimes a few more).
+EVALUATIONS = 80
+#: Single border cells tried per neighbour when no subtree of the region helps.
+SINGLES = 6
+#: No robot's share goes below this fraction of an equal share.
+MIN_SHARE = 0.2
+
+#: region_times(division, assignment, region moves, robots) -> {robot: seconds}
+RegionTimes = Callable[[DivisionV1, np.ndarray, np.ndarray, Sequence[int]], dict]
+
+
+def balance_times(
+    movemap: MovemapV1,
+    divide: Callable[[list[float]], DivisionV1],
+    region_times: RegionTimes,
+    speed: float,
+    turn_rate: float,
+    planner: str,
+    shares: Sequence[float] | None = None,
+    rounds: int = ROUNDS,
+    evaluations: int = EVALUATIONS,
+    progress: Callable[[str], None] | None = None,
+) -> DivisionV1:
+    """The time-balanced division (see the module docstring). ``divide(shares)`` is the division
+    stage as the caller runs it; ``region_times`` plans regions (covcli.plan.region_mission_times)."""
+    say = progress or (lambda _msg: None)
+    first = None
+    history: list[TimeBalanceRound] = []
+    best = None  # (makespan, round, division, times)
+    step = 1.0
+    current = None if shares is None else [float(s) / sum(shares) for s in shares]
+    for round_index in range(rounds):
+        division = divide(current) if current is not None else divide(None)
+        first = first or division
+        robots = [r.index for r in division.robots]
+        current = current or [r.share for r in division.robots]
+        a = np.array(division.assignment, dtype=np.int64)
+        times = region_times(division, a, np.array(division.moves, dtype=np.uint8), robots)
+        t = [times[i] for i in robots]
+        makespan, mean = max(t), sum(t) / len(t)
+        history.append(TimeBalanceRound(shares=[round(s, 9) for s in current], cells=[r.cells for r in division.robots],
+                                        mission_times=[round(v, 6) for v in t], makespan=round(makespan, 6),
+                                        mean=round(mean, 6), connected=division.metrics.connected))  # fmt: skip
+        say(
+            f"time balance, shares round {round_index + 1}: makespan {makespan:.1f} s = {makespan / mean:.3f} x the mean"
+        )
+        if best is None or makespan < best[0] - 1e-9:
+            best = (makespan, round_index, division, times)
+        else:
+            step /= 2  # slower than the best round: smaller steps from the best
+        if makespan <= TOLERANCE * mean:
+            break
+        nxt = _next_shares(history[best[1]], step, MIN_SHARE / len(robots))
+        if max(abs(x - y) for x, y in zip(nxt, current)) < 1e-6:
+            break
+        current = nxt
+    _, kept, division, times = best
+    assignment, times, handed, moved, tried = _hand_over(
+        movemap, division, times, region_times, evaluations, say
+    )
+    t = [times[r.index] for r in division.robots]
+    record = TimeBalance(planner=planner, speed=speed, turn_rate=turn_rate, rounds=history, kept=kept,
+                         handovers=handed, cells_moved=moved, evaluations=tried,
+                         mission_times=[round(v, 6) for v in t], makespan=round(max(t), 6),
+                         mean=round(sum(t) / len(t), 6))  # fmt: skip
+    if handed:
+        from covcli.divide import with_assignment
+
+        division = with_assignment(division, movemap, assignment, DivisionStep(
+            name="time-balance", start=f"shares of round {kept + 1}", iterations=handed, cells_moved=moved,
+            cell_difference=0.0))  # fmt: skip
+    # the parameters say what was asked (the user's shares, balanced by time); the rounds say which
+    # shares each division was made with
+    params = {**division.params, "shares": None if shares is None else list(shares), "balance": "time"}
+    return division.model_copy(update={"time_balance": record, "params": params})
+
+
+def _next_shares(base: TimeBalanceRound, step: float, floor: float) -> list[float]:
+    """Shares scaled by (mean time / time) ** step; fenced-in robots keep the cells they got."""
+    total = sum(base.cells)
+    n = len(base.cells)
+    fenced = [c < s * total - 1.5 for s, c in zip(base.shares, base.cells)]
+    if all(fenced):
+        fenced = [False] * n
+    free = [i for i in range(n) if not fenced[i]]
+    free_mean = sum(base.mission_times[i] for i in free) / len(free)
+    scaled = [
+        base.cells[i] / total if fenced[i]
+        else max(base.shares[i] * (free_mean / base.mission_times[i]) ** step if base.mission_times[i] > 0
+                 else base.shares[i], floor)
+        for i in range(n)
+    ]  # fmt: skip
+    fenced_total = sum(v for v, f in zip(scaled, fenced) if f)
+    free_total = sum(v for v, f in zip(scaled, fenced) if not f)
+    return [v if f else v * (1 - fenced_total) / free_total for v, f in zip(scaled, fenced)]
+
+
+def _neighbours(owner: np.ndarray, full: np.ndarray, nx: int, robot: int) -> set[int]:
+    out = set()
+    for v in np.flatnonzero(owner == robot):
+        x, y = int(v % nx), int(v // nx)
+        for k in range(8):
+            if (full[v] >> k) & 1:
+                w = owner[(y + int(MOVE_DY[k])) * nx + x + int(MOVE_DX[k])]
+                if w >= 0 and w != robot:
+                    out.add(int(w))
+    return out
+
+
+def _subtree(
+    owner: np.ndarray,
+    moves: np.ndarray,
+    full: np.ndarray,
+    nx: int,
+    giver: int,
+    taker: int,
+    m: int,
+    start: int,
+) -> list[int]:
+    """About m cells of the giver's region that it can give the taker and stay connected: a subtree
+    of the region's breadth-first tree from its start (what is left is the rest of the tree, still
+    joined) that holds a cell next to the taker's region (so the taker's region stays joined). The
+    subtree whose size is nearest to m, the deeper one on a tie."""
+    order, parent, depth = [start], {start: -1}, {start: 0}
+    i = 0
+    while i < len(order):
+        v = order[i]
+        i += 1
+        x, y = v % nx, v // nx
+        for k in range(8):
+            if (moves[v] >> k) & 1:
+                w = (y + int(MOVE_DY[k])) * nx + x + int(MOVE_DX[k])
+                if owner[w] == giver and w not in parent:
+                    parent[w], depth[w] = v, depth[v] + 1
+                    order.append(w)
+    size = dict.fromkeys(order, 1)
+    touches = {}
+    for v in order:
+        x, y = v % nx, v // nx
+        touches[v] = any(
+            (full[v] >> k) & 1 and owner[(y + int(MOVE_DY[k])) * nx + x + int(MOVE_DX[k])] == taker
+            for k in range(8)
+        )
+    for v in reversed(order[1:]):
+        size[parent[v]] += size[v]
+        touches[parent[v]] = touches[parent[v]] or touches[v]
+    options = [v for v in order[1:] if touches[v]]
+    if not options:
+        return []
+    root = min(options, key=lambda v: (abs(size[v] - m), -depth[v], v))
+    inside = {root}
+    for v in order:
+        if parent[v] in inside:
+            inside.add(v)
+    return sorted(inside)
+
+
+def _batches(owner, moves, full, nx, giver, taker, m: int, start: int):
+    """Candidate handovers from giver to taker, best guess first: subtrees (:func:`_subtree`) of
+    about m, m / 2, ... cells, then single cells next to the taker, farthest from the giver's start
+    first (a cell inside a two-lane corridor is no leaf of the tree but can often go alone)."""
+    seen = set()
+    size = m
+    while size >= 1:
+        batch = _subtree(owner, moves, full, nx, giver, taker, size, start)
+        if batch and len(batch) <= 2 * size + 2 and tuple(batch) not in seen:
+            seen.add(tuple(batch))
+            yield batch
+        size //= 2
+    border = []
+    for v in np.flatnonzero(owner == giver):
+        v = int(v)
+        x, y = v % nx, v // nx
+        if v != start and any((full[v] >> k) & 1 and owner[(y + int(MOVE_DY[k])) * nx + x + int(MOVE_DX[k])] == taker
+                              for k in range(8)):  # fmt: skip
+            border.append(v)
+    sx, sy = start % nx, start // nx
+    border.sort(key=lambda v: (-((v % nx - sx) ** 2 + (v // nx - sy) ** 2), v))
+    for v in border[:SINGLES]:
+        if (v,) not in seen:
+            yield [v]
+
+
+def _connected(owner: np.ndarray, moves: np.ndarray, nx: int, robot: int, start: int) -> bool:
+    """Every cell of the robot's region reachable from its start over the region's moves."""
+    size = int(np.count_nonzero(owner == robot))
+    if owner[start] != robot:
+        return False
+    seen = {start}
+    queue = deque([start])
+    while queue:
+        v = queue.popleft()
+        x, y = v % nx, v // nx
+        for k in range(8):
+            if (moves[v] >> k) & 1:
+                w = (y + int(MOVE_DY[k])) * nx + x + int(MOVE_DX[k])
+                if owner[w] == robot and w not in seen:
+                    seen.add(w)
+                    queue.append(w)
+    return len(seen) == size
+
+
+def _hand_over(movemap, division, times, region_times, budget, say):
+    """Step 2 of the module docstring: (assignment, times, handovers, cells moved, evaluations)."""
+    from covcli.divide import region_moves
+
+    a = np.array(division.assignment, dtype=np.int64)
+    ny, nx = a.shape
+    full = np.array(movemap.moves, dtype=np.uint8)
+    flat_full = full.ravel()
+    owner = a.ravel().copy()
+    moves = np.array(division.moves, dtype=np.uint8).ravel()
+    starts = {r.index: r.cell[1] * nx + r.cell[0] for r in division.robots}
+    times = dict(times)
+    handed = moved = tried = 0
+    while tried < budget:
+        slow = max(times, key=lambda i: (times[i], -i))
+        done = False
+        for taker in sorted(_neighbours(owner, flat_full, nx, slow), key=lambda i: (times[i], i)):
+            gap = times[slow] - times[taker]
+            if gap <= 0:
+                continue
+            per_cell = times[slow] / max(int(np.count_nonzero(owner == slow)), 1)
+            for batch in _batches(
+                owner, moves, flat_full, nx, slow, taker, max(1, round(gap / 2 / per_cell)), starts[slow]
+            ):
+                if tried >= budget:
+                    break
+                trial = owner.copy()
+                trial[batch] = taker
+                trial_moves = region_moves(trial.reshape(ny, nx), full).ravel()
+                touched = {slow, taker} | {int(r) for r in np.unique(trial[trial_moves != moves]) if r >= 0}
+                if not all(_connected(trial, trial_moves, nx, r, starts[r]) for r in touched):
+                    continue
+                tried += 1
+                new = region_times(
+                    division, trial.reshape(ny, nx), trial_moves.reshape(ny, nx), sorted(touched)
+                )
+                if max(new.values()) < times[slow] - 1e-9:
+                    owner, moves = trial, trial_moves
+                    times.update(new)
+                    handed += 1
+                    moved += len(batch)
+                    done = True
+                    say(f"time balance, handover {handed}: {len(batch)} cells from robot {slow} to "
+                        f"robot {taker}, makespan {max(times.values()):.1f} s")  # fmt: skip
+                    break
+            if done:
+                break
+        if not done:
+            break
+    if handed and not all(np.count_nonzero(owner == r) for r in starts):
+        raise CovcliError("time balancing emptied a region")  # cannot happen: starts are never handed over
+    return owner.reshape(ny, nx), times, handed, moved, tried

@@ -1,0 +1,141 @@
+"""Time-balanced divisions (issue 15 point 1, covcli.team): never slower than the cell-balanced
+division, regions still a valid division, the record true to a real plan, and `run --balance time`."""
+
+from __future__ import annotations
+
+import json
+from collections import deque
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from covcli.divide import divide, region_moves
+from covcli.divide.darp import DarpParams
+from covcli.grid import MOVE_DX, MOVE_DY
+from covcli.maps import load_map
+from covcli.movemap import movement_map
+from covcli.plan import plan, region_mission_times
+from covcli.plan.metrics import mission_time
+from covcli.team import _subtree, balance_times
+
+from .conftest import ARENA
+from .test_divide import division_cases
+
+
+def _times(p, speed=0.1, turn_rate=90.0):
+    return [mission_time(r.metrics.model_dump(), speed, turn_rate) for r in p.robots]
+
+
+def _balanced(mm, starts, planner="greedy", params=None):
+    def cells_balanced(shares):
+        return divide(mm, starts, shares=shares, params=params)
+
+    def region_times(d, a, m, robots):
+        return region_mission_times(d, a, m, robots, planner=planner)
+
+    return balance_times(mm, cells_balanced, region_times, 0.1, 90.0, planner)
+
+
+@pytest.mark.parametrize(("cell", "start_set"), [(0.3, "good"), (0.4, "good"), (0.2, "seven-spread")])
+def test_time_balance_beats_the_cell_balanced_arena(cell, start_set):
+    mm = movement_map(load_map(ARENA), cell_size=cell)
+    starts = mm.start_sets[start_set]
+    cells = plan(divide(mm, starts))
+    d = _balanced(mm, starts)
+    p = plan(d)
+    before, after = _times(cells), _times(p)
+    tb = d.time_balance
+    # the record is what a plan of the result gives, and its first round is the cell-balanced one
+    assert tb.mission_times == pytest.approx(after, abs=1e-5)
+    assert tb.rounds[0].makespan == pytest.approx(max(before), abs=1e-5)
+    # measured on these three: 1.07-1.12 x the mean before, 1.003-1.018 after
+    assert max(before) / (sum(before) / len(before)) > 1.05
+    assert max(after) < max(before) - 1.0 and max(after) <= 1.05 * sum(after) / len(after)
+    assert d.params["balance"] == "time" and d.params["shares"] is None
+    assert sum(r.cells for r in d.robots) == sum(r.region_cells for r in cells.robots)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(division_cases())
+def test_time_balance_is_never_slower_and_stays_a_division(case):
+    if case is None:
+        return
+    mm, poses, variant = case
+    if (
+        len(poses) < 2
+        or variant.get("update", "offset") != "offset"
+        or variant.get("distance", "geodesic") != "geodesic"
+    ):
+        return
+    params = DarpParams(**variant, max_iter=100, second_run_iter=50, final_iter=50)
+    first = divide(mm, poses, params=params)
+    d = _balanced(mm, poses, params=params)  # the artefact's validator checks the regions (connected,
+    # starts inside, moves their own) on construction
+    a, a0 = np.array(d.assignment), np.array(first.assignment)
+    assert ((a >= 0) == (a0 >= 0)).all(), "the same cells are divided"
+    assert max(_times(plan(d))) <= max(_times(plan(first))) + 1e-6
+    assert [r.cells for r in d.robots] == [int((a == r.index).sum()) for r in d.robots]
+
+
+def _reachable(owner, moves, nx, robot, start):
+    seen, queue = {start}, deque([start])
+    while queue:
+        v = queue.popleft()
+        for k in range(8):
+            if (moves[v] >> k) & 1:
+                w = (v // nx + int(MOVE_DY[k])) * nx + v % nx + int(MOVE_DX[k])
+                if owner[w] == robot and w not in seen:
+                    seen.add(w)
+                    queue.append(w)
+    return seen
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(division_cases(), st.integers(1, 30))
+def test_a_handed_over_subtree_leaves_both_regions_joined(case, m):
+    if case is None:
+        return
+    mm, poses, _variant = case
+    if len(poses) < 2:
+        return
+    d = divide(mm, poses)
+    full = np.array(mm.moves, dtype=np.uint8)
+    a = np.array(d.assignment).ravel()
+    nx = d.grid.nx
+    moves = np.array(d.moves, dtype=np.uint8).ravel()
+    start = d.robots[0].cell[1] * nx + d.robots[0].cell[0]
+    for taker in range(1, len(d.robots)):
+        batch = _subtree(a, moves, full.ravel(), nx, 0, taker, m, start)
+        if not batch:
+            continue
+        assert start not in batch and all(a[v] == 0 for v in batch)
+        trial = a.copy()
+        trial[batch] = taker
+        # joined over the plain legal moves (the diagonal rule between regions is checked separately)
+        flat = full.ravel()
+        assert _reachable(trial, flat, nx, 0, start) == set(np.flatnonzero(trial == 0))
+        t_start = d.robots[taker].cell[1] * nx + d.robots[taker].cell[0]
+        assert _reachable(trial, flat, nx, taker, t_start) == set(np.flatnonzero(trial == taker))
+        region_moves(trial.reshape(a.size // nx, nx), full)  # the kernel takes the new regions
+
+
+def test_run_balance_time_writes_and_reports_both_makespans(run_cli, tmp_path):
+    out = tmp_path / "out"
+    result = run_cli("run", ARENA, "--start-set", "good", "--cell-size", "0.3", "-o", out, "--balance", "time",
+                     "--max-turn-rate", "90", "--no-pictures", "--no-cache")  # fmt: skip
+    assert result.exit_code == 0, result.stderr
+    assert "time balance" in result.stderr
+    division = json.loads((out / "division.json").read_text())
+    assert division["params"]["balance"] == "time" and division["time_balance"]["rounds"]
+    report = run_cli("report", out / "division.json", "--json")
+    data = json.loads(report.stdout)
+    assert data["makespan_s"] < data["cell_balanced_makespan_s"]
+    assert {"cell_balanced_time_s", "mission_time_s"} <= set(data["per_robot"][0])
+    plain = json.loads((out / "plan.json").read_text())
+    assert plain["inputs"]["division"]  # the plan is made from the time-balanced division
+    bad = run_cli(
+        "run", ARENA, "--start-set", "good", "-o", tmp_path / "bad", "--balance", "speed", "--no-cache"
+    )
+    assert bad.exit_code == 1 and "balance must be" in bad.stderr and not (tmp_path / "bad").exists()
