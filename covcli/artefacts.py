@@ -236,7 +236,9 @@ class TimeBalanceRound(_Strict):
 class TimeBalance(_Strict):
     """Rounds of covcli.team.balance_times: the division's shares adjusted to balance mission times."""
 
-    planner: str
+    planner: str = Field(
+        description="the planner whose paths the times are of (the plan stage may plan more)"
+    )
     speed: float = Field(gt=0)
     turn_rate: float = Field(gt=0)
     rounds: list[TimeBalanceRound] = Field(min_length=1)

@@ -475,12 +475,15 @@ def run(
         timing_planner = pp["planner"] if pp["planner"] in ("greedy", "improved") else "greedy"
 
         def region_times(division, assignment, moves, robots):
+            # the improved planner without its kicks: a quick estimate (about 5 x quicker, within a
+            # percent or so of the full plan's time), the plan stage then plans in full
             return plan_stage.region_mission_times(division, assignment, moves, robots, planner=timing_planner,
                                                    heuristics=pp["heuristics"], weights=pp["weights"],
-                                                   **robot_model)  # fmt: skip
+                                                   kicks=0, **robot_model)  # fmt: skip
 
+        label = timing_planner + (" (no kicks)" if timing_planner == "improved" else "")
         return balance_times(movemap, cells_balanced, region_times, robot_model["speed"], robot_model["turn_rate"],
-                             timing_planner, shares=dp["shares"], progress=say)  # fmt: skip
+                             label, shares=dp["shares"], progress=say)  # fmt: skip
 
     _, d_blob, division = json_stage("divide", divide_stage.STAGE_VERSION, d_params,
                                      {"movemap": content_hash(movemap)}, compute_division, "covcli.division")  # fmt: skip

@@ -120,11 +120,13 @@ def region_mission_times(
     weights: Sequence[float] | None = None,
     speed: float = 0.1,
     turn_rate: float = 90.0,
+    kicks: int | None = None,
 ) -> dict[int, float]:
     """Mission times (s: length at ``speed``, turning at ``turn_rate``) of the paths :func:`plan`
     would give some robots of ``division`` if its cells were handed out as ``assignment`` with
     region moves ``moves``: what a time-balancing search (covcli.team) asks of each candidate
-    division without building a plan of the whole team. Greedy or improved planner."""
+    division without building a plan of the whole team. Greedy or improved planner; ``kicks``
+    bounds the improved planner's iterated local search (0: a quicker estimate, see plan.improve)."""
     from types import SimpleNamespace
 
     from covcli.plan.greedy import candidate_stats
@@ -160,7 +162,9 @@ def region_mission_times(
 IMPROVE_FROM = 5
 
 
-def _improve_all(division, a, moves, per_robot, speed: float, turn_rate: float) -> dict:
+def _improve_all(
+    division, a, moves, per_robot, speed: float, turn_rate: float, kicks: int | None = None
+) -> dict:
     """robot -> (candidate index, path, record): 2-opt/Or-opt on the best greedy candidates."""
     from covcli.plan.improve import improve_paths
 
@@ -171,8 +175,9 @@ def _improve_all(division, a, moves, per_robot, speed: float, turn_rate: float) 
         runs = per_robot[robot.index]
         ranked = sorted(range(len(runs)), key=lambda i: (runs[i][1][1], runs[i][1][3], i))[:IMPROVE_FROM]
         region = (a == robot.index).ravel()
+        extra = {} if kicks is None else {"kicks": kicks}
         index, path, record = improve_paths([runs[i][0] for i in ranked], flat_moves, nx, region, robot.pose[2],
-                                            division.grid.cell_size, speed, turn_rate)  # fmt: skip
+                                            division.grid.cell_size, speed, turn_rate, **extra)  # fmt: skip
         record["from_candidate"] = ranked[index]
         out[robot.index] = (ranked[index], path, record)
     return out

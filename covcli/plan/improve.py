@@ -291,13 +291,14 @@ def _is_move(a: int, b: int, moves: np.ndarray, nx: int) -> bool:
 
 
 def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading_deg: float,
-                  cell_size: float = 1.0, speed: float = 0.1, turn_rate: float = 90.0):  # fmt: skip
+                  cell_size: float = 1.0, speed: float = 0.1, turn_rate: float = 90.0, kicks: int = KICKS):  # fmt: skip
     """(index, path, record): of the improvements of the given paths (greedy candidates over one
     region from one start, the one the report's rule chose first), the quickest for the robot
     (:func:`mission_time`) among those no longer than the first path - or the first path itself
     when none is quicker: never longer, never slower, with or without turning time. ``moves`` are
     the flat allowed moves, ``region`` the flat mask of the robot's cells. Regions above
-    :data:`MAX_CELLS` cells are left as they are (the record says so)."""
+    :data:`MAX_CELLS` cells are left as they are (the record says so). ``kicks`` bounds the kicks of
+    the iterated local search (fewer on large regions, see :data:`KICK_WORK`; 0 for a quick estimate)."""
     from covcli.plan.metrics import path_metrics
 
     def measure(p):
@@ -345,8 +346,8 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
         # the kicked order is kept when it is shorter (then judged by the robot's time as above)
         rng = np.random.default_rng(len(cells))
         best, best_cost = winner_order.copy(), _cost(winner_order, dist)
-        kicks = 0
-        while kicks < min(KICKS, KICK_WORK // len(best)) and len(best) >= 8:
+        budget, kicks = kicks, 0
+        while kicks < min(budget, KICK_WORK // len(best)) and len(best) >= 8:
             kicks += 1
             a, b, c = np.sort(rng.choice(np.arange(1, len(best)), size=3, replace=False))
             trial = np.concatenate([best[:a], best[b:c], best[a:b], best[c:]])
