@@ -108,7 +108,7 @@ def main() -> None:
     mm01 = movement_map(arena, cell_size=0.1)
     three = divide(mm01, mm01.start_sets["good"])
     one_k = region_of_about(1000)
-    plan(one_k)  # load the numba kernels once
+    plan(one_k, planner="greedy")  # load the numba kernels once
     print("plain Python A: the report's planner (plain shortest-path escapes); B: covcli's algorithm")
     print(f"{'case':<34} {'candidates':>10} {'covcli':>8} {'1 thread':>9} {'plain A':>8} {'ratio':>6}"
           f" {'plain B':>8} {'ratio':>6}")  # fmt: skip
@@ -117,18 +117,18 @@ def main() -> None:
         (f"one region of {one_k.robots[0].cells} cells", one_k),
     ):
         n = 55 * len(division.robots)
-        t_ours = best_time(lambda d=division: plan(d))
-        t_one = best_time(lambda d=division: plan(d, jobs=1))
+        t_ours = best_time(lambda d=division: plan(d, planner="greedy"))
+        t_one = best_time(lambda d=division: plan(d, planner="greedy", jobs=1))
         t_a = reference_all(division, report_style_greedy)
         t_b = reference_all(division)
         print(f"{name:<34} {n:>10} {t_ours:7.3f}s {t_one:8.3f}s {t_a:7.2f}s {t_a / t_ours:5.0f}x"
               f" {t_b:7.2f}s {t_b / t_ours:5.0f}x")  # fmt: skip
-    t_three = best_time(lambda: plan(three))
+    t_three = best_time(lambda: plan(three, planner="greedy"))
     print(f"report's published time for the arena case: 21.5 s, {21.5 / t_three:.0f}x (other machine)")
 
     mm02 = movement_map(arena, cell_size=0.2)
     single = divide(mm02, [mm02.start_sets["good"][0]])
-    p = plan(single).robots[0]
+    p = plan(single, planner="greedy").robots[0]
     table = {(c.heuristic, c.weight): c for c in p.candidates}
     print()
     print("one robot at (-2.1, -1, 90 deg), arena 0.2 m: overlap % / action cost (eq. 4.3) / turns")
@@ -161,7 +161,10 @@ def section_4_5_over_start_poses(mm, count: int, seed: int = 1):
     for y, x in free[rng.choice(len(free), size=count, replace=False)]:
         for heading in (0.0, 90.0):
             pose = (grid.xmin + (x + 0.5) * grid.cell_size, grid.ymin + (y + 0.5) * grid.cell_size, heading)
-            c = {k.heuristic: k for k in plan(divide(mm, [pose]), weights=[0.1]).robots[0].candidates}
+            c = {
+                k.heuristic: k
+                for k in plan(divide(mm, [pose]), planner="greedy", weights=[0.1]).robots[0].candidates
+            }
             others = [k for h, k in c.items() if h != "null"]
             poses += 1
             null_lowest += c["null"].action_cost <= min(k.action_cost for k in others)

@@ -127,7 +127,10 @@ def run_case(case: dict) -> list[dict]:
     rows = []
     m = case["model"]
     for planner in PLANNERS:
-        row = {**row0, "robots": len(starts), "planner": planner, "free": sum(r.cells for r in cells.robots)}
+        bound = cells.metrics.bound
+        row = {**row0, "robots": len(starts), "planner": planner, "free": sum(r.cells for r in cells.robots),
+               # the bound proves no fair connected division exists: a robot is fenced in
+               "fenced": bound is not None and bound.cell_difference > 2}  # fmt: skip
 
         def region_times(d, a, mv, robots, planner=planner):
             return region_mission_times(d, a, mv, robots, planner=planner, speed=m["speed"],
@@ -156,7 +159,7 @@ def _line(r: dict) -> str:
     if "error" in r:
         return f"{head} ERROR {r['error']}"
     c, t = r["cells"], r["time"]
-    return (f"{head} cells {r['free']:>5}  makespan cell-balanced {c['makespan']:>8.1f} s ({c['makespan'] / c['mean']:.3f} x mean)"
+    return (f"{head}{'F' if r['fenced'] else ' '} cells {r['free']:>5}  makespan cell-balanced {c['makespan']:>8.1f} s ({c['makespan'] / c['mean']:.3f} x mean)"
             f"  time-balanced {t['makespan']:>8.1f} s ({t['makespan'] / t['mean']:.3f} x mean, {t['ratio'] or 0:.3f} x bound)"
             f"  waits {t['waits']} ({t['waiting']:.1f} s, +{t['cost']:.1f} s)  {r['balance_s']:.1f} s + {t['trajectory_s']:.2f} s")  # fmt: skip
 
@@ -185,6 +188,7 @@ def main() -> None:
         gain = [r["time"]["makespan"] / r["cells"]["makespan"] for r in mine]
         above = [r for r in mine if r["cells"]["makespan"] > 1.05 * r["cells"]["mean"]]
         better = [r for r in above if r["time"]["makespan"] < r["cells"]["makespan"] - 1e-6]
+        stuck = [r for r in above if r not in better]
         within = sum(v <= 1.05 for v in t)
         bound = [r["time"]["ratio"] for r in mine if r["time"]["ratio"]]
         print(
@@ -193,7 +197,8 @@ def main() -> None:
         )
         print(
             f"{planner}: time-balanced / cell-balanced makespan {spread(gain)} (best {min(gain):.3f}); "
-            f"cell-balanced above 1.05 x the mean in {len(above)}, time-balanced quicker in {len(better)} of them"
+            f"cell-balanced above 1.05 x the mean in {len(above)}, time-balanced quicker in {len(better)} of them; "
+            f"of the {len(stuck)} others, {sum(r['fenced'] for r in stuck)} have a robot fenced in (the division's bound)"
         )
         if bound:
             print(f"{planner}: time-balanced makespan / lower bound {spread(bound)}")

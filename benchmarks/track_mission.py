@@ -29,7 +29,7 @@ def main(speedup=1.0, noise=0.0, latency=0.0) -> None:
     arena = load_map(ROOT / "maps" / "jetbot-arena.yaml")
     mm = movement_map(arena, cell_size=0.4)
     starts = list(arena.start_sets["good"]) + [(-2.5, 1.0, 180.0)]
-    traj = trajectory(plan(divide(mm, starts)), max_turn_rate=90.0)
+    traj = trajectory(plan(divide(mm, starts), planner="greedy"), max_turn_rate=90.0)
     agents, urls = [], {}
     for i in range(len(starts)):
         link = robot_agent.UdpLink("127.0.0.1", 0)

@@ -328,7 +328,6 @@ class Improvement(_Strict):
     action_cost_before: float = Field(ge=0, description="eq. 4.3 of the greedy path")
     action_cost_after: float = Field(ge=0)
     kept: bool = Field(description="False: no improvement beat the greedy path, which is kept")
-    seconds: float = Field(ge=0)
     skipped: str | None = None
 
 
@@ -438,12 +437,17 @@ class TrajectoryWait(_Strict):
 
 
 class TrajectoryDetour(_Strict):
-    """A diagonal step of the plan driven as two straight ones, through a corner cell of the robot's
-    own region, where no waits could keep two robots apart (covcli.trajectory)."""
+    """A change of the plan's path where no waits could keep two robots apart (covcli.trajectory):
+    a diagonal step driven as two straight ones through a corner cell of the robot's own region
+    (``corner``), or a robot stepping aside from its start to a neighbouring cell and back
+    (``make-way``)."""
 
     robot: int = Field(ge=0)
-    after_waypoint: int = Field(ge=0, description="index in the plan's waypoints of the step's first cell")
-    via: tuple[int, int] = Field(description="the corner cell [ix, iy] driven through")
+    kind: Literal["corner", "make-way"]
+    after_waypoint: int = Field(
+        ge=0, description="index in the plan's waypoints of the cell the detour leaves from"
+    )
+    via: tuple[int, int] = Field(description="the cell [ix, iy] driven through")
     reason: str
 
 

@@ -290,10 +290,10 @@ def plan_command(
     planner: Annotated[
         str,
         typer.Option(
-            help="greedy (the report's epsilon*-based planner), improved (greedy, then 2-opt/Or-opt on the "
-            "order of first visits) or stc (spanning tree)."
+            help="improved (the default: greedy, then 2-opt/Or-opt on the order of first visits), greedy "
+            "(the report's epsilon*-based planner) or stc (spanning tree)."
         ),
-    ] = "greedy",
+    ] = "improved",
     heuristics: Annotated[
         str | None, typer.Option(help="Comma-separated heuristics to try (default: all ten).")
     ] = None,
@@ -430,7 +430,7 @@ def run_command(
         typer.Option(help="divide: balance the cells (the report) or the robots' mission times (time)."),
     ] = None,
     seed: Annotated[int | None, typer.Option(help="divide: random seed.")] = None,
-    planner: Annotated[str | None, typer.Option(help="plan: greedy, improved or stc.")] = None,
+    planner: Annotated[str | None, typer.Option(help="plan: improved (default), greedy or stc.")] = None,
     heuristics: Annotated[str | None, typer.Option(help="plan: heuristics to try.")] = None,
     weights: Annotated[str | None, typer.Option(help="plan: action-cost weights to try.")] = None,
     distance: Annotated[str | None, typer.Option(help="divide: geodesic or euclidean.")] = None,

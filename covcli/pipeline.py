@@ -35,7 +35,7 @@ DEFAULTS: dict[str, dict] = {
         "second_run_iter": 1000, "final_iter": 12000, "dcells": 2, "c": 0.1, "cc_variation": 0.01,
         "random_level": 0.0001, "seed": 0, "shares": None, "ignore_unreachable": False, "balance": "cells",
     },
-    "plan": {"planner": "greedy", "heuristics": None, "weights": None},
+    "plan": {"planner": "improved", "heuristics": None, "weights": None},
     "trajectory": {"speed": 0.1, "dt": 0.02, "max_turn_rate": None, "smooth": None, "clearance": 0.0},
 }  # fmt: skip
 

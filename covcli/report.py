@@ -75,7 +75,7 @@ def _improvement(robot) -> dict:
     if imp is None:
         return {}
     return {"greedy_time_s": round(imp.mission_time_before, 3), "time_s": round(imp.mission_time_after, 3),
-            "improved": imp.kept, "improve_s": round(imp.seconds, 3)}  # fmt: skip
+            "improved": imp.kept}  # fmt: skip
 
 
 def _format(value) -> str:

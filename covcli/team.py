@@ -11,7 +11,9 @@ stage's robot model: path length at ``speed``, turning in place at ``turn_rate``
    fenced in by other starts or walls) keeps the cells it got and the others are balanced among
    themselves. Up to ``rounds`` rounds; a round slower than the best so far halves the step. The
    round with the smallest makespan is kept (the first, cell-balanced one when no later round
-   beats it), so the result is never slower than the cell-balanced division.
+   beats it), so the result is never slower than the cell-balanced division; a round that leaves
+   a robot fewer than :data:`MIN_SHARE` of an equal share of cells (and fewer than it had) is not
+   kept - that robot would stand at its start all mission long, in the way of the others.
 2. Handovers (local). The slowest robot hands the cells of its region nearest to a quicker
    neighbour's region over to it - a subtree of its region's breadth-first tree from its start,
    about as many cells as half their time gap is worth, fewer if that fails - and both regions (and any region whose moves the change touches) are planned again. A handover
@@ -68,6 +70,7 @@ def balance_times(
     say = progress or (lambda _msg: None)
     first = None
     history: list[TimeBalanceRound] = []
+    first_cells: list[int] = []
     best = None  # (makespan, round, division, times)
     step = 1.0
     current = None if shares is None else [float(s) / sum(shares) for s in shares]
@@ -86,7 +89,12 @@ def balance_times(
         say(
             f"time balance, shares round {round_index + 1}: makespan {makespan:.1f} s = {makespan / mean:.3f} x the mean"
         )
-        if best is None or makespan < best[0] - 1e-9:
+        # a region shrunk far below an equal share is not kept: a robot with next to nothing to do
+        # stands at its start for the whole mission, in the way of robots that must pass it
+        first_cells = first_cells or [r.cells for r in division.robots]
+        floor_cells = [min(MIN_SHARE * sum(first_cells) / len(robots), c) for c in first_cells]
+        shrunk = any(r.cells < f for r, f in zip(division.robots, floor_cells))
+        if not shrunk and (best is None or makespan < best[0] - 1e-9):
             best = (makespan, round_index, division, times)
         else:
             step /= 2  # slower than the best round: smaller steps from the best
@@ -97,9 +105,10 @@ def balance_times(
             break
         current = nxt
     _, kept, division, times = best
-    assignment, times, handed, moved, tried = _hand_over(
-        movemap, division, times, region_times, evaluations, say
-    )
+    floor_cells = {r.index: min(MIN_SHARE * sum(first_cells) / len(first_cells), c)
+                   for r, c in zip(division.robots, first_cells)}  # fmt: skip
+    assignment, times, handed, moved, tried = _hand_over(movemap, division, times, region_times, evaluations, say,
+                                                         floor_cells)  # fmt: skip
     t = [times[r.index] for r in division.robots]
     record = TimeBalance(planner=planner, speed=speed, turn_rate=turn_rate, rounds=history, kept=kept,
                          handovers=handed, cells_moved=moved, evaluations=tried,
@@ -242,13 +251,13 @@ def _connected(owner: np.ndarray, moves: np.ndarray, nx: int, robot: int, start:
     return len(seen) == size
 
 
-def _hand_over(movemap, division, times, region_times, budget, say):
+def _hand_over(movemap, division, times, region_times, budget, say, floor_cells):
     """Step 2 of the module docstring: (assignment, times, handovers, cells moved, evaluations)."""
-    from covcli.divide import region_moves
+    from covcli.divide import division_moves, region_moves
 
     a = np.array(division.assignment, dtype=np.int64)
     ny, nx = a.shape
-    full = np.array(movemap.moves, dtype=np.uint8)
+    full = division_moves(division, movemap)
     flat_full = full.ravel()
     owner = a.ravel().copy()
     moves = np.array(division.moves, dtype=np.uint8).ravel()
@@ -262,12 +271,15 @@ def _hand_over(movemap, division, times, region_times, budget, say):
             gap = times[slow] - times[taker]
             if gap <= 0:
                 continue
-            per_cell = times[slow] / max(int(np.count_nonzero(owner == slow)), 1)
-            for batch in _batches(
-                owner, moves, flat_full, nx, slow, taker, max(1, round(gap / 2 / per_cell)), starts[slow]
-            ):
+            left = int(np.count_nonzero(owner == slow))
+            per_cell = times[slow] / max(left, 1)
+            # at most half the gap's worth of cells, and never below the giver's floor
+            m = max(1, min(round(gap / 2 / per_cell), int(left - floor_cells[slow])))
+            for batch in _batches(owner, moves, flat_full, nx, slow, taker, m, starts[slow]):
                 if tried >= budget:
                     break
+                if left - len(batch) < floor_cells[slow]:
+                    continue
                 trial = owner.copy()
                 trial[batch] = taker
                 trial_moves = region_moves(trial.reshape(ny, nx), full).ravel()

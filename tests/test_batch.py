@@ -29,6 +29,7 @@ starts:
 cell_sizes: [0.6, 0.5]
 params:
   trajectory: {{dt: 0.1}}
+  plan: {{planner: greedy}}  # batch mechanics, not planning: the quick planner
 sweep:
   plan: {{weights: [[0.1], [0.5]]}}
 """
@@ -78,7 +79,7 @@ def test_expansion_order_ids_and_checks(tmp_path):
         (SMALL.replace("[[0.1], [0.5]]", "[[0.1], [-1]]"), "weights must be positive"),
         (SMALL + "  divide: {max_iter: [0]}\n", "max iter must be >= 1"),
         (SMALL + "  divide: {update: [sideways]}\n", "update must be"),
-        (SMALL.replace("{dt: 0.1}", "{dt: 0.1}\n  plan: {heuristics: [up]}"), "unknown heuristic 'up'"),
+        (SMALL.replace("{planner: greedy}", "{planner: greedy, heuristics: [up]}"), "unknown heuristic 'up'"),
         (SMALL.replace("sweep:\n  plan", "sweep:\n  plam"), "sweep: unknown stage 'plam'"),
         (SMALL.replace("{weights:", "{weight:"), "unknown plan parameter 'weight'"),
         (SMALL.replace("set: [good, bad]", "set: [good, nowhere]"), "no start set 'nowhere'"),
@@ -389,7 +390,7 @@ def test_progress_bar_on_a_terminal_and_lines_otherwise(monkeypatch):
         (SMALL.replace("[0.6, 0.5]", "[0.6, '0.5']"), "cell_sizes.1: Input should be a valid number"),
         (SMALL.replace("random: 3", "random: true"), "starts.2.random: Input should be a valid integer"),
         (SMALL + "pictures: 'yes'\n", "pictures: Input should be a valid boolean"),
-        (SMALL + "cell_sizes: [0.3]\n", "line 14: the key 'cell_sizes' is given twice"),
+        (SMALL + "cell_sizes: [0.3]\n", "line 15: the key 'cell_sizes' is given twice"),
         (SMALL + "  divide: {ignore_unreachable: [maybe]}\n", "ignore_unreachable must be true or false"),
         (
             SMALL.replace("{dt: 0.1}", "{dt: 0.1}\n  divide: {shares: [1, .inf, 1]}"),

@@ -208,3 +208,39 @@ def test_trajectory_command_reports_the_waits(run_cli, tmp_path, mg1_plan):
     assert (
         bad.exit_code == 1 and bad.stderr.startswith("covcli: error:") and not (tmp_path / "u.json").exists()
     )
+
+
+def test_no_diagonal_out_of_a_start_past_a_neighbouring_start():
+    from covcli.divide import start_safe_moves
+    from covcli.grid import MOVE_NAMES
+
+    moves = np.full((5, 6), 0xFF, dtype=np.uint8)  # every move everywhere (the kernel needs no border)
+    nx = 6
+    starts = [2 * nx + 2, 2 * nx + 3]  # (2, 2) and (3, 2), side by side
+    safe = start_safe_moves(moves, starts, radius=0.5, cell=1.0)
+    removed = {(v % nx, v // nx, MOVE_NAMES[k]) for v in range(moves.size) for k in range(8)
+               if (moves.ravel()[v] >> k) & 1 and not (safe.ravel()[v] >> k) & 1}  # fmt: skip
+    assert removed == {
+        (2, 2, "down-right"), (2, 2, "up-right"), (3, 3, "down-left"), (3, 1, "up-left"),  # past (3, 2)
+        (3, 2, "down-left"), (3, 2, "up-left"), (2, 3, "down-right"), (2, 1, "up-right"),  # past (2, 2)
+    }  # fmt: skip
+    # robots small enough to pass a diagonal next to a standing robot keep every move
+    assert (start_safe_moves(moves, starts, radius=0.35, cell=1.0) == moves).all()
+
+
+def test_a_dock_of_sixteen_leaves_an_open_room(monkeypatch, shared_maps):
+    # Moving AI's random-64-64-10: sixteen robots side by side along a row (radius 0.45 m on 1 m
+    # cells: a robot on a diagonal step passes 0.71 m from a robot standing next to it). Without the
+    # dock rule robots 2 and 3 take diagonals past each other's starts first, and neither can leave
+    import covcli.divide as D
+
+    map_file = shared_maps / "movingai" / "random-64-64-10.map"
+    mm = movement_map(load_map(map_file), cell_size=1.0, robot_radius=0.45)
+    starts = [(0.5 + i, 38.5, 90.0) for i in range(16)]
+    t = trajectory(plan(divide(mm, starts, ignore_unreachable=True), planner="greedy"), speed=1.0, dt=0.05,
+                   max_turn_rate=90.0)  # fmt: skip
+    assert t.min_robot_distance >= 0.9 - 1e-6
+    monkeypatch.setattr(D, "start_safe_moves", lambda moves, *args: moves)
+    before = plan(divide(mm, starts, ignore_unreachable=True), planner="greedy")
+    with pytest.raises(CovcliError, match="robots 2 and 3 .* no waits resolve it"):
+        trajectory(before, speed=1.0, dt=0.05, max_turn_rate=90.0)

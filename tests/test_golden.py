@@ -32,7 +32,7 @@ def test_diff_notices_a_changed_plan(run_cli, tmp_path):
     from .golden_scenarios import ROOT
 
     run(ROOT / "maps/jetbot-arena.yaml", tmp_path, start_set="good", cache_dir=None, pictures=False,
-        params=merge_params({"movemap": {"cell_size": 0.5}, "plan": {"weights": [1.5]}, "trajectory": {"dt": 0.5}}, {}))  # fmt: skip
+        params=merge_params({"movemap": {"cell_size": 0.5}, "plan": {"planner": "greedy", "weights": [1.5]}, "trajectory": {"dt": 0.5}}, {}))  # fmt: skip
     result = run_cli("diff", GOLDEN / "arena-0.5-good" / "plan.json", tmp_path / "plan.json")
     assert result.exit_code == 1 and "paths changed" in result.stdout
     same = run_cli("diff", GOLDEN / "arena-0.5-good" / "division.json", tmp_path / "division.json")

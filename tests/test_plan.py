@@ -293,7 +293,12 @@ def test_plan_invariants_on_generated_maps(case):
     if division is None:
         return
     check_plan(
-        plan(division, heuristics=["vertical", "horizontal", "null", "euclidean"], weights=[0.25, 1.0]),
+        plan(
+            division,
+            planner="greedy",
+            heuristics=["vertical", "horizontal", "null", "euclidean"],
+            weights=[0.25, 1.0],
+        ),
         division,
     )
 
@@ -309,7 +314,7 @@ def test_plan_invariants_many_maps(case):
         mm, poses, DarpParams(**variant, max_iter=200, second_run_iter=100, final_iter=100)
     )
     if division is not None:
-        check_plan(plan(division), division)
+        check_plan(plan(division, planner="greedy"), division)
 
 
 # ------------------------------------------------------------------------------ the report's arena
@@ -319,7 +324,7 @@ def test_plan_invariants_many_maps(case):
 def arena_single():
     mm = movement_map(load_map(ARENA), cell_size=0.2)
     division = divide(mm, [mm.start_sets["good"][0]])
-    return division, plan(division)
+    return division, plan(division, planner="greedy")
 
 
 def test_section_4_5_behaviour_on_the_arena(arena_single):
@@ -343,13 +348,17 @@ def test_section_4_5_behaviour_on_the_arena(arena_single):
 
 def test_result_does_not_depend_on_the_number_of_threads(arena_single):
     division, p = arena_single
-    assert to_text(plan(division, jobs=1)) == to_text(p) == to_text(plan(division, jobs=2))
+    assert (
+        to_text(plan(division, planner="greedy", jobs=1))
+        == to_text(p)
+        == to_text(plan(division, planner="greedy", jobs=2))
+    )
 
 
 def test_greedy_covers_one_cell_passages_where_stc_cannot():
     mm = movement_map(load_map(PROJECT_MAPS / "office.yaml"))
     division = divide(mm, mm.start_sets["three"])
-    greedy = plan(division)
+    greedy = plan(division, planner="greedy")
     check_plan(greedy, division)
     stc = plan(division, planner="stc")
     assert stc.subdivision == 2 and stc.team.uncovered_cells > 0

@@ -145,7 +145,7 @@ def test_the_improved_order_is_no_longer_than_the_greedy_and_no_shorter_than_the
 def test_the_improved_planner_on_the_arena_beats_greedy_and_its_artefact_reads():
     mm = movement_map(load_map(ARENA), cell_size=0.2)
     d = divide(mm, [tuple(p) for p in mm.start_sets["good"]])
-    greedy, improved = plan(d), plan(d, planner="improved")
+    greedy, improved = plan(d, planner="greedy"), plan(d, planner="improved")
     again = parse_artefact(to_text(improved), "improved plan")
     assert again.planner == "improved"
     for g, i in zip(greedy.robots, improved.robots):

@@ -42,9 +42,9 @@ def _balanced(mm, starts, planner="greedy", params=None):
 def test_time_balance_beats_the_cell_balanced_arena(cell, start_set):
     mm = movement_map(load_map(ARENA), cell_size=cell)
     starts = mm.start_sets[start_set]
-    cells = plan(divide(mm, starts))
+    cells = plan(divide(mm, starts), planner="greedy")
     d = _balanced(mm, starts)
-    p = plan(d)
+    p = plan(d, planner="greedy")
     before, after = _times(cells), _times(p)
     tb = d.time_balance
     # the record is what a plan of the result gives, and its first round is the cell-balanced one
@@ -75,7 +75,7 @@ def test_time_balance_is_never_slower_and_stays_a_division(case):
     # starts inside, moves their own) on construction
     a, a0 = np.array(d.assignment), np.array(first.assignment)
     assert ((a >= 0) == (a0 >= 0)).all(), "the same cells are divided"
-    assert max(_times(plan(d))) <= max(_times(plan(first))) + 1e-6
+    assert max(_times(plan(d, planner="greedy"))) <= max(_times(plan(first, planner="greedy"))) + 1e-6
     assert [r.cells for r in d.robots] == [int((a == r.index).sum()) for r in d.robots]
 
 

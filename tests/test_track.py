@@ -365,7 +365,7 @@ def test_robots_hold_their_pose_and_heading_during_waits():
     from covcli.divide import random_starts
 
     mm = movement_map(load_map(ARENA), cell_size=0.4)
-    traj = trajectory(plan(divide(mm, random_starts(mm, 2, 7))), speed=0.2, dt=0.05, max_turn_rate=90.0,
+    traj = trajectory(plan(divide(mm, random_starts(mm, 2, 7)), planner="greedy"), speed=0.2, dt=0.05, max_turn_rate=90.0,
                       clearance=0.1)  # fmt: skip
     (wait,) = [w for w in traj.waits if w.duration > 5]
     agents = [udp_agent(speedup=40.0) for _ in traj.robots]

@@ -24,10 +24,10 @@ from covcli.artefacts import (
     RobotRegion,
     content_hash,
 )
-from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, GridGeometry
+from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, OPPOSITE, GridGeometry
 
 #: Bumped whenever the division of the same inputs changes (part of the `run` cache key).
-STAGE_VERSION = 3
+STAGE_VERSION = 4  # 4: no diagonal steps out of a start past a neighbouring start (docks)
 
 __all__ = [
     "divide",
@@ -38,6 +38,8 @@ __all__ = [
     "unfair_warning",
     "with_assignment",
     "region_moves",
+    "division_moves",
+    "start_safe_moves",
     "STAGE_VERSION",
 ]
 
@@ -133,6 +135,29 @@ def random_starts(mm: MovemapV1, n: int, seed: int) -> list[tuple[float, float, 
         x, y = grid.centre(ix, iy)
         poses.append((round(float(x), 9), round(float(y), 9), float(h if h <= 180 else h - 360)))
     return poses
+
+
+def start_safe_moves(moves: np.ndarray, start_flat, radius: float, cell: float) -> np.ndarray:
+    """The moves without the diagonal steps out of a start cell that pass the start cell of
+    another robot next to it, when a robot on such a step comes closer than two radii to one
+    standing there (cell / sqrt 2 < 2 radius: robots side by side at a dock). Two robots whose
+    first steps are such diagonals past each other's starts could not leave: neither can move
+    while the other stands, and no wait helps (covcli.trajectory.collisions)."""
+    if 2 * radius <= cell / math.sqrt(2) + 1e-12 or len(start_flat) < 2:
+        return moves
+    ny, nx = moves.shape
+    out = moves.copy()
+    starts = {int(v) for v in start_flat}
+    for v in starts:
+        x, y = v % nx, v // nx
+        for k in np.flatnonzero(DIAGONAL):
+            if not (out[y, x] >> k) & 1:
+                continue
+            dx, dy = int(MOVE_DX[k]), int(MOVE_DY[k])
+            if y * nx + x + dx in starts or (y + dy) * nx + x in starts:
+                out[y, x] &= np.uint8(~(1 << k) & 0xFF)
+                out[y + dy, x + dx] &= np.uint8(~(1 << int(OPPOSITE[k])) & 0xFF)
+    return out
 
 
 def region_moves(assignment: np.ndarray, moves: np.ndarray) -> np.ndarray:
@@ -247,6 +272,11 @@ def divide(
     usable = free & reachable
     usable_moves = moves.copy()
     usable_moves[~usable] = 0
+    docked = start_safe_moves(usable_moves, start_flat, movemap.robot_radius, movemap.grid.cell_size)
+    if (
+        _reachable(usable, docked, start_flat).ravel() == usable.ravel()
+    ).all():  # never at the cost of a cell
+        usable_moves = docked
     n_cells = int(usable.sum())
     targets = np.array(shares) * n_cells
 
@@ -365,13 +395,28 @@ def with_assignment(
         r.model_copy(update={"share": int(c) / total, "target": float(c), "cells": int(c)})
         for r, c in zip(division.robots, sizes)
     ]
-    moves = region_moves(a, np.array(movemap.moves, dtype=np.uint8))
+    moves = region_moves(a, division_moves(division, movemap))
     data = division.model_dump()
     data.update(
         robots=[r.model_dump() for r in robots], metrics=metrics.model_dump(),
         assignment=a.astype(int).tolist(), moves=moves.astype(int).tolist(),
     )  # fmt: skip
     return DivisionV1.model_validate(data)
+
+
+def division_moves(division: DivisionV1, movemap: MovemapV1) -> np.ndarray:
+    """The movement map's moves as the division used them: the dock rule of :func:`start_safe_moves`
+    applied where the division applied it (a move it dropped is in no region's moves)."""
+    moves = np.array(movemap.moves, dtype=np.uint8)
+    nx = division.grid.nx
+    safe = start_safe_moves(moves, [r.cell[1] * nx + r.cell[0] for r in division.robots], division.robot_radius,
+                            division.grid.cell_size)  # fmt: skip
+    if (safe == moves).all():
+        return moves
+    kept = np.array(division.moves, dtype=np.uint8)
+    # divide() dropped the dock's diagonals unless that would have cut a cell off: then a region
+    # may hold one of them
+    return safe if not (kept & (moves & ~safe)).any() else moves
 
 
 def unfair_warning(division: DivisionV1) -> str | None:

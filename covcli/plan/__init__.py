@@ -65,7 +65,7 @@ def _check_connected(division: DivisionV1, a: np.ndarray, moves: np.ndarray) -> 
 
 def plan(
     division: DivisionV1,
-    planner: str = "greedy",
+    planner: str = "improved",
     heuristics: Sequence[str] | None = None,
     weights: Sequence[float] | None = None,
     jobs: int | None = None,
@@ -73,6 +73,10 @@ def plan(
     turn_rate: float = 90.0,
 ) -> PlanV1:
     """Plan one coverage path per robot of a division.
+
+    ``planner``: "improved" (the default: the report's greedy candidates, then 2-opt/Or-opt and an
+    iterated local search on the best of them, never longer or slower), "greedy" (the report's
+    method, section 4) or "stc" (the spanning-tree baseline).
 
     ``heuristics``/``weights`` narrow the greedy planner's candidates (default: all 55);
     ``jobs`` is the number of threads (the result does not depend on it). ``speed`` (m/s) and
@@ -264,7 +268,7 @@ def _artefact(division, a, planner, per_robot, pairs, params, subdivision: int =
         covered = {(int(v % nx) // subdivision, int(v // nx) // subdivision) for v in path}
         region = np.argwhere(a == robot.index)
         uncovered = [(int(ix), int(iy)) for iy, ix in region if (int(ix), int(iy)) not in covered]
-        if uncovered and planner == "greedy":  # the greedy planner reaches every cell it can reach
+        if uncovered and planner != "stc":  # the greedy (and improved) planner reaches every cell it can
             raise CovcliError(
                 f"region of robot {robot.index} is not connected: {len(uncovered)} of its cells cannot be "
                 "reached from its start"

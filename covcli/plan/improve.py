@@ -22,7 +22,6 @@ greedy path is never made slower, with or without turning time.
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 from numba import njit
@@ -305,7 +304,6 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
         m = path_metrics(p, nx, cell_size, heading_deg)
         return m, mission_time(m, speed, turn_rate)
 
-    t0 = time.perf_counter()
     paths = [np.ascontiguousarray(p, dtype=np.int64) for p in paths]
     base, base_time = measure(paths[0])
     record = {"method": "2-opt + or-opt", "tried": 0, "from_candidate": 0, "passes": 0, "moves": 0,
@@ -315,7 +313,6 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
     cells = np.flatnonzero(region).astype(np.int64)
     if len(cells) < 3 or len(cells) > MAX_CELLS:
         record["skipped"] = "region too small" if len(cells) < 3 else f"region above {MAX_CELLS} cells"
-        record["seconds"] = time.perf_counter() - t0
         return best, paths[best], record
     local = np.full(region.shape[0], -1, dtype=np.int64)
     local[cells] = np.arange(len(cells))
@@ -359,7 +356,6 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
                     trial, record["from_candidate"], record["passes"] + passes, record["moves"] + applied
                 )
         record["kicks"] = kicks
-    record["seconds"] = time.perf_counter() - t0
     return int(record["from_candidate"]), winner, record
 
 

@@ -52,18 +52,22 @@ def _centres(plan: PlanV1, waypoints) -> np.ndarray:
     return np.stack([g.xmin + (cells[:, 0] + 0.5) * step, g.ymin + (cells[:, 1] + 0.5) * step], axis=1)
 
 
-def _detour(plan: PlanV1, cells: dict, exc, clear):
-    """A diagonal step to drive as two straight ones, for a conflict that waits cannot resolve:
-    (robot, index of the step in its cells, corner cell) or None. The step is one of the two robots'
-    at the conflict (the one with the right of way first); the corner must be a cell of the robot's
-    own region with both straight moves clear of obstacles, and the one further from the other robot."""
+def _detour(plan: PlanV1, cells: dict, exc, clear, made_way: set):
+    """A change of one robot's path for a conflict that waits cannot resolve, or None:
+    (robot, index in its cells after which to insert, cells to insert, kind).
+
+    - ``corner``: a diagonal step of one of the two robots at the conflict (the one with the right
+      of way first) driven as two straight ones, through a corner cell of the robot's own region
+      with both straight moves clear of obstacles, the corner further from the other robot;
+    - ``make-way``: a robot still standing at its start first steps to a neighbouring cell of its
+      own region and back (once per robot), so that a robot that must pass its start can. Robots
+      side by side at a dock whose first steps are diagonals past each other's starts need it.
+    """
     c = exc.conflict
     sub = plan.subdivision
     a = np.array(plan.assignment)
-    for who, mine, theirs in (
-        (c.other, exc.other_knots, exc.robot_knots),
-        (c.robot, exc.robot_knots, exc.other_knots),
-    ):
+    pairs = ((c.other, exc.other_knots, exc.robot_knots), (c.robot, exc.robot_knots, exc.other_knots))
+    for who, mine, theirs in pairs:
         path = cells[who]
         points = _centres(plan, path)
         along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
@@ -83,7 +87,27 @@ def _detour(plan: PlanV1, cells: dict, exc, clear):
                 if clear(p[:-1], p[1:]).all():
                     options.append((float(np.hypot(*(p[1] - here))), corner))
             if options:
-                return who, i, max(options)[1]
+                return who, i, [max(options)[1]], "corner"
+    for who, mine, theirs in pairs:
+        if who in made_way or collisions.progress_at(mine, c.time) > 1e-9:
+            continue
+        start = cells[who][0]
+        # where the other robot is while this one stands in its way
+        window = np.linspace(max(c.time - 2.0, 0.0), c.time + 2.0, 21)
+        there = collisions.positions(theirs, window)
+        options = []
+        for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            n = (start[0] + dx, start[1] + dy)
+            if not (0 <= n[0] < a.shape[1] * sub and 0 <= n[1] < a.shape[0] * sub):
+                continue
+            if a[n[1] // sub, n[0] // sub] != who:
+                continue
+            p = _centres(plan, [start, n])
+            if clear(p[:-1], p[1:]).all():
+                options.append((float(np.min(np.hypot(*(there - p[1]).T))), n))
+        if options:
+            made_way.add(who)
+            return who, 0, [max(options)[1], start], "make-way"
     return None
 
 
@@ -285,7 +309,8 @@ def trajectory(
     wait for each other (:mod:`covcli.trajectory.collisions`); where no waits can help (two robots
     that start side by side and each leave diagonally past the other's start), a diagonal step is
     driven as two straight ones through a corner cell of the robot's own region (a detour), and
-    waits are sought again.
+    waits are sought again; where that cannot be, a robot still at its start steps aside and back
+    (robots side by side at a dock whose first steps are diagonals past each other's starts).
     """
     check_params(speed, dt, max_turn_rate, smooth, clearance)
     clear = _segment_checker(plan)
@@ -304,7 +329,7 @@ def trajectory(
     knots, corners = (list(v) for v in zip(*(motion(r) for r in plan.robots)))
     planned_makespan = max(float(k[-1, 0]) for k in knots)
     limit = 2.0 * plan.robot_radius + clearance
-    waits, order, detours = [], None, []
+    waits, order, detours, made_way = [], None, [], set()
     if len(knots) > 1:
         for _attempt in range(4 * len(knots) + 4):
             try:
@@ -312,7 +337,7 @@ def trajectory(
                 break
             except collisions.Unresolved as exc:
                 c = exc.conflict
-                found = _detour(plan, cells, exc, clear)
+                found = _detour(plan, cells, exc, clear, made_way)
                 if found is None:
                     raise CovcliError(
                         f"robots {c.robot} and {c.other} come within {c.distance:.3f} m of each other at "
@@ -320,11 +345,11 @@ def trajectory(
                         + (f" + clearance {clearance:g} m" if clearance else "")
                         + "), and no waits resolve it (try another division or planner)"
                     ) from None
-                who, seg, via = found
-                cells[who].insert(seg + 1, via)
-                origin[who].insert(seg + 1, origin[who][seg])
+                who, after, inserted, kind = found
+                cells[who][after + 1 : after + 1] = inserted
+                origin[who][after + 1 : after + 1] = [origin[who][after]] * len(inserted)
                 detours.append(TrajectoryDetour(
-                    robot=who, after_waypoint=origin[who][seg], via=via,
+                    robot=who, kind=kind, after_waypoint=origin[who][after], via=inserted[0],
                     reason=f"robots {c.robot} and {c.other} would come within {c.distance:.3f} m at "
                            f"t = {c.time:.2f} s and no waits resolve it",
                 ))  # fmt: skip
