@@ -503,6 +503,11 @@ def run(
                                      lambda: trajectory_stage.trajectory(plan, tp["speed"], tp["dt"], tp["max_turn_rate"], tp["smooth"], tp["clearance"]),
                                      "covcli.trajectory")  # fmt: skip
     report.artefacts["trajectory"] = traj
+    if traj.waits or traj.detours:  # also when the trajectory came from the cache
+        cost = traj.makespan - (traj.makespan_without_waits or traj.makespan)
+        say(f"trajectory: robots kept apart by {len(traj.waits)} wait(s) of {sum(w.duration for w in traj.waits):.1f} s"
+            + (f" and {len(traj.detours)} detour(s)" if traj.detours else "")
+            + f", makespan +{cost:.1f} s")  # fmt: skip
 
     def compute_mcap():
         import tempfile

@@ -68,15 +68,13 @@ def balance_times(
     """The time-balanced division (see the module docstring). ``divide(shares)`` is the division
     stage as the caller runs it; ``region_times`` plans regions (covcli.plan.region_mission_times)."""
     say = progress or (lambda _msg: None)
-    first = None
     history: list[TimeBalanceRound] = []
-    first_cells: list[int] = []
+    floor_cells: dict[int, float] = {}  # per robot: fewest cells a kept division may give it
     best = None  # (makespan, round, division, times)
     step = 1.0
     current = None if shares is None else [float(s) / sum(shares) for s in shares]
     for round_index in range(rounds):
-        division = divide(current) if current is not None else divide(None)
-        first = first or division
+        division = divide(current)
         robots = [r.index for r in division.robots]
         current = current or [r.share for r in division.robots]
         a = np.array(division.assignment, dtype=np.int64)
@@ -91,9 +89,11 @@ def balance_times(
         )
         # a region shrunk far below an equal share is not kept: a robot with next to nothing to do
         # stands at its start for the whole mission, in the way of robots that must pass it
-        first_cells = first_cells or [r.cells for r in division.robots]
-        floor_cells = [min(MIN_SHARE * sum(first_cells) / len(robots), c) for c in first_cells]
-        shrunk = any(r.cells < f for r, f in zip(division.robots, floor_cells))
+        total = sum(r.cells for r in division.robots)
+        floor_cells = floor_cells or {
+            r.index: min(MIN_SHARE * total / len(robots), r.cells) for r in division.robots
+        }
+        shrunk = any(r.cells < floor_cells[r.index] for r in division.robots)
         if not shrunk and (best is None or makespan < best[0] - 1e-9):
             best = (makespan, round_index, division, times)
         else:
@@ -105,8 +105,6 @@ def balance_times(
             break
         current = nxt
     _, kept, division, times = best
-    floor_cells = {r.index: min(MIN_SHARE * sum(first_cells) / len(first_cells), c)
-                   for r, c in zip(division.robots, first_cells)}  # fmt: skip
     assignment, times, handed, moved, tried = _hand_over(movemap, division, times, region_times, evaluations, say,
                                                          floor_cells)  # fmt: skip
     t = [times[r.index] for r in division.robots]

@@ -7,7 +7,7 @@ COVCLI ?= ../.venv/bin/covcli
 PYTHON ?= ../.venv/bin/python
 JOBS ?= 2
 OUT ?= results
-SWEEPS := initial_positions cell_size robots heuristics weights
+SWEEPS := initial_positions cell_size robots heuristics weights team
 
 .PHONY: all readme clean $(SWEEPS)
 .DELETE_ON_ERROR:

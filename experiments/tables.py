@@ -192,6 +192,49 @@ def team_summary(exps: list[str], rows_of: dict) -> str:
     return table(header, out)
 
 
+#: The experiments of the team table (issues 14 and 15): those whose start set and cell size the
+#: team sweep runs.
+TEAM = ["cs1", "cs2", "cs3", "cs4", "ip1", "mg1", "mg2", "mg3", "mb1", "mb2", "mb3"]
+
+
+def team_table(rows: list[dict]) -> str:
+    """Per experiment: overlap and trajectory makespan of the greedy and improved planners on the
+    cell-balanced division, and of the improved planner on the time-balanced one, with its
+    makespan against the robots' mean mission time and against the lower bound, and its waits."""
+
+    def pick(starts, cell, planner, balance):
+        for r in rows:
+            p = r["params"]
+            if (r["starts_label"], p["movemap"]["cell_size"], p["plan"]["planner"], p["divide"]["balance"]) == (
+                    starts, cell, planner, balance):  # fmt: skip
+                return r
+        sys.exit(f"tables.py: error: no team job with {starts} at {cell} m, {planner}, {balance}")
+
+    header = ["Experiment", "overlap % greedy", "overlap % improved", "makespan s greedy", "makespan s improved",
+              "makespan s improved, time-balanced", "makespan / mean (cells -> time)", "makespan / lower bound",
+              "waits (s), makespan cost"]  # fmt: skip
+    out = []
+    for e in TEAM:
+        _, starts, cell = EXPERIMENTS[e]
+        g, i, t = (
+            pick(starts, cell, pl, b)
+            for pl, b in (("greedy", "cells"), ("improved", "cells"), ("improved", "time"))
+        )
+        if any(r["status"] != "done" for r in (g, i, t)):
+            bad = next(r for r in (g, i, t) if r["status"] != "done")
+            out.append(
+                [e, "-", "-", "-", "-", "-", "-", "-", f"{bad['failed_stage']} failed: {bad['error']}"]
+            )
+            continue
+        gt, it, tt = (r["trajectory"] for r in (g, i, t))
+        waits = sum(w["duration"] for w in tt.get("wait_list", []))
+        out.append([e, num(100 * g["plan"]["overlap"], 1), num(100 * i["plan"]["overlap"], 1), num(gt["makespan"], 1),
+                    num(it["makespan"], 1), num(tt["makespan"], 1),
+                    f"{it['makespan'] / it['mean_mission_time']:.3f} -> {tt['makespan'] / tt['mean_mission_time']:.3f}",
+                    num(tt["makespan_ratio"], 3), f"{tt['waits']} ({waits:.1f} s), +{tt['wait_cost_s']:.1f} s"])  # fmt: skip
+    return table(header, out)
+
+
 def single_robot_tables(heur_rows: list[dict], weight_rows: list[dict]) -> tuple[str, str]:
     def ours(r):
         p = r["plan"]["per_robot"][0]
@@ -250,6 +293,8 @@ def main(argv: list[str] | None = None) -> None:
         "### Table 4.4: influence of the heuristic (one robot at (-2.1, -1, 90 deg), 0.2 m)", t44,
         "### Table 4.5: influence of the action-cost weight (same robot, Vertical)", t45,
         "### Overlap per robot against the report's (Tables 4.1 to 4.3)", "\n".join(TALLY),
+        "### Team missions: the improved planner and time-balanced divisions (issues 14 and 15; robots "
+        "turn at 90 deg/s)", team_table(load(args.results, "team")),
     ]  # fmt: skip
     text = "\n\n".join(parts) + "\n"
     out = args.output or args.results / "tables.md"
