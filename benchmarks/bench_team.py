@@ -145,7 +145,7 @@ def run_case(case: dict) -> list[dict]:
                 p, t, secs = _mission(division, planner, m)
                 times = [r.mission_time for r in t.robots]
                 row[name] = {"makespan": t.makespan, "mean": sum(times) / len(times), "ratio": t.makespan_ratio,
-                             "waits": len(t.waits), "waiting": sum(w.duration for w in t.waits),
+                             "waits": len(t.waits), "waiting": sum(w.duration for w in t.waits), "detours": len(t.detours),
                              "cost": t.makespan - (t.makespan_without_waits or t.makespan),
                              "trajectory_s": secs}  # fmt: skip
         except CovcliError as exc:
@@ -161,7 +161,7 @@ def _line(r: dict) -> str:
     c, t = r["cells"], r["time"]
     return (f"{head}{'F' if r['fenced'] else ' '} cells {r['free']:>5}  makespan cell-balanced {c['makespan']:>8.1f} s ({c['makespan'] / c['mean']:.3f} x mean)"
             f"  time-balanced {t['makespan']:>8.1f} s ({t['makespan'] / t['mean']:.3f} x mean, {t['ratio'] or 0:.3f} x bound)"
-            f"  waits {t['waits']} ({t['waiting']:.1f} s, +{t['cost']:.1f} s)  {r['balance_s']:.1f} s + {t['trajectory_s']:.2f} s")  # fmt: skip
+            f"  waits {t['waits']} ({t['waiting']:.1f} s, +{t['cost']:.1f} s), detours {t['detours']}  {r['balance_s']:.1f} s + {t['trajectory_s']:.2f} s")  # fmt: skip
 
 
 def main() -> None:

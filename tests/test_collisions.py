@@ -244,3 +244,54 @@ def test_a_dock_of_sixteen_leaves_an_open_room(monkeypatch, shared_maps):
     before = plan(divide(mm, starts, ignore_unreachable=True), planner="greedy")
     with pytest.raises(CovcliError, match="robots 2 and 3 .* no waits resolve it"):
         trajectory(before, speed=1.0, dt=0.05, max_turn_rate=90.0)
+
+
+def _grid_plan(assignment):
+    """What covcli.trajectory._detour reads of a plan: 1 m cells from the origin, one robot per
+    region number."""
+    from types import SimpleNamespace
+
+    a = np.array(assignment)[::-1]  # rows as drawn, top first
+    grid = SimpleNamespace(xmin=0.0, ymin=0.0, cell_size=1.0, nx=a.shape[1], ny=a.shape[0])
+    return SimpleNamespace(subdivision=1, assignment=a.tolist(), grid=grid)
+
+
+def _unresolved(robot, other, t, robot_knots, other_knots):
+    c = collisions.Conflict(robot, other, t, 0.0, 0.0, 0.5, 0.0)
+    return collisions.Unresolved(c, np.array(robot_knots, float), np.array(other_knots, float))
+
+
+def _always_clear(starts, ends):
+    return np.ones(len(starts), dtype=bool)
+
+
+def test_a_diagonal_step_becomes_two_straight_ones_through_a_corner_of_its_own_region():
+    from covcli.trajectory import _detour
+
+    # robot 0 drives (0, 0) -> (1, 1) at t = 0..1.41 past robot 1 standing at (1, 0); the corner
+    # (0, 1) is robot 0's own cell, (1, 0) is robot 1's
+    p = _grid_plan([[0, 0, 1],
+                    [0, 1, 1]])  # fmt: skip
+    cells = {0: [(0, 0), (1, 1), (0, 1)], 1: [(1, 0), (2, 0), (2, 1)]}
+    exc = _unresolved(
+        1, 0, 0.7, [[0, 1.5, 0.5, 0], [5, 2.5, 0.5, 0]], [[0, 0.5, 0.5, 45], [1.414, 1.5, 1.5, 45]]
+    )
+    assert _detour(p, cells, exc, _always_clear, set()) == (0, 0, [(0, 1)], "corner")
+
+
+def test_a_robot_standing_at_its_start_steps_aside_and_back():
+    from covcli.trajectory import _detour
+
+    # robots 0 and 1 side by side, each leaving diagonally past the other's start, no corner of
+    # their own: robot 1 (still at its start) steps to (2, 0), its own cell away from robot 0
+    p = _grid_plan([[1, 0, 0],
+                    [0, 1, 1]])  # fmt: skip
+    cells = {0: [(0, 0), (1, 1), (2, 1)], 1: [(1, 0), (0, 1), (2, 0)]}
+    robot0 = [[0, 0.5, 0.5, 45], [1.414, 1.5, 1.5, 45]]
+    robot1 = [[0, 1.5, 0.5, 135], [3, 1.5, 0.5, 135], [4.414, 0.5, 1.5, 135]]
+    made_way = set()
+    exc = _unresolved(1, 0, 0.7, robot1, robot0)
+    assert _detour(p, cells, exc, _always_clear, made_way) == (1, 0, [(2, 0), (1, 0)], "make-way")
+    assert made_way == {1}
+    # once only: a second time there is nothing left to try
+    assert _detour(p, cells, exc, _always_clear, made_way) is None
