@@ -251,6 +251,9 @@ class TimeBalance(_Strict):
     mission_times: list[float] = Field(description="s per robot, of this division")
     makespan: float
     mean: float
+    fell_back: bool = Field(
+        False, description="planned in full, the balanced division was slower: this is the cell-balanced one"
+    )
 
 
 class DivisionV1(Envelope):

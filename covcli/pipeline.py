@@ -481,9 +481,15 @@ def run(
                                                    heuristics=pp["heuristics"], weights=pp["weights"],
                                                    kicks=0, **robot_model)  # fmt: skip
 
+        def full_times(division, assignment, moves, robots):
+            return plan_stage.region_mission_times(division, assignment, moves, robots, planner=timing_planner,
+                                                   heuristics=pp["heuristics"], weights=pp["weights"],
+                                                   **robot_model)  # fmt: skip
+
         label = timing_planner + (" (no kicks)" if timing_planner == "improved" else "")
         return balance_times(movemap, cells_balanced, region_times, robot_model["speed"], robot_model["turn_rate"],
-                             label, shares=dp["shares"], progress=say)  # fmt: skip
+                             label, shares=dp["shares"], progress=say,
+                             full_times=full_times if timing_planner == "improved" else None)  # fmt: skip
 
     _, d_blob, division = json_stage("divide", divide_stage.STAGE_VERSION, d_params,
                                      {"movemap": content_hash(movemap)}, compute_division, "covcli.division")  # fmt: skip

@@ -64,17 +64,23 @@ def balance_times(
     rounds: int = ROUNDS,
     evaluations: int = EVALUATIONS,
     progress: Callable[[str], None] | None = None,
+    full_times: RegionTimes | None = None,
 ) -> DivisionV1:
     """The time-balanced division (see the module docstring). ``divide(shares)`` is the division
-    stage as the caller runs it; ``region_times`` plans regions (covcli.plan.region_mission_times)."""
+    stage as the caller runs it; ``region_times`` plans regions (covcli.plan.region_mission_times).
+    When ``region_times`` only estimates the planner the plan stage will run (the improved planner
+    without its kicks), ``full_times`` is that planner: the result is then planned in full beside
+    the cell-balanced division, and the quicker of the two is returned (``fell_back`` says which)."""
     say = progress or (lambda _msg: None)
     history: list[TimeBalanceRound] = []
     floor_cells: dict[int, float] = {}  # per robot: fewest cells a kept division may give it
     best = None  # (makespan, round, division, times)
     step = 1.0
     current = None if shares is None else [float(s) / sum(shares) for s in shares]
+    first_division = None
     for round_index in range(rounds):
         division = divide(current)
+        first_division = first_division or division
         robots = [r.index for r in division.robots]
         current = current or [r.share for r in division.robots]
         a = np.array(division.assignment, dtype=np.int64)
@@ -118,6 +124,21 @@ def balance_times(
         division = with_assignment(division, movemap, assignment, DivisionStep(
             name="time-balance", start=f"shares of round {kept + 1}", iterations=handed, cells_moved=moved,
             cell_difference=0.0))  # fmt: skip
+    if full_times is not None and (handed or kept):
+
+        def full_makespan(d):
+            a = np.array(d.assignment, dtype=np.int64)
+            return max(
+                full_times(d, a, np.array(d.moves, dtype=np.uint8), [r.index for r in d.robots]).values()
+            )
+
+        if full_makespan(division) > full_makespan(first_division) + 1e-9:
+            say("time balance: planned in full, the cell-balanced division is quicker; it is kept")
+            first = history[0]
+            record = record.model_copy(update={"kept": 0, "handovers": 0, "cells_moved": 0, "fell_back": True,
+                                               "mission_times": first.mission_times, "makespan": first.makespan,
+                                               "mean": first.mean})  # fmt: skip
+            division = first_division
     # the parameters say what was asked (the user's shares, balanced by time); the rounds say which
     # shares each division was made with
     params = {**division.params, "shares": None if shares is None else list(shares), "balance": "time"}

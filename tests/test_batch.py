@@ -317,7 +317,14 @@ def test_the_readme_sweep_and_the_experiment_sweeps_are_valid(tmp_path):
     counts = {}
     for path in sorted((ROOT / "experiments" / "sweeps").glob("*.yaml")):
         counts[path.stem] = len(expand(load_sweep(path), path.parent))
-    assert counts == {"cell_size": 4, "heuristics": 10, "initial_positions": 7, "robots": 6, "weights": 6, "team": 60}
+    assert counts == {
+        "cell_size": 4,
+        "heuristics": 10,
+        "initial_positions": 7,
+        "robots": 6,
+        "weights": 6,
+        "team": 60,
+    }
 
 
 def test_an_edited_sweep_reuses_its_jobs_under_the_new_names(tmp_path):

@@ -139,3 +139,26 @@ def test_run_balance_time_writes_and_reports_both_makespans(run_cli, tmp_path):
         "run", ARENA, "--start-set", "good", "-o", tmp_path / "bad", "--balance", "speed", "--no-cache"
     )
     assert bad.exit_code == 1 and "balance must be" in bad.stderr and not (tmp_path / "bad").exists()
+
+
+def test_a_balance_the_full_planner_finds_slower_falls_back_to_the_cell_balanced_division():
+    mm = movement_map(load_map(ARENA), cell_size=0.3)
+    starts = mm.start_sets["good"]
+    cells = divide(mm, starts)
+
+    def estimate(d, a, m, robots):
+        return region_mission_times(d, a, m, robots, planner="greedy")
+
+    def full(d, a, m, robots):  # a planner for which every other division is twice as slow
+        times = estimate(d, a, m, robots)
+        same = np.array_equal(a, np.array(cells.assignment))
+        return {r: t * (1 if same else 2) for r, t in times.items()}
+
+    d = balance_times(
+        mm, lambda sh: divide(mm, starts, shares=sh), estimate, 0.1, 90.0, "greedy", full_times=full
+    )
+    assert d.time_balance.fell_back and d.time_balance.kept == 0
+    assert d.assignment == cells.assignment
+    assert d.time_balance.makespan == d.time_balance.rounds[0].makespan
+    plain = balance_times(mm, lambda sh: divide(mm, starts, shares=sh), estimate, 0.1, 90.0, "greedy")
+    assert not plain.time_balance.fell_back and plain.assignment != cells.assignment
