@@ -21,7 +21,15 @@ import tempfile
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_serializer, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_serializer,
+    model_validator,
+)
 
 from covcli import CovcliError, __version__, artefact_checks
 from covcli.canonical import dumps_pretty, sha256_of_data
@@ -331,6 +339,25 @@ class Improvement(_Strict):
     action_cost_before: float = Field(ge=0, description="eq. 4.3 of the greedy path")
     action_cost_after: float = Field(ge=0)
     kept: bool = Field(description="False: no improvement beat the greedy path, which is kept")
+    seconds: float | None = Field(
+        default=None,
+        ge=0,
+        description="only in plans written before 2026-12-15's session 6 (wall time made "
+        "plans differ between runs); read and ignored",
+    )
+
+    @field_validator("seconds")
+    @classmethod
+    def _ignored(cls, value):
+        return None
+
+    @model_serializer(mode="wrap")
+    def _without_seconds(self, handler):
+        data = handler(self)
+        if data.get("seconds") is None:
+            data.pop("seconds", None)
+        return data
+
     skipped: str | None = None
 
 

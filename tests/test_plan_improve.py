@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import heapq
 import itertools
+import json
 import math
 
 import numpy as np
@@ -164,3 +165,15 @@ def test_regions_too_large_are_left_as_they_are(monkeypatch):
     monkeypatch.setattr(I, "MAX_CELLS", 2)
     _, path, record = I.improve_paths([greedy], moves, n, region, 0.0)
     assert np.array_equal(path, greedy) and not record["kept"] and "above" in record["skipped"]
+
+
+def test_improved_plans_are_byte_identical_reruns_and_old_ones_with_seconds_still_read():
+    mm = movement_map(load_map(ARENA), cell_size=0.4)
+    d = divide(mm, [tuple(p) for p in mm.start_sets["good"]])
+    text = to_text(plan(d, planner="improved"))
+    assert to_text(plan(d, planner="improved")) == text and '"seconds"' not in text
+    old = json.loads(text)
+    for r in old["robots"]:
+        r["improvement"]["seconds"] = 0.02  # what plans of the previous version held
+    again = parse_artefact(json.dumps(old), "old improved plan")
+    assert to_text(again) == text
