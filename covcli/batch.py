@@ -443,6 +443,7 @@ def _local(specs: list[dict], args: tuple, jobs: int) -> Iterator[tuple[dict, di
     # worker is recorded as failed.
     orphans = []
     pool = pool_of(jobs)
+    interrupted = False
     try:
         futures = {pool.submit(run_job, spec, *args): spec for spec in specs}
         for future in as_completed(futures):
@@ -453,11 +454,19 @@ def _local(specs: list[dict], args: tuple, jobs: int) -> Iterator[tuple[dict, di
     except (GeneratorExit, KeyboardInterrupt):
         # interrupted (Ctrl-C, SIGTERM): the running jobs are not waited for; a SIGTERM reaches
         # only this process, so its workers are stopped here
-        for proc in list(getattr(pool, "_processes", {}).values()):
+        interrupted = True
+        procs = list(getattr(pool, "_processes", {}).values())
+        for proc in procs:
             proc.terminate()
+        for proc in procs:
+            proc.join(2.0)
+            if proc.is_alive():
+                proc.kill()
         raise
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+        # a worker stopped in the middle of sending its result can leave the pool's result pipe
+        # half-written: after an interrupt, do not wait on it (a batch once hung there for good)
+        pool.shutdown(wait=not interrupted, cancel_futures=True)
     for spec in sorted(orphans, key=lambda s: s["index"]):
         pool = pool_of(1)
         try:
