@@ -164,7 +164,9 @@ def test_reference_feed_forward_matches_the_motion():
 
 def make_trajectory(starts, cell_size=0.4):
     mm = movement_map(load_map(ARENA), cell_size=cell_size)
-    return trajectory(plan(divide(mm, starts)), max_turn_rate=90.0)
+    # the report's planner: these tests are about the link and the controller, and their error
+    # bounds were measured on its paths
+    return trajectory(plan(divide(mm, starts), planner="greedy"), max_turn_rate=90.0)
 
 
 @pytest.fixture(scope="module")
