@@ -576,7 +576,11 @@ def test_robot_agent_file_runs_a_mission_on_python_3_6(arena_one, tmp_path):
         proc.terminate()
         proc.wait(10)
     assert result.ok, result.reason
-    assert result.robots[0].state == "done" and result.robots[0].max_error < 0.02
+    # RMS is the tracking check. At 40x a control step that comes s seconds late adds about
+    # 0.1 m/s * 40 * s to the max (CI on a loaded machine saw 2.0 and 3.1 cm), so the max bound
+    # only catches a controller that loses the path
+    r = result.robots[0]
+    assert r.state == "done" and r.rms_error < 0.01 and r.max_error < 0.1, r
 
 
 def test_ctrl_c_stops_every_robot_and_closes_the_log(tmp_path, arena_four):
