@@ -364,17 +364,20 @@ def test_mission_through_a_lossy_link(arena_one):
 def test_robots_hold_their_pose_and_heading_during_waits():
     # two robots at 0.4 m cells kept 0.1 m further apart than touching: robot 1 waits 6.75 s at
     # t = 13.8 s (issue 15); the simulated robots must stand still, facing the same way, meanwhile
+    # (within 2 cm and 3 degrees: the tracking error they arrive with)
     from covcli.divide import random_starts
 
     mm = movement_map(load_map(ARENA), cell_size=0.4)
     traj = trajectory(plan(divide(mm, random_starts(mm, 2, 7)), planner="greedy"), speed=0.2, dt=0.05, max_turn_rate=90.0,
                       clearance=0.1)  # fmt: skip
     (wait,) = [w for w in traj.waits if w.duration > 5]
-    agents = [udp_agent(speedup=40.0) for _ in traj.robots]
+    # 10x, as the full mission: at 40x the two agent threads and the host of one process fell
+    # behind in a loaded CI run and a robot lost its path (0.57 m)
+    agents = [udp_agent(speedup=SPEEDUP) for _ in traj.robots]
     seen = []
     with contextlib.ExitStack() as stack:
         for agent, _ in agents:
-            agent.agent.status_period = 1 / 200  # 5 statuses a mission second at 40x
+            agent.agent.status_period = 1 / 50  # 5 statuses a mission second at 10x
             stack.enter_context(agent)
         host = Host(traj, {i: url for i, (_, url) in enumerate(agents)}, link_timeout=2.0)
         on_status = host.on_status
@@ -386,8 +389,8 @@ def test_robots_hold_their_pose_and_heading_during_waits():
               and wait.time + 0.5 < m["t"] < wait.time + wait.duration - 0.2]  # fmt: skip
     assert len(during) >= 5
     for m in during:
-        assert math.hypot(m["x"] - wait.x, m["y"] - wait.y) < 0.01, m
-        assert abs((m["heading"] - wait.heading + 180) % 360 - 180) < 2.0, m
+        assert math.hypot(m["x"] - wait.x, m["y"] - wait.y) < 0.02, m
+        assert abs((m["heading"] - wait.heading + 180) % 360 - 180) < 3.0, m
 
 
 def test_cut_link_stops_the_robot_within_the_watchdog_time(arena_four):
