@@ -109,8 +109,7 @@ def run_case(case: dict) -> list[dict]:
     from covcli import CovcliError
     from covcli.divide import divide, random_starts
     from covcli.maps import load_map
-    from covcli.plan import region_mission_times
-    from covcli.team import balance_times
+    from covcli.team import balance_with_planner
 
     mm = _movemap(case)
     label = case.get("set", case.get("kind"))
@@ -132,18 +131,10 @@ def run_case(case: dict) -> list[dict]:
                # the bound proves no fair connected division exists: a robot is fenced in
                "fenced": bound is not None and bound.cell_difference > 2}  # fmt: skip
 
-        def region_times(d, a, mv, robots, planner=planner, kicks=0):
-            return region_mission_times(d, a, mv, robots, planner=planner, speed=m["speed"],
-                                        turn_rate=m["max_turn_rate"], kicks=kicks)  # fmt: skip
-
-        def full_times(d, a, mv, robots, planner=planner):
-            return region_times(d, a, mv, robots, planner, kicks=None)
-
         try:
             t0 = time.perf_counter()
-            timed = balance_times(mm, lambda sh: divide(mm, starts, shares=sh, ignore_unreachable=True),
-                                  region_times, m["speed"], m["max_turn_rate"], planner,
-                                  full_times=full_times if planner == "improved" else None)  # fmt: skip
+            timed = balance_with_planner(mm, lambda sh: divide(mm, starts, shares=sh, ignore_unreachable=True),
+                                         planner, m["speed"], m["max_turn_rate"])  # fmt: skip
             row["balance_s"] = time.perf_counter() - t0
             for name, division in (("cells", cells), ("time", timed)):
                 p, t, secs = _mission(division, planner, m)

@@ -470,26 +470,11 @@ def run(
 
         if dp["balance"] != "time":
             return cells_balanced(dp["shares"])
-        from covcli.team import balance_times
+        from covcli.team import balance_with_planner
 
-        timing_planner = pp["planner"] if pp["planner"] in ("greedy", "improved") else "greedy"
-
-        def region_times(division, assignment, moves, robots):
-            # the improved planner without its kicks: a quick estimate (about 5 x quicker, within a
-            # percent or so of the full plan's time), the plan stage then plans in full
-            return plan_stage.region_mission_times(division, assignment, moves, robots, planner=timing_planner,
-                                                   heuristics=pp["heuristics"], weights=pp["weights"],
-                                                   kicks=0, **robot_model)  # fmt: skip
-
-        def full_times(division, assignment, moves, robots):
-            return plan_stage.region_mission_times(division, assignment, moves, robots, planner=timing_planner,
-                                                   heuristics=pp["heuristics"], weights=pp["weights"],
-                                                   **robot_model)  # fmt: skip
-
-        label = timing_planner + (" (no kicks)" if timing_planner == "improved" else "")
-        return balance_times(movemap, cells_balanced, region_times, robot_model["speed"], robot_model["turn_rate"],
-                             label, shares=dp["shares"], progress=say,
-                             full_times=full_times if timing_planner == "improved" else None)  # fmt: skip
+        return balance_with_planner(movemap, cells_balanced, pp["planner"], robot_model["speed"],
+                                    robot_model["turn_rate"], heuristics=pp["heuristics"], weights=pp["weights"],
+                                    shares=dp["shares"], progress=say)  # fmt: skip
 
     _, d_blob, division = json_stage("divide", divide_stage.STAGE_VERSION, d_params,
                                      {"movemap": content_hash(movemap)}, compute_division, "covcli.division")  # fmt: skip

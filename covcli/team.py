@@ -145,6 +145,37 @@ def balance_times(
     return division.model_copy(update={"time_balance": record, "params": params})
 
 
+def balance_with_planner(
+    movemap: MovemapV1,
+    divide: Callable[[list[float] | None], DivisionV1],
+    planner: str,
+    speed: float,
+    turn_rate: float,
+    heuristics: Sequence[str] | None = None,
+    weights: Sequence[float] | None = None,
+    shares: Sequence[float] | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> DivisionV1:
+    """:func:`balance_times` with the times of a covcli planner (covcli.plan.region_mission_times):
+    greedy's own, or the improved planner's estimated without its kicks (about 5 x quicker) with
+    the full planner as the final check. STC is balanced with greedy's times."""
+    from covcli.plan import region_mission_times
+
+    timing = planner if planner in ("greedy", "improved") else "greedy"
+
+    def times(kicks):
+        def region_times(division, assignment, moves, robots):
+            return region_mission_times(division, assignment, moves, robots, planner=timing, heuristics=heuristics,
+                                        weights=weights, speed=speed, turn_rate=turn_rate, kicks=kicks)  # fmt: skip
+
+        return region_times
+
+    improved = timing == "improved"
+    return balance_times(movemap, divide, times(0 if improved else None), speed, turn_rate,
+                         timing + (" (no kicks)" if improved else ""), shares=shares, progress=progress,
+                         full_times=times(None) if improved else None)  # fmt: skip
+
+
 def _next_shares(base: TimeBalanceRound, step: float, floor: float) -> list[float]:
     """Shares scaled by (mean time / time) ** step; fenced-in robots keep the cells they got."""
     total = sum(base.cells)
