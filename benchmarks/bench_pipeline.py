@@ -93,9 +93,67 @@ def measure(case: dict) -> dict:
     }
 
 
-def in_child(case: dict) -> dict:
+def measure_sizes(case: dict) -> dict:
+    """One run (in a child process), then the trajectory's size against its sampled form (the
+    version-1 artefact of every setpoint, and an MCAP of every setpoint, as covcli wrote before
+    trajectories were knots), both made here in the same process from the same trajectory."""
+    import time
+
+    from covcli.artefacts import to_text
+    from covcli.mcap_io import write_mcap
+    from covcli.pipeline import merge_params, run
+    from covcli.trajectory import setpoints
+
+    with tempfile.TemporaryDirectory() as tmp:
+        params = merge_params(case["config"], {})
+        report = run(case["map"], Path(tmp) / "out", start_set=case.get("start_set"),
+                     random_starts=tuple(case["random"]) if case.get("random") else None, params=params,
+                     cache_dir=None, pictures=False)  # fmt: skip
+        traj, plan = report.artefacts["trajectory"], report.artefacts["plan"]
+        out = {
+            "robots": len(traj.robots),
+            "makespan": traj.makespan,
+            "knots": sum(r.knots for r in traj.robots),
+            "json_bytes": (Path(tmp) / "out" / "trajectory.json").stat().st_size,
+            "mcap_bytes": (Path(tmp) / "out" / "trajectory.mcap").stat().st_size,
+            "seconds": report.compute_seconds["trajectory"] + report.compute_seconds["mcap"],
+            "reference": None,
+        }
+        dt = params["trajectory"]["dt"]
+        count = sum(int(math.ceil(r.mission_time / dt)) + 1 for r in traj.robots)
+        out["setpoints"] = count
+        if count <= 2_000_000:  # the sampled form of longer missions takes minutes and gigabytes
+            t0 = time.perf_counter()
+            sampled = setpoints(traj)
+            text = to_text(sampled)
+            write_mcap(Path(tmp) / "ref.mcap", plan, sampled, {}, rate=1e-9)  # a pose at every setpoint
+            out["reference"] = {"seconds": time.perf_counter() - t0, "json_bytes": len(text.encode()),
+                                "mcap_bytes": (Path(tmp) / "ref.mcap").stat().st_size}  # fmt: skip
+    return out
+
+
+def size_row(name: str, r: dict) -> str:
+    if "error" in r:
+        return f"| {name} | failed: {r['error']} |"
+    ref = r["reference"]
+    cells = [name, str(r["robots"]), f"{r['makespan']:,.0f}", f"{r['knots']:,}", f"{r['setpoints']:,}",
+             f"{r['json_bytes'] / 1e3:,.1f}", f"{r['mcap_bytes'] / 1e6:,.2f}", f"{r['seconds']:.3f}",
+             f"{(r['json_bytes'] + r['mcap_bytes']) / r['knots']:,.0f}"]  # fmt: skip
+    if ref:
+        cells += [f"{ref['json_bytes'] / r['json_bytes']:,.0f}", f"{ref['mcap_bytes'] / r['mcap_bytes']:,.1f}",
+                  f"{ref['seconds'] / r['seconds']:,.1f}"]  # fmt: skip
+    else:
+        cells += ["-", "-", "-"]
+    return "| " + " | ".join(cells) + " |"
+
+
+SIZE_HEADER = ("| case | robots | makespan s | knots | setpoints at dt | trajectory.json kB | MCAP MB | "
+               "trajectory + MCAP s | bytes per knot | JSON x smaller | MCAP x smaller | x faster |")  # fmt: skip
+
+
+def in_child(case: dict, what: str = "--case") -> dict:
     """Run a case in a fresh interpreter, so that memory left by earlier cases does not count."""
-    proc = subprocess.run([sys.executable, __file__, "--case", json.dumps(case)], capture_output=True,
+    proc = subprocess.run([sys.executable, __file__, what, json.dumps(case)], capture_output=True,
                           text=True, timeout=3600)  # fmt: skip
     if proc.returncode != 0:
         return {"error": (proc.stderr.strip().splitlines() or ["?"])[-1]}
@@ -200,6 +258,26 @@ def main() -> None:
         }
         say(fmt_row(f"arena {cell} m", in_child(case)))
 
+    say()
+    say(
+        "## Trajectory and MCAP size: knots against every setpoint (speed 0.1 m/s, dt 0.02 s, 10 Hz MCAP poses)"
+    )
+    say()
+    say("The x columns compare with the sampled form made from the same trajectory in the same process")
+    say("(every setpoint in the JSON and in the MCAP, as before trajectories were knots); '-' where that")
+    say("form would exceed 2 million setpoints. Moving AI maps at 1 m per character, random starts (seed 1).")
+    say()
+    say(SIZE_HEADER)
+    say("|" + "---|" * (SIZE_HEADER.count("|") - 1))
+    for cell in (0.5, 0.2, 0.1):
+        case = {"map": arena, "start_set": "good", "config": {"movemap": {"cell_size": cell}}}
+        say(size_row(f"arena {cell} m", in_child(case, "--sizes")))
+    if SHARED.is_dir():
+        for name, robots in (("room-32-32-8", 2), ("maze-128-128-2", 4), ("den520d", 8)):
+            config = {"movemap": {"map_scale": 1.0}, "divide": {"ignore_unreachable": True, **CAPPED}}
+            case = {"map": str(SHARED / f"{name}.map"), "random": [robots, 1], "config": config}
+            say(size_row(f"Moving AI {name}", in_child(case, "--sizes")))
+
     with tempfile.TemporaryDirectory() as tmp:
         sizes = [64, 128, 256] if quick else [64, 128, 256, 512, 1024]
         grid_series = []
@@ -255,5 +333,7 @@ def main() -> None:
 if __name__ == "__main__":
     if len(sys.argv) > 2 and sys.argv[1] == "--case":
         print(json.dumps(measure(json.loads(sys.argv[2]))))
+    elif len(sys.argv) > 2 and sys.argv[1] == "--sizes":
+        print(json.dumps(measure_sizes(json.loads(sys.argv[2]))))
     else:
         main()

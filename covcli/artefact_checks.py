@@ -183,31 +183,35 @@ def trajectory(t) -> None:
         isinstance(speed, (int, float)) and not isinstance(speed, bool) and math.isfinite(speed) and speed > 0
     )
     margin = g.cell_size  # smoothed arcs stay in their cells; a cell of slack for rounding
+    knots = t.version >= 2  # version 1 lists setpoints, version 2 knots (equal times allowed)
+    name = "knot" if knots else "setpoint"
     for r in t.robots:
         where = f"robot {r.index}"
         times = np.array(r.t, dtype=float)
         x, y, heading = (np.array(v, dtype=float) for v in (r.x, r.y, r.heading))
         if times[0] != 0.0:
-            raise ValueError(f"{where}: the first setpoint must be at t = 0, not {times[0]:g}")
-        if (np.diff(times) <= 0).any():
-            k = int(np.argmax(np.diff(times) <= 0))
-            raise ValueError(f"{where}: t does not increase from setpoint {k} to {k + 1}")
-        if abs(times[-1] - r.mission_time) > max(1e-6, 1.01 * (dt if isinstance(dt, (int, float)) else 0.0)):
-            raise ValueError(f"{where}: 'mission_time' {r.mission_time:g} does not match its last setpoint")
+            raise ValueError(f"{where}: the first {name} must be at t = 0, not {times[0]:g}")
+        step = np.diff(times)
+        if ((step < 0) if knots else (step <= 0)).any():
+            k = int(np.argmax((step < 0) if knots else (step <= 0)))
+            raise ValueError(f"{where}: t does not increase from {name} {k} to {k + 1}")
+        slack = 1e-6 if knots else max(1e-6, 1.01 * (dt if isinstance(dt, (int, float)) else 0.0))
+        if abs(times[-1] - r.mission_time) > slack:
+            raise ValueError(f"{where}: 'mission_time' {r.mission_time:g} does not match its last {name}")
         outside = (x < g.xmin - margin) | (x > g.xmin + g.nx * g.cell_size + margin)
         outside |= (y < g.ymin - margin) | (y > g.ymin + g.ny * g.cell_size + margin)
         if outside.any():
             k = int(np.argmax(outside))
-            raise ValueError(f"{where}: setpoint {k} ({x[k]:g}, {y[k]:g}) lies outside the map's grid")
-        if ((heading < -180.0) | (heading > 180.0)).any():
+            raise ValueError(f"{where}: {name} {k} ({x[k]:g}, {y[k]:g}) lies outside the map's grid")
+        if not knots and ((heading < -180.0) | (heading > 180.0)).any():
             raise ValueError(f"{where}: headings must be in -180..180 degrees")
         if fast and len(times) > 1:
-            # setpoints are rounded to 1e-6 m and s; allow that much beyond the stated speed
-            jump = np.hypot(np.diff(x), np.diff(y)) > speed * np.diff(times) * (1 + 1e-6) + 1e-5
+            # values are rounded to 1e-6 m and s; allow that much beyond the stated speed
+            jump = np.hypot(np.diff(x), np.diff(y)) > speed * step * (1 + 1e-6) + 1e-5
             if jump.any():
                 k = int(np.argmax(jump))
                 raise ValueError(
-                    f"{where}: setpoints {k} and {k + 1} are further apart than speed {speed:g} m/s allows"
+                    f"{where}: {name}s {k} and {k + 1} are further apart than speed {speed:g} m/s allows"
                 )
     if t.robots and abs(t.makespan - max(r.mission_time for r in t.robots)) > 1e-6:
         raise ValueError("'makespan' is not the largest mission time")

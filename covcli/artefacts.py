@@ -126,7 +126,7 @@ class ObstacleSpec(_Strict):
 
 class MapInfo(_Strict):
     name: str
-    format: Literal["covcli-yaml", "ros", "movingai"]
+    format: Literal["covcli-yaml", "ros", "movingai", "geojson", "wkt"]
     bounds: tuple[float, float, float, float] = Field(description="xmin, ymin, xmax, ymax in metres")
 
     @model_validator(mode="after")
@@ -481,11 +481,40 @@ class TrajectoryDetour(_Strict):
     reason: str
 
 
-class TrajectoryV1(Envelope):
-    """Stage 4 output: timed reference setpoints per robot."""
+class RobotKnots(_Strict):
+    """The timed path of one robot as knots, four columns: t (s), x and y (m), heading (degrees,
+    unwrapped: consecutive values differ by the turn, so interpolation turns the right way).
+
+    Between two knots the robot moves linearly in time (position and heading), so straight runs,
+    turns in place (same position, heading changing), waits (nothing changing) and arcs (short
+    chords) are all knots; two knots at the same time are an instantaneous change of heading, the
+    later applying from that instant. After its last knot the robot stays where it is. Every
+    setpoint of the report's sampled form, at any dt, is this interpolation
+    (:func:`covcli.trajectory.sample`)."""
+
+    index: int = Field(ge=0)
+    mission_time: float = Field(ge=0, description="seconds until the robot reaches its last waypoint")
+    knots: int = Field(ge=1)
+    corners_smoothed: int = Field(0, ge=0, description="corners rounded by --smooth")
+    corners_sharp: int = Field(
+        0, ge=0, description="corners --smooth had to leave sharp (too tight or unsafe)"
+    )
+    t: list[float]
+    x: list[float]
+    y: list[float]
+    heading: list[float] = Field(description="degrees, unwrapped (not limited to -180..180)")
+
+    @model_validator(mode="after")
+    def _columns_match(self) -> RobotKnots:
+        if not (len(self.t) == len(self.x) == len(self.y) == len(self.heading) == self.knots):
+            raise ValueError("t, x, y and heading must each hold 'knots' values")
+        return self
+
+
+class _TrajectoryFields(Envelope):
+    """Fields both trajectory versions have."""
 
     kind: Literal["covcli.trajectory"] = "covcli.trajectory"
-    version: Literal[1] = 1
     map: MapInfo
     grid: GridSpec
     robot_radius: float = Field(ge=0)
@@ -501,7 +530,6 @@ class TrajectoryV1(Envelope):
         description="smallest distance (m) between two robots at the same instant, exact over continuous "
         "time (the motion between knots); null for one robot"
     )
-    robots: list[RobotTrajectory] = Field(min_length=1)
     waits: list[TrajectoryWait] = Field(
         default_factory=list, description="waits inserted to keep the robots apart (left out when none)"
     )
@@ -522,9 +550,48 @@ class TrajectoryV1(Envelope):
         return data
 
     @model_validator(mode="after")
-    def _consistent(self) -> TrajectoryV1:
+    def _consistent(self):
         artefact_checks.trajectory(self)
         return self
+
+    def robot_knots(self) -> list:
+        """Per robot, its knots as a numpy array (n, 4): t, x, y, heading (degrees, unwrapped)."""
+        import numpy as np
+
+        return [
+            np.column_stack([np.asarray(c, dtype=float) for c in (r.t, r.x, r.y, r.heading)]).reshape(-1, 4)
+            for r in self.robots
+        ]
+
+
+class TrajectoryV1(_TrajectoryFields):
+    """Stage 4 output up to covcli 0.1 (still read; written by ``covcli export --format setpoints``):
+    every setpoint, one per dt (the report's sampled form)."""
+
+    version: Literal[1] = 1
+    robots: list[RobotTrajectory] = Field(min_length=1)
+
+    def robot_knots(self) -> list:
+        # setpoints are knots too; their headings are wrapped, so unwrap them (turns are < 180 per dt)
+        import numpy as np
+
+        out = super().robot_knots()
+        for k in out:
+            k[:, 3] = np.degrees(np.unwrap(np.radians(k[:, 3])))
+        return out
+
+
+class TrajectoryV2(_TrajectoryFields):
+    """Stage 4 output: the timed path of every robot as knots (straight runs, turns in place, waits
+    and arc chords), from which setpoints at any dt follow exactly; the size grows with turns and
+    waits, not with mission seconds / dt."""
+
+    version: Literal[2] = 2
+    robots: list[RobotKnots] = Field(min_length=1)
+
+
+#: The trajectory models, newest first; ``Trajectory`` for type hints.
+Trajectory = TrajectoryV2 | TrajectoryV1
 
 
 # --------------------------------------------------------------------------------------- registry
@@ -534,7 +601,7 @@ REGISTRY: dict[str, dict[int, type[Envelope]]] = {
     "covcli.movemap": {1: MovemapV1},
     "covcli.division": {1: DivisionV1},
     "covcli.plan": {1: PlanV1},
-    "covcli.trajectory": {1: TrajectoryV1},
+    "covcli.trajectory": {1: TrajectoryV1, 2: TrajectoryV2},
 }
 
 

@@ -235,10 +235,11 @@ def expand(
         if not path.exists():
             fail(f"map {label}: no such file")
         try:
-            model = load_map(path)
+            model = load_map(path, base["movemap"]["map_scale"])
         except CovcliError as exc:
             fail(f"map {label}: {exc}")
         maps.append((label, path, model))
+    models = {(path, base["movemap"]["map_scale"]): model for _, path, model in maps}
 
     starts: list[tuple[str, dict]] = []
     for n, spec in enumerate(sweep.starts):
@@ -283,7 +284,13 @@ def expand(
             fail(f"map {map_label} has no start set {start['start_set']!r} (known: {known})")
         # the movement map (the first stage, cheap next to the others) decides what the starts can be
         mp = params["movemap"]
-        mm_key = (str(map_path), mp["cell_size"], mp["robot_radius"])
+        if (map_path, mp["map_scale"]) not in models:  # a swept map scale
+            try:
+                models[(map_path, mp["map_scale"])] = load_map(map_path, mp["map_scale"])
+            except CovcliError as exc:
+                fail(f"{where}: {exc}")
+        model = models[(map_path, mp["map_scale"])]
+        mm_key = (str(map_path), mp["cell_size"], mp["robot_radius"], mp["map_scale"])
         if mm_key not in movemaps:
             try:
                 movemaps[mm_key] = cached_movemap(model, mp, cache_dir)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import sys
+from enum import Enum
 from pathlib import Path
 from typing import Annotated
 
@@ -91,6 +92,10 @@ def movemap_command(
     robot_radius: Annotated[
         float | None, typer.Option(help="Robot radius in map units. Default: the map's (Moving AI: 0.25).")
     ] = None,
+    map_scale: Annotated[
+        float | None,
+        typer.Option(help="Moving AI maps: metres per character (default 1, with a warning)."),
+    ] = None,
     render: Annotated[
         str | None, typer.Option(help="Also draw the movement map to this .png or .svg file.")
     ] = None,
@@ -106,9 +111,15 @@ def movemap_command(
     _check_output(output, map_file)
     if render is not None:
         _check_output(render, map_file, output)
-    map_model = load_map(map_file)
+    map_model = load_map(map_file, map_scale)
+    for message in map_model.warnings:
+        typer.echo(f"covcli: warning: {message}", err=True)
     _check_output(output, map_file, *map_model.source_files)
     artefact = movement_map(map_model, cell_size=cell_size, robot_radius=robot_radius)
+    from covcli.movemap import no_free_cell_warning
+
+    if no_free_cell_warning(artefact):
+        typer.echo(f"covcli: warning: {no_free_cell_warning(artefact)}", err=True)
     if render is not None:  # the picture first: a failure then leaves no movement map behind
         from covcli.render import render_file
 
@@ -358,12 +369,15 @@ def trajectory_command(
         float,
         typer.Option(help="Keep robots this much further apart than touching (m); waits resolve conflicts."),
     ] = 0.0,
+    rate: Annotated[float, typer.Option(help="MCAP: poses per second of mission time between knots.")] = 10.0,
     quiet: QuietOpt = False,
 ) -> None:
-    """Timed setpoints (t, x, y, heading) per robot along its path; optionally an MCAP file.
+    """The timed path (t, x, y, heading) of every robot as knots; optionally an MCAP file.
 
-    Robots that would come closer than two radii (plus --clearance) wait for each other; the
-    artefact lists every wait. It fails only when no waits resolve a conflict.
+    Between knots the motion is linear in time; `covcli export --format setpoints` samples it
+    every --dt seconds (the report's setpoints). Robots that would come closer than two radii
+    (plus --clearance) wait for each other; the artefact lists every wait. It fails only when no
+    waits resolve a conflict.
     """
     from covcli.artefacts import load_artefact, save_artefact
     from covcli.trajectory import trajectory
@@ -373,6 +387,9 @@ def trajectory_command(
     _check_output(output, plan_file)
     if mcap is not None:
         _check_output(mcap, plan_file, output)
+    from covcli.mcap_io import check_rate
+
+    check_rate(rate)
     plan = load_artefact(plan_file, expect="covcli.plan")
     result = trajectory(
         plan, speed=speed, dt=dt, max_turn_rate=max_turn_rate, smooth=smooth, clearance=clearance
@@ -380,14 +397,18 @@ def trajectory_command(
     if mcap is not None:
         from covcli.mcap_io import write_mcap
 
-        write_mcap(mcap, plan, result, {"plan.json": plan, "trajectory.json": result})
+        write_mcap(mcap, plan, result, {"plan.json": plan, "trajectory.json": result}, rate=rate)
     save_artefact(result, output)
+    from covcli.trajectory import long_mission_warning
+
+    if long_mission_warning(result):
+        typer.echo(f"covcli: warning: {long_mission_warning(result)}", err=True)
     d = result.min_robot_distance
     _info(
         f"{_shown(output)}: {len(result.robots)} robots, makespan {result.makespan:.1f} s"
         + (f" ({result.makespan_ratio:.2f} x the lower bound)" if result.makespan_ratio else "")
         + ", "
-        f"{sum(r.setpoints for r in result.robots)} setpoints"
+        f"{sum(r.knots for r in result.robots)} knots"
         + (f", closest approach {d:.3f} m" if d is not None else "")
         + _waits_summary(result)
         + (f"; {mcap} for Foxglove" if mcap else ""),
@@ -423,6 +444,9 @@ def run_command(
     ] = None,
     cell_size: Annotated[float | None, typer.Option(help="movemap: cell side.")] = None,
     robot_radius: Annotated[float | None, typer.Option(help="movemap: robot radius.")] = None,
+    map_scale: Annotated[
+        float | None, typer.Option(help="movemap: metres per character of a Moving AI map.")
+    ] = None,
     shares: Annotated[str | None, typer.Option(help="divide: share of the cells per robot.")] = None,
     update: Annotated[str | None, typer.Option(help="divide: offset or darp.")] = None,
     balance: Annotated[
@@ -455,6 +479,7 @@ def run_command(
     clearance: Annotated[
         float | None, typer.Option(help="trajectory: margin kept between robots beyond touching, m.")
     ] = None,
+    rate: Annotated[float | None, typer.Option(help="mcap: poses per second between knots.")] = None,
     cache_dir: Annotated[
         Path | None, typer.Option(help="Cache folder (default $COVCLI_CACHE or ~/.cache/covcli).")
     ] = None,
@@ -484,7 +509,7 @@ def run_command(
     except ValueError:
         raise CovcliError(f"--weights must be numbers separated by commas, got {weights!r}") from None
     params = merge_params(data, {
-        "movemap": {"cell_size": cell_size, "robot_radius": robot_radius},
+        "movemap": {"cell_size": cell_size, "robot_radius": robot_radius, "map_scale": map_scale},
         "divide": {"shares": parse_shares(shares) if shares else None, "update": update, "seed": seed,
                    "distance": distance, "connectivity": connectivity, "repair": repair, "max_iter": max_iter,
                    "second_run_iter": second_run_iter, "final_iter": final_iter, "dcells": dcells, "c": c,
@@ -493,6 +518,7 @@ def run_command(
         "plan": {"planner": planner, "heuristics": split(heuristics) if heuristics else None, "weights": weight_values},
         "trajectory": {"speed": speed, "dt": dt, "max_turn_rate": max_turn_rate, "smooth": smooth,
                        "clearance": clearance},
+        "mcap": {"rate": rate},
     })  # fmt: skip
     if starts is None and start_set is None:
         start_set = data.get("start_set")
@@ -630,6 +656,64 @@ def diff_command(
     else:
         typer.echo("\n".join(lines) if lines else "identical")
     raise typer.Exit(1 if data["differs"] else 0)
+
+
+class ExportFormat(str, Enum):
+    setpoints = "setpoints"
+    csv = "csv"
+    geojson = "geojson"
+    rosbag2 = "rosbag2"
+
+
+@app.command("export")
+def export_command(
+    artefact_file: Annotated[str, typer.Argument(help="A trajectory, plan or division ('-' reads stdin).")],
+    output: OutputOpt,
+    fmt: Annotated[
+        ExportFormat,
+        typer.Option("--format", "-f", help="setpoints: the sampled trajectory (JSON); csv; geojson."),
+    ],
+    dt: Annotated[
+        float | None,
+        typer.Option(help="Seconds between setpoints (setpoints, csv; default: the trajectory's dt)."),
+    ] = None,
+    robot: Annotated[int | None, typer.Option(help="csv: only this robot (and no robot column).")] = None,
+    plan_file: Annotated[
+        str | None, typer.Option("--plan", help="rosbag2: the plan the trajectory was made from.")
+    ] = None,
+    rate: Annotated[
+        float | None, typer.Option(help="rosbag2: poses per second between knots (default 10).")
+    ] = None,
+    quiet: QuietOpt = False,
+) -> None:
+    """Write an artefact in a form other tools read.
+
+    setpoints: a trajectory sampled every --dt s (a version-1 trajectory, the report's form).
+    csv: trajectory rows t,x,y,yaw (yaw in radians) every --dt s, or plan waypoints x,y.
+    geojson: regions (polygons), paths (line strings) and starts (points) in map metres.
+    rosbag2: a trajectory and its --plan as a ROS 2 bag folder (MCAP storage): /map, /regions,
+    /robot_i/plan, /tf and /robot_i/pose.
+    """
+    from covcli.artefacts import load_artefact, write_text_atomic
+    from covcli.export import export
+
+    if fmt is ExportFormat.rosbag2:
+        from covcli.rosbag import write_rosbag2
+
+        if plan_file is None:
+            raise CovcliError("a rosbag2 needs the plan too (the map and regions): give --plan plan.json")
+        traj = load_artefact(artefact_file, expect="covcli.trajectory")
+        plan = load_artefact(plan_file, expect="covcli.plan")
+        counts = write_rosbag2(output, plan, traj, rate)
+        _info(f"{output}: rosbag2 of {len(traj.robots)} robots, {sum(counts.values()):,} messages", quiet)
+        return
+    if plan_file is not None or rate is not None:
+        raise CovcliError("--plan and --rate apply to --format rosbag2 only")
+    _check_output(output, artefact_file)
+    artefact = load_artefact(artefact_file)
+    text = export(artefact, fmt.value, dt=dt, robot=robot)
+    write_text_atomic(output, text)
+    _info(f"{_shown(output)}: {artefact.kind} as {fmt.value}", quiet)
 
 
 @app.command("inspect")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from covcli.artefacts import DivisionV1, Envelope, MovemapV1, PlanV1, TrajectoryV1, content_hash
+from covcli.artefacts import DivisionV1, Envelope, MovemapV1, PlanV1, content_hash
 from covcli.report import metrics_of
 
 
@@ -31,6 +31,18 @@ def _grid_changes(name: str, ga, gb) -> int | None:
     return int(np.count_nonzero(a != b))
 
 
+def _same_motion(samples: np.ndarray, knots: np.ndarray, tol: float = 1e-5) -> bool:
+    """Whether a version-1 robot's setpoints are samples of a version-2 robot's knots: the same
+    arrival, and every setpoint on the knots' interpolation (within ``tol`` m and 1e-3 degrees)."""
+    from covcli.trajectory import sample
+
+    if samples[-1, 0] < knots[-1, 0] - tol:  # the setpoints end before the knots' motion does
+        return False
+    at = sample(knots, samples[:, 0])
+    turned = (at[:, 2] - samples[:, 3] + 180.0) % 360.0 - 180.0
+    return bool(np.abs(at[:, :2] - samples[:, 1:3]).max() <= tol and np.abs(turned).max() <= 1e-3)
+
+
 def diff_artefacts(a: Envelope, b: Envelope) -> tuple[list[str], dict]:
     """(human-readable lines, JSON-ready data with a ``differs`` flag)."""
     data: dict = {"kind": a.kind, "differs": content_hash(a) != content_hash(b)}
@@ -54,12 +66,18 @@ def diff_artefacts(a: Envelope, b: Envelope) -> tuple[list[str], dict]:
         if changed:
             data["paths_changed"] = changed
             lines.append(f"paths changed: robots {', '.join(map(str, changed))}")
-    elif isinstance(a, TrajectoryV1):
+    elif a.kind == "covcli.trajectory":
+        if a.version != b.version:
+            lines.append(f"version: {a.version} -> {b.version} (setpoints and knots: compared as motions)")
+        pairs = list(zip(a.robot_knots(), b.robot_knots()))
+        if a.version == 2 and b.version == 1:
+            pairs = [(kb, ka) for ka, kb in pairs]
         changed = [
             ra.index
-            for ra, rb in zip(a.robots, b.robots)
-            if (ra.x, ra.y, ra.t, ra.heading) != (rb.x, rb.y, rb.t, rb.heading)
-        ]
+            for ra, rb, (k1, k2) in zip(a.robots, b.robots, pairs)
+            if ((ra.x, ra.y, ra.t, ra.heading) != (rb.x, rb.y, rb.t, rb.heading) if a.version == b.version
+                else not _same_motion(k1, k2))
+        ]  # fmt: skip
         if changed:
             data["trajectories_changed"] = changed
             lines.append(f"trajectories changed: robots {', '.join(map(str, changed))}")

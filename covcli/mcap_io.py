@@ -9,8 +9,14 @@ written out here as schemas so that every message can be validated). Topics:
 - ``/regions`` (foxglove.Grid): one colour per robot (fields red, green, blue, alpha and ``robot``,
   -1 outside every region);
 - ``/paths`` (foxglove.SceneUpdate): one entity per robot with its path as a line strip;
-- ``/tf`` (foxglove.FrameTransform): ``map`` -> ``robot_<i>`` at every setpoint;
-- ``/robot_<i>/pose`` (foxglove.PoseInFrame): the reference pose of robot i at every setpoint.
+- ``/tf`` (foxglove.FrameTransform): ``map`` -> ``robot_<i>``;
+- ``/robot_<i>/pose`` (foxglove.PoseInFrame): the reference pose of robot i.
+
+Poses and transforms come at every knot of the trajectory (where the motion changes) and, in
+between, ``rate`` times per second of mission time (:data:`DEFAULT_RATE`), so Foxglove shows the
+same motion as the trajectory while the file grows with mission time at a chosen rate, not with
+``1 / dt``. A mission so long that this would exceed :data:`MAX_RATE_POSES` poses is written at a
+lower rate (the ``covcli`` metadata record says which).
 
 Times are simulated, from 0 at the start of the mission, so files are reproducible. The file also
 holds a ``covcli`` metadata record (version, inputs, parameters) and the JSON artefacts it was
@@ -29,7 +35,13 @@ from pathlib import Path
 import numpy as np
 
 from covcli import CovcliError, __version__
-from covcli.artefacts import Envelope, PlanV1, TrajectoryV1, check_writable, current_umask, to_text
+from covcli.artefacts import Envelope, PlanV1, check_writable, current_umask, to_text
+
+#: Poses per second of mission time between knots.
+DEFAULT_RATE = 10.0
+#: Most poses written between knots over all robots (about 30 bytes each after compression);
+#: beyond it the rate is lowered.
+MAX_RATE_POSES = 200_000
 
 ROBOT_RGB = [(214, 39, 40), (44, 160, 44), (148, 103, 189), (255, 127, 14), (23, 190, 207), (227, 119, 194),
              (140, 86, 75), (188, 189, 34), (127, 127, 127), (31, 119, 180)]  # fmt: skip
@@ -295,10 +307,38 @@ class McapStream:
             ) from None
 
 
-def write_mcap(path: str | Path, plan: PlanV1, traj: TrajectoryV1, sources: dict[str, Envelope]) -> None:
-    """Write the MCAP file (atomically: a temporary file in the same folder, then renamed)."""
+def check_rate(rate: float) -> None:
+    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not (math.isfinite(rate) and rate > 0):
+        raise CovcliError(f"rate must be a positive number of poses per second, got {rate!r}")
+
+
+def effective_rate(traj, rate: float = DEFAULT_RATE) -> float:
+    """``rate``, lowered where the mission is so long that it would give more than
+    :data:`MAX_RATE_POSES` poses between knots."""
+    check_rate(rate)
+    seconds = sum(r.mission_time for r in traj.robots)
+    return min(float(rate), MAX_RATE_POSES / seconds) if seconds > 0 else float(rate)
+
+
+def pose_times(knots: np.ndarray, rate: float) -> np.ndarray:
+    """Times (s) of a robot's poses in the file: every knot, and ``rate`` per second in between."""
+    end = float(knots[-1, 0])
+    grid = np.arange(int(math.floor(end * rate + 1e-9)) + 1) / rate
+    return np.unique(np.concatenate([knots[:, 0], grid[grid <= end]]))
+
+
+def write_mcap(
+    path: str | Path, plan: PlanV1, traj, sources: dict[str, Envelope], rate: float = DEFAULT_RATE
+) -> None:
+    """Write the MCAP file (atomically: a temporary file in the same folder, then renamed).
+
+    ``traj`` is a trajectory of either version (setpoints are knots too); poses come at its knots
+    and ``rate`` per second between them (see the module docstring)."""
     from mcap.writer import CompressionType, Writer
 
+    from covcli.trajectory import sample
+
+    rate = effective_rate(traj, rate)
     if str(path) == "-":
         raise CovcliError("an MCAP file needs a real, seekable file: give --mcap a file name, not '-'")
     target = Path(path)
@@ -337,19 +377,25 @@ def write_mcap(path: str | Path, plan: PlanV1, traj: TrajectoryV1, sources: dict
             ):
                 writer.add_message(ch, log_time=0, publish_time=0, data=_dumps(message))
             # robots over time, in time order across robots
-            events = []
-            for r in traj.robots:
-                for k in range(r.setpoints):
-                    events.append((int(round(r.t[k] * 1e9)), r.index, k))
-            events.sort()
-            by_index = {r.index: r for r in traj.robots}
-            for seq, (ns, index, k) in enumerate(events):
-                r = by_index[index]
-                tf, pose = _setpoint_messages(ns, index, r.x[k], r.y[k], r.heading[k])
+            times, robot, poses = [], [], []
+            for r, k in zip(traj.robots, traj.robot_knots()):
+                when = pose_times(k, rate)
+                times.append(np.round(when * 1e9).astype(np.int64))
+                robot.append(np.full(len(when), r.index))
+                poses.append(sample(k, when))
+            times, robot, poses = np.concatenate(times), np.concatenate(robot), np.concatenate(poses)
+            order = np.lexsort((robot, times))
+            xs, ys = poses[order, 0].tolist(), poses[order, 1].tolist()
+            headings = np.remainder(poses[order, 2], 360.0).tolist()
+            for seq, (ns, index, x, y, h) in enumerate(
+                zip(times[order].tolist(), robot[order].tolist(), xs, ys, headings)
+            ):
+                tf, pose = _setpoint_messages(ns, index, x, y, h)
                 writer.add_message(ch_tf, log_time=ns, publish_time=ns, sequence=seq, data=tf)
                 writer.add_message(ch_pose[index], log_time=ns, publish_time=ns, sequence=seq, data=pose)
             writer.add_metadata("covcli", {
                 "version": __version__,
+                "rate_hz": repr(rate),
                 "inputs": json.dumps(traj.inputs, sort_keys=True),
                 "params": json.dumps(traj.params, sort_keys=True),
                 "plan_inputs": json.dumps(plan.inputs, sort_keys=True),

@@ -68,6 +68,17 @@ def resolve_params(
     return float(cell_size), float(robot_radius)
 
 
+def no_free_cell_warning(movemap) -> str | None:
+    """A warning for a movement map without a single free cell (nothing to cover), or None."""
+    if movemap.counts.free_cells:
+        return None
+    g = movemap.grid
+    return (
+        f"no free cell: at cell size {g.cell_size:g} and robot radius {movemap.robot_radius:g} no cell of "
+        f"{movemap.map.name} has room for the robot (a smaller radius or cell, or the map's own settings?)"
+    )
+
+
 def movement_map(
     map_model: MapModel, cell_size: float | None = None, robot_radius: float | None = None
 ) -> MovemapV1:

@@ -29,7 +29,7 @@ from covcli.canonical import sha256_of_bytes, sha256_of_data
 
 #: Parameters of every stage, with their defaults; a YAML config may set them per stage.
 DEFAULTS: dict[str, dict] = {
-    "movemap": {"cell_size": None, "robot_radius": None},
+    "movemap": {"cell_size": None, "robot_radius": None, "map_scale": None},
     "divide": {
         "distance": "geodesic", "connectivity": "bfs", "update": "offset", "repair": True, "max_iter": 2000,
         "second_run_iter": 1000, "final_iter": 12000, "dcells": 2, "c": 0.1, "cc_variation": 0.01,
@@ -37,6 +37,7 @@ DEFAULTS: dict[str, dict] = {
     },
     "plan": {"planner": "improved", "heuristics": None, "weights": None},
     "trajectory": {"speed": 0.1, "dt": 0.02, "max_turn_rate": None, "smooth": None, "clearance": 0.0},
+    "mcap": {"rate": 10.0},  # covcli.mcap_io.DEFAULT_RATE: poses per second between knots
 }  # fmt: skip
 
 
@@ -91,6 +92,7 @@ def check_params(params: dict[str, dict]) -> None:
     mp = params["movemap"]
     number("movemap", "cell_size", mp["cell_size"], 0, True)
     number("movemap", "robot_radius", mp["robot_radius"], 0, False)
+    number("movemap", "map_scale", mp["map_scale"], 0, True)
     dp = params["divide"]
     if dp["balance"] not in BALANCES:
         raise CovcliError(
@@ -158,6 +160,12 @@ def check_params(params: dict[str, dict]) -> None:
         check_trajectory(tp["speed"], tp["dt"], tp["max_turn_rate"], tp["smooth"], tp["clearance"])
     except CovcliError as exc:
         raise CovcliError(f"trajectory: {exc}") from None
+    from covcli.mcap_io import check_rate
+
+    try:
+        check_rate(params["mcap"]["rate"])
+    except CovcliError as exc:
+        raise CovcliError(f"mcap: {exc}") from None
 
 
 @dataclass
@@ -427,7 +435,10 @@ def run(
         key, blob, parsed = stage(name, version, stage_params, inputs, compute_text, check=check, **extra)
         return key, blob, parsed if parsed is not None else made[0]
 
-    map_model = load_map(map_path)
+    map_model = load_map(map_path, params["movemap"]["map_scale"])
+    for message in map_model.warnings:
+        if warn is not None:
+            warn(message)
     if sum(v is not None for v in (starts, start_set, random_starts)) != 1:
         raise CovcliError("give exactly one of --starts, --start-set (or 'starts'/'start_set' in the config)")
     if start_set is not None and start_set not in map_model.start_sets:
@@ -439,6 +450,8 @@ def run(
                                      "covcli.movemap",
                                      key_inputs=movemap_inputs(map_model), map_name=map_model.name)  # fmt: skip
     report.artefacts["movemap"] = movemap
+    if movemap_stage.no_free_cell_warning(movemap) and warn is not None:
+        warn(movemap_stage.no_free_cell_warning(movemap))
 
     if random_starts is not None:
         starts = divide_stage.random_starts(movemap, *random_starts)
@@ -494,6 +507,9 @@ def run(
                                      lambda: trajectory_stage.trajectory(plan, tp["speed"], tp["dt"], tp["max_turn_rate"], tp["smooth"], tp["clearance"]),
                                      "covcli.trajectory")  # fmt: skip
     report.artefacts["trajectory"] = traj
+    long_mission = trajectory_stage.long_mission_warning(traj)
+    if long_mission and warn is not None:
+        warn(long_mission)
     if traj.waits or traj.detours:  # also when the trajectory came from the cache
         cost = traj.makespan - (traj.makespan_without_waits or traj.makespan)
         say(f"trajectory: robots kept apart by {len(traj.waits)} wait(s) of {sum(w.duration for w in traj.waits):.1f} s"
@@ -507,11 +523,12 @@ def run(
 
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / "t.mcap"
-            write_mcap(path, plan, traj, {"plan.json": p_blob, "trajectory.json": t_blob})
+            write_mcap(path, plan, traj, {"plan.json": p_blob, "trajectory.json": t_blob}, rate=mp["rate"])
             return path.read_bytes()
 
+    mp = params["mcap"]
     _, mcap_blob, _ = stage(
-        "mcap", 1, {}, {"trajectory": t_key}, compute_mcap, ext="mcap", check=mcap_check(t_blob)
+        "mcap", 2, dict(mp), {"trajectory": t_key}, compute_mcap, ext="mcap", check=mcap_check(t_blob)
     )
 
     files = {"movemap.json": mm_blob, "division.json": d_blob, "plan.json": p_blob,

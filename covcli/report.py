@@ -5,7 +5,14 @@ Batch scripts read these instead of parsing the artefacts: ``covcli report plan.
 
 from __future__ import annotations
 
-from covcli.artefacts import DivisionV1, Envelope, MovemapV1, PlanV1, TrajectoryV1
+from covcli.artefacts import DivisionV1, Envelope, MovemapV1, PlanV1
+
+
+def _sizes(t) -> dict:
+    """Knots (trajectory version 2) or setpoints (version 1) of a trajectory or one of its robots."""
+    robots = getattr(t, "robots", [t])
+    name = "setpoints" if hasattr(robots[0], "setpoints") else "knots"
+    return {name: sum(getattr(r, name) for r in robots)}
 
 
 def metrics_of(artefact: Envelope, with_candidates: bool = False) -> dict:
@@ -35,18 +42,18 @@ def metrics_of(artefact: Envelope, with_candidates: bool = False) -> dict:
             for row, t, t_first in zip(out["per_robot"], tb.mission_times, first.mission_times):
                 row.update(cell_balanced_cells=first.cells[row["robot"]], cell_balanced_time_s=t_first,
                            mission_time_s=t)  # fmt: skip
-    elif isinstance(artefact, TrajectoryV1):
+    elif artefact.kind == "covcli.trajectory":
         out.update({"robots": len(artefact.robots), "makespan": artefact.makespan,
                     "lower_bound_s": artefact.lower_bound_s, "makespan_ratio": artefact.makespan_ratio,
                     "mean_mission_time": round(sum(r.mission_time for r in artefact.robots) / len(artefact.robots), 6),
                     "min_robot_distance": artefact.min_robot_distance,
-                    "setpoints": sum(r.setpoints for r in artefact.robots),
+                    **_sizes(artefact),
                     "waits": len(artefact.waits),
                     "wait_cost_s": round(artefact.makespan - (artefact.makespan_without_waits or artefact.makespan), 6)})  # fmt: skip
         waited = {}
         for w in artefact.waits:
             waited[w.robot] = waited.get(w.robot, 0.0) + w.duration
-        out["per_robot"] = [{"robot": r.index, "mission_time": r.mission_time, "setpoints": r.setpoints,
+        out["per_robot"] = [{"robot": r.index, "mission_time": r.mission_time, **_sizes(r),
                              "waiting_s": round(waited.get(r.index, 0.0), 6)}
                             for r in artefact.robots]  # fmt: skip
         if artefact.waits:

@@ -147,8 +147,8 @@ def test_random_starts_are_valid_and_repeatable(tmp_path):
 
 
 def test_sweep_results_failures_and_second_run(run_cli, tmp_path):
-    # a step of 1 microsecond makes every trajectory too long: those jobs fail at their last stage
-    text = SMALL.replace("{dt: 0.1}", "{max_turn_rate: 90}") + "  trajectory: {dt: [0.1, 0.000001]}\n"
+    # 50 m between robots is more than the arena has: those jobs fail at their last stage
+    text = SMALL.replace("{dt: 0.1}", "{max_turn_rate: 90}") + "  trajectory: {clearance: [0.0, 50.0]}\n"
     sweep = _write(tmp_path, text.replace("seed: [4, 5]", "seed: [4]"))
     out = tmp_path / "results"
     first = run_cli("batch", sweep, "-o", out, "--cache-dir", tmp_path / "cache", "--pictures")
@@ -159,9 +159,9 @@ def test_sweep_results_failures_and_second_run(run_cli, tmp_path):
     rows = _table(out / "results.csv")
     assert len(rows) == 32 and [int(r["index"]) for r in rows] == list(range(32))
     failed = [r for r in rows if r["status"] == "failed"]
-    assert {r["sweep.trajectory.dt"] for r in failed} == {"1e-06"} and len(failed) == 16
+    assert {r["sweep.trajectory.clearance"] for r in failed} == {"50.0"} and len(failed) == 16
     for r in failed:
-        assert r["failed_stage"] == "trajectory" and "choose a larger --dt" in r["error"]
+        assert r["failed_stage"] == "trajectory" and "resolve it" in r["error"]
         assert float(r["plan.overlap"]) >= 0 and r["trajectory.makespan"] == ""  # earlier stages kept
         assert {p.name for p in (out / "jobs" / r["job"]).iterdir()} == {
             "movemap.json", "division.json", "plan.json", "division.png", "plan.png", "result.json"}  # fmt: skip

@@ -155,13 +155,16 @@ def mg1_plan():
 
 
 def test_mg1_gets_a_trajectory_with_waits(mg1_plan):
+    from covcli.trajectory import setpoints
+
     t = trajectory(mg1_plan)
+    sampled = setpoints(t)
     assert t.waits and t.min_robot_distance >= 2 * t.robot_radius - 1e-6
     assert t.priority is not None and sorted(t.priority) == list(range(7))
     assert t.makespan >= t.makespan_without_waits
     for w in t.waits:
         assert w.robot != w.gives_way_to and "would come within" in w.reason
-        r = t.robots[w.robot]
+        r = sampled.robots[w.robot]
         times = np.array(r.t)
         held = (times > w.time + 1e-6) & (times < w.time + w.duration - 1e-6)
         assert held.any()  # every wait is longer than a setpoint step here
@@ -169,12 +172,11 @@ def test_mg1_gets_a_trajectory_with_waits(mg1_plan):
             np.array(r.y)[held], w.y, atol=1e-6
         )
         assert np.allclose(np.array(r.heading)[held], w.heading, atol=1e-3)
-    # the same knots checked again by the slow reference, on the pair that had to wait
+    # the stored knots checked again by the slow reference, on the pair that had to wait
     w = t.waits[0]
-    a, b = t.robots[w.robot], t.robots[w.gives_way_to]
-    ka = np.column_stack([a.t, a.x, a.y, a.heading])
-    kb = np.column_stack([b.t, b.x, b.y, b.heading])
-    assert collisions.closest_approach(ka, kb)[0] >= 2 * t.robot_radius - 1e-4  # setpoints: rounded to 1e-6
+    knots = t.robot_knots()
+    ka, kb = knots[w.robot], knots[w.gives_way_to]
+    assert collisions.closest_approach(ka, kb)[0] >= 2 * t.robot_radius - 1e-5  # knots: rounded to 1e-6
 
 
 def test_clearance_keeps_robots_further_apart(mg1_plan):

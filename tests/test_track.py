@@ -343,7 +343,7 @@ def test_mission_through_a_lossy_link(arena_one):
         result = host.run()
     assert result.ok, result.reason
     r = result.robots[0]
-    assert r.state == "done" and r.checksum == r.robot_checksum and r.knots > 2 * P.KNOTS_PER_CHUNK
+    assert r.state == "done" and r.checksum == r.robot_checksum and r.knots > P.KNOTS_PER_CHUNK  # 2+ chunks
     assert min(relay.counts.values()) > 0, relay.counts
     counts = robot.agent.counts
     assert counts["tag"] > 0 and counts["stale"] > 0

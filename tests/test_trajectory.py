@@ -15,10 +15,10 @@ from hypothesis import strategies as st
 from covcli import CovcliError
 from covcli.divide import divide
 from covcli.maps import MapModel, load_map
-from covcli.mcap_io import SCHEMAS, write_mcap
+from covcli.mcap_io import DEFAULT_RATE, SCHEMAS, pose_times, write_mcap
 from covcli.movemap import movement_map
 from covcli.plan import plan
-from covcli.trajectory import trajectory, waypoint_positions
+from covcli.trajectory import setpoints, trajectory, waypoint_positions
 
 from .conftest import ARENA
 
@@ -30,11 +30,12 @@ def arena_plan():
 
 
 def _columns(robot):
+    """A robot's setpoints (version 1) or knots (version 2) as four arrays."""
     return np.array(robot.t), np.array(robot.x), np.array(robot.y), np.array(robot.heading)
 
 
 def test_setpoints_are_evenly_spaced_at_the_speed(arena_plan):
-    traj = trajectory(arena_plan, speed=0.1, dt=0.02)
+    traj = setpoints(trajectory(arena_plan, speed=0.1, dt=0.02))
     for r, pr in zip(traj.robots, arena_plan.robots):
         t, x, y, h = _columns(r)
         assert np.allclose(np.diff(t), 0.02)
@@ -55,7 +56,7 @@ def test_setpoints_are_evenly_spaced_at_the_speed(arena_plan):
 
 def test_turns_take_time_at_the_turn_rate(arena_plan):
     fast = trajectory(arena_plan)
-    slow = trajectory(arena_plan, max_turn_rate=90.0)
+    slow = setpoints(trajectory(arena_plan, max_turn_rate=90.0))
     assert slow.makespan > fast.makespan
     for r in slow.robots:
         t, x, y, h = _columns(r)
@@ -117,8 +118,14 @@ def test_mcap_file_is_valid_and_follows_the_foxglove_layouts(tmp_path, arena_pla
                 assert all(li["type"] == 0 for li in lines)  # LINE_STRIP
         attachments = {a.name: a.data for a in reader.iter_attachments()}
         metadata = {m.name: m.metadata for m in reader.iter_metadata()}
-    assert counts["/tf"] == sum(r.setpoints for r in traj.robots)
-    assert all(counts[f"/robot_{r.index}/pose"] == r.setpoints for r in traj.robots)
+    # a pose at every knot and DEFAULT_RATE per second between them
+    expected = {r.index: len(pose_times(k, DEFAULT_RATE)) for r, k in zip(traj.robots, traj.robot_knots())}
+    assert counts["/tf"] == sum(expected.values())
+    assert all(counts[f"/robot_{i}/pose"] == n for i, n in expected.items())
+    assert all(
+        r.knots < n < r.knots + DEFAULT_RATE * r.mission_time + 2
+        for r, n in zip(traj.robots, expected.values())
+    )
     assert json.loads(attachments["trajectory.json"])["kind"] == "covcli.trajectory"
     assert json.loads(metadata["covcli"]["params"]) == {
         "clearance": 0.0,
@@ -155,8 +162,8 @@ def test_smoothing_never_leaves_the_legal_corridor(arena_plan, radius):
     from covcli.maps import map_model_from_artefact
     from covcli.movemap import segments_clear
 
-    sharp = trajectory(arena_plan, max_turn_rate=120.0)
-    smooth = trajectory(arena_plan, max_turn_rate=120.0, smooth=radius)
+    sharp = setpoints(trajectory(arena_plan, max_turn_rate=120.0))
+    smooth = setpoints(trajectory(arena_plan, max_turn_rate=120.0, smooth=radius))
     assert sum(r.corners_smoothed for r in smooth.robots) > 0
     model = map_model_from_artefact(arena_plan)
     g = arena_plan.grid
@@ -216,3 +223,169 @@ def test_fast_setpoint_messages_are_the_json_of_the_plain_ones(ns, index, x, y, 
           "translation": position, "rotation": rotation}  # fmt: skip
     pose = {"timestamp": stamp, "frame_id": "map", "pose": {"position": position, "orientation": rotation}}
     assert _setpoint_messages(ns, index, x, y, heading) == (_dumps(tf), _dumps(pose))
+
+
+# ------------------------------------------------------------------------------ knots (version 2)
+
+
+def _plain_knots(plan, robot, turn_rate=None):
+    """Reference: a robot's motion as the straightforward knots (one turn and one segment per
+    waypoint, nothing merged), for a plan without waits or smoothing."""
+    from covcli.trajectory import _knots
+
+    return _knots(waypoint_positions(plan, robot), robot.pose[2], 0.1, turn_rate)
+
+
+@pytest.mark.parametrize("turn_rate", [None, 90.0])
+@pytest.mark.parametrize("dt", [0.02, 0.37])
+def test_setpoints_from_the_knots_are_the_motion_sampled_exactly(arena_plan, turn_rate, dt):
+    from covcli.trajectory import sample
+
+    traj = trajectory(arena_plan, max_turn_rate=turn_rate, dt=0.02)
+    assert traj.version == 2 and not traj.waits
+    sampled = setpoints(traj, dt)
+    assert sampled.version == 1 and sampled.params["dt"] == dt
+    for r, pr in zip(sampled.robots, arena_plan.robots):
+        reference = _plain_knots(arena_plan, pr, turn_rate)
+        n = int(math.ceil(reference[-1, 0] / dt - 1e-9)) + 1
+        times = np.arange(n) * dt
+        want = sample(reference, times)
+        assert r.setpoints == n
+        assert np.allclose(r.t, times, atol=1e-6)
+        assert np.abs(np.array(r.x) - want[:, 0]).max() <= 2e-6
+        assert np.abs(np.array(r.y) - want[:, 1]).max() <= 2e-6
+        turned = (np.array(r.heading) - want[:, 2] + 180.0) % 360.0 - 180.0
+        assert np.abs(turned).max() <= 2e-4
+
+
+def test_knots_grow_with_turns_not_with_mission_seconds(arena_plan):
+    base = trajectory(arena_plan, dt=0.02)
+    assert [r.knots for r in trajectory(arena_plan, dt=0.5).robots] == [r.knots for r in base.robots]
+    slow = trajectory(arena_plan, speed=0.01)
+    assert slow.makespan == pytest.approx(10 * base.makespan, rel=1e-6)
+    assert [r.knots for r in slow.robots] == [r.knots for r in base.robots]
+    for r, pr in zip(base.robots, arena_plan.robots):
+        pts = waypoint_positions(arena_plan, pr)
+        d = np.diff(pts, axis=0)
+        turns = int(np.count_nonzero(np.abs(np.diff(np.arctan2(d[:, 1], d[:, 0]))) > 1e-9))
+        # a straight run is two knots; a sharp corner without turning time adds two at one instant
+        assert r.knots <= 2 * (turns + 2)
+        assert r.knots < len(_plain_knots(arena_plan, pr))  # the straight runs' inner knots are gone
+
+
+def _naive_compressed_equal(original: np.ndarray, compressed: np.ndarray, times: np.ndarray) -> bool:
+    from covcli.trajectory import sample
+
+    return bool(np.abs(sample(original, times) - sample(compressed, times)).max() <= 1e-7)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.sampled_from(
+                [0.0, 0.0, 0.5, 1.0, 2.5]
+            ),  # time steps, repeats (instantaneous changes) included
+            st.integers(-3, 3),
+            st.integers(-3, 3),
+            st.sampled_from([0.0, 0.0, 90.0, -45.0]),
+            st.integers(0, 3),  # extra knots inserted on the straight line to the next one
+        ),
+        min_size=1,
+        max_size=25,
+    )
+)
+def test_compress_knots_keeps_the_interpolation(rows):
+    from covcli.trajectory import compress_knots
+
+    base, t, h = [], 0.0, 0.0
+    for step, x, y, turn, _ in rows:
+        t += step
+        h += turn
+        base.append((t, float(x), float(y), h))
+    base = np.array(base)
+    # insert collinear knots (and exact repeats) that carry no information
+    full = [base[0]]
+    for (_, _, _, _, extra), a, b in zip(rows[1:], base[:-1], base[1:]):
+        for f in np.linspace(0, 1, extra + 2)[1:-1]:
+            if b[0] > a[0]:
+                full.append(a + f * (b - a))
+        if extra == 3:
+            full.append(full[-1].copy())  # a repeat
+        full.append(b)
+    full = np.array(full)
+    out = compress_knots(full)
+    times = np.unique(np.concatenate([full[:, 0], np.linspace(-1, full[-1, 0] + 1, 97)]))
+    assert _naive_compressed_equal(full, out, times)
+    # just after every instant too: a change of heading at one instant applies from then on
+    assert _naive_compressed_equal(full, out, times + 1e-9)
+    assert (
+        len(out) <= len(base)
+        and out[0].tolist() == full[0].tolist()
+        and out[-1].tolist() == full[-1].tolist()
+    )
+    assert all(any(np.array_equal(row, f) for f in full) for row in out)  # only original knots kept
+
+
+def test_version_1_trajectories_still_read_and_drive_everything(tmp_path, arena_plan, run_cli):
+    from covcli.artefacts import parse_artefact, save_artefact, to_text
+    from covcli.diff import diff_artefacts
+
+    traj = trajectory(arena_plan, max_turn_rate=90.0)
+    old = parse_artefact(to_text(setpoints(traj)), "old.json")
+    assert old.version == 1 and [len(k) for k in old.robot_knots()] == [r.setpoints for r in old.robots]
+    lines, data = diff_artefacts(traj, old)
+    assert "trajectories_changed" not in data, lines  # the same motion in both forms
+    moved = old.model_copy(deep=True)
+    moved.robots[1].x[50] += 0.01
+    assert "trajectories_changed" in diff_artefacts(traj, moved)[1]
+    write_mcap(tmp_path / "old.mcap", arena_plan, old, {})
+    save_artefact(old, tmp_path / "old.json")
+    report = run_cli("report", tmp_path / "old.json", "--json")
+    assert report.exit_code == 0 and json.loads(report.stdout)["setpoints"] == sum(
+        r.setpoints for r in old.robots
+    )
+
+
+def test_mcap_poses_follow_the_knots_at_the_rate(tmp_path, arena_plan):
+    from mcap.reader import make_reader
+
+    from covcli.trajectory import sample
+
+    traj = trajectory(arena_plan, max_turn_rate=90.0)
+    write_mcap(tmp_path / "t.mcap", arena_plan, traj, {}, rate=4.0)
+    knots = traj.robot_knots()
+    seen = {r.index: [] for r in traj.robots}
+    with open(tmp_path / "t.mcap", "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(
+            topics=[f"/robot_{r.index}/pose" for r in traj.robots]
+        ):
+            data = json.loads(message.data)
+            seen[int(channel.topic.split("_")[1].split("/")[0])].append(
+                (message.log_time / 1e9, data["pose"]["position"]["x"], data["pose"]["position"]["y"],
+                 data["pose"]["orientation"]["z"], data["pose"]["orientation"]["w"])
+            )  # fmt: skip
+    for i, rows in seen.items():
+        rows = np.array(rows)
+        k = knots[i]
+        assert set(np.round(k[:, 0], 6)) <= set(np.round(rows[:, 0], 6))  # every knot
+        gaps = np.diff(rows[:, 0])
+        assert gaps.max() <= 0.25 + 1e-9 and rows[-1, 0] == pytest.approx(k[-1, 0], abs=1e-6)
+        want = sample(k, rows[:, 0])
+        assert np.abs(rows[:, 1:3] - want[:, :2]).max() < 1e-9
+        yaw = 2 * np.arctan2(rows[:, 3], rows[:, 4])
+        assert np.abs((np.degrees(yaw) - want[:, 2] + 180) % 360 - 180).max() < 1e-6
+
+
+def test_long_missions_get_a_lower_rate_and_a_warning(arena_plan):
+    from covcli.mcap_io import MAX_RATE_POSES, effective_rate
+    from covcli.trajectory import long_mission_warning
+
+    traj = trajectory(arena_plan)
+    assert effective_rate(traj, 10.0) == 10.0 and long_mission_warning(traj) is None
+    slow = trajectory(arena_plan, speed=1e-4)  # about 4 days
+    seconds = sum(r.mission_time for r in slow.robots)
+    assert effective_rate(slow, 10.0) == pytest.approx(MAX_RATE_POSES / seconds)
+    assert "check the map's scale" in long_mission_warning(slow)
+    with pytest.raises(CovcliError, match="rate must be a positive number"):
+        effective_rate(traj, 0.0)

@@ -5,7 +5,8 @@ Formats:
 - covcli's native YAML (``.yaml``/``.yml`` without an ``image`` key): bounds or a boundary polygon,
   polygon obstacles, walls as widened segments, named start sets (see ``native.py``);
 - ROS map_server YAML + PGM/PNG (``.yaml`` with an ``image`` key; see ``ros.py``);
-- Moving AI ``.map`` (see ``movingai.py``).
+- Moving AI ``.map`` (see ``movingai.py``);
+- GeoJSON (``.geojson``) and WKT (``.wkt``) vector maps (see ``vector.py``).
 """
 
 from __future__ import annotations
@@ -19,9 +20,14 @@ __all__ = ["MapModel", "RasterObstacles", "load_map", "detect_format", "map_mode
 
 
 def detect_format(path: Path, blob: bytes) -> str:
-    """'movingai', 'ros' or 'covcli-yaml', from the extension, confirmed by the content."""
+    """'movingai', 'ros', 'covcli-yaml', 'geojson' or 'wkt', from the extension, confirmed by the
+    content."""
     ext = path.suffix.lower()
     head = blob[:256].lstrip().lower()
+    if ext == ".geojson" or (ext == ".json" and b"featurecollection" in blob[:4096].lower()):
+        return "geojson"
+    if ext == ".wkt":
+        return "wkt"
     if ext == ".map" or (ext not in (".yaml", ".yml") and head.startswith(b"type ")):
         return "movingai"
     if ext in (".yaml", ".yml"):
@@ -35,21 +41,44 @@ def detect_format(path: Path, blob: bytes) -> str:
             "give the .yaml file"
         )
     raise CovcliError(
-        f"{path}: unknown map format '{ext or '(no extension)'}' (expected covcli .yaml, ROS map_server .yaml or Moving AI .map)"
+        f"{path}: unknown map format '{ext or '(no extension)'}' (expected covcli .yaml, ROS map_server .yaml, Moving AI .map, .geojson or .wkt)"
     )
 
 
-def load_map(path: str | Path) -> MapModel:
-    """Read any supported map file into a :class:`MapModel`."""
+def check_map_scale(map_scale) -> None:
+    import math
+
+    if map_scale is None:
+        return
+    if (
+        isinstance(map_scale, bool)
+        or not isinstance(map_scale, (int, float))
+        or not (math.isfinite(map_scale) and map_scale > 0)
+    ):
+        raise CovcliError(f"map scale must be a positive number of metres per character, got {map_scale!r}")
+
+
+def load_map(path: str | Path, map_scale: float | None = None) -> MapModel:
+    """Read any supported map file into a :class:`MapModel`. ``map_scale``: metres per character
+    of a Moving AI map (the one format without a scale of its own)."""
     from covcli.input_files import read_input
 
+    check_map_scale(map_scale)
     path = Path(path)
     blob = read_input(path, "map file")
     fmt = detect_format(path, blob)
+    if map_scale is not None and fmt != "movingai":
+        raise CovcliError(
+            f"{path}: a map scale applies to Moving AI maps only (this {fmt} map has its own units)"
+        )
     if fmt == "movingai":
         from covcli.maps.movingai import read_movingai
 
-        return read_movingai(path, blob)
+        return read_movingai(path, blob, map_scale)
+    if fmt in ("geojson", "wkt"):
+        from covcli.maps.vector import read_geojson, read_wkt
+
+        return (read_geojson if fmt == "geojson" else read_wkt)(path, blob)
     if fmt == "ros":
         from covcli.maps.ros import read_ros
 

@@ -40,7 +40,7 @@ class MapModel:
     """
 
     name: str
-    format: str  # "covcli-yaml" | "ros" | "movingai"
+    format: str  # "covcli-yaml" | "ros" | "movingai" | "geojson" | "wkt"
     bounds: tuple[float, float, float, float]
     polygons: list = field(default_factory=list)  # shapely Polygons
     raster: RasterObstacles | None = None
@@ -51,6 +51,7 @@ class MapModel:
     start_sets: dict[str, list[tuple[float, float, float]]] = field(default_factory=dict)
     source_hashes: dict[str, str] = field(default_factory=dict)  # role -> sha256 of the bytes read
     source_files: list[str] = field(default_factory=list)  # files read besides the map file itself
+    warnings: list[str] = field(default_factory=list)  # what a user should know (e.g. a scale assumed)
 
     def __post_init__(self):
         import math

@@ -1,7 +1,8 @@
 """Moving AI benchmark ``.map`` files (https://movingai.com/benchmarks/formats.html).
 
-One character is one pixel of side 1 (the format has no scale), so cell sizes and radii are in
-pixels. Passable: ``.`` ``G`` ``S``; blocked: ``@`` ``O`` ``T`` ``W``. The file's first map line is
+The format has no scale: one character is ``scale`` metres (``--map-scale``, movemap parameter
+``map_scale``), 1 m when none is given, with a warning, since a robot's mission time depends on it.
+The default cell is one character and the default robot radius a quarter of one. Passable: ``.`` ``G`` ``S``; blocked: ``@`` ``O`` ``T`` ``W``. The file's first map line is
 the top of the map: covcli's y points up, so the last line becomes row ``iy = 0``.
 """
 
@@ -18,12 +19,14 @@ from covcli.maps.model import MapModel, RasterObstacles
 PASSABLE = frozenset(".GS")
 BLOCKED = frozenset("@OTW")
 _PASSABLE_CODES = np.frombuffer("".join(sorted(PASSABLE)).encode("ascii"), dtype=np.uint8)
-#: Defaults for a format without scale: one cell per character, a robot half a cell wide.
+#: Defaults for a format without scale, in characters: one cell per character, a robot half a
+#: cell wide; and metres per character when no scale is given.
 DEFAULT_CELL_SIZE = 1.0
 DEFAULT_ROBOT_RADIUS = 0.25
+DEFAULT_SCALE = 1.0
 
 
-def read_movingai(path: Path, blob: bytes) -> MapModel:
+def read_movingai(path: Path, blob: bytes, scale: float | None = None) -> MapModel:
     try:
         text = blob.decode("ascii")
     except UnicodeDecodeError:
@@ -71,14 +74,22 @@ def read_movingai(path: Path, blob: bytes) -> MapModel:
             raise CovcliError(f"{path}: map line {j + 1}: unknown terrain character {sorted(bad)[0]!r}")
         codes = np.frombuffer(row.encode("ascii"), dtype=np.uint8)
         blocked[j] = ~np.isin(codes, _PASSABLE_CODES)
-    raster = RasterObstacles(blocked=blocked[::-1].copy(), resolution=1.0, origin=(0.0, 0.0))
+    warnings = []
+    if scale is None:
+        scale = DEFAULT_SCALE
+        warnings.append(
+            f"{path.name}: Moving AI maps have no scale; taking {DEFAULT_SCALE:g} m per character "
+            "(give --map-scale, or map_scale in the movemap config, for the real size)"
+        )
+    raster = RasterObstacles(blocked=blocked[::-1].copy(), resolution=scale, origin=(0.0, 0.0))
     return MapModel(
         name=path.stem,
         format="movingai",
         bounds=raster.bounds,
         raster=raster,
         boundary_is_wall=True,
-        robot_radius=DEFAULT_ROBOT_RADIUS,
-        cell_size=DEFAULT_CELL_SIZE,
+        robot_radius=DEFAULT_ROBOT_RADIUS * scale,
+        cell_size=DEFAULT_CELL_SIZE * scale,
         source_hashes={"map": sha256_of_bytes(blob)},
+        warnings=warnings,
     )

@@ -7,8 +7,13 @@ It is free when p < free_thresh; occupied and unknown pixels are both obstacles 
 coverage robot must not plan through space nobody has seen. In ``raw`` mode the value is the
 occupancy in percent (0..100) and anything else is unknown.
 
-covcli reads one extra key that map_server ignores: ``robot_radius`` (metres), used as the default
-of ``--robot-radius``.
+``negate`` may be 0/1 or false/true (as Nav2's map_io reads it). covcli reads two extra keys
+that map_server ignores: ``robot_radius`` (metres), used as the default of ``--robot-radius``, and
+``alpha``, for images whose transparency carries meaning: ``ignore`` (the default: the colour
+decides, as map_server does in trinary mode; in scale mode a pixel that is not opaque is unknown,
+as there), ``transparent-is-free`` (pixels with alpha below one half are free, e.g. obstacles
+drawn on a transparent canvas) or ``transparent-is-blocked`` (they are obstacles). A map without a
+single free pixel loads with a warning.
 """
 
 from __future__ import annotations
@@ -92,6 +97,8 @@ def read_pgm(path: Path, blob: bytes) -> np.ndarray:
     return (values / maxval).reshape(height, width)
 
 
+#: Values of the ``alpha`` key: what transparent pixels mean.
+ALPHA_RULES = ("ignore", "transparent-is-free", "transparent-is-blocked")
 #: Image formats read (what map_server's image loader is used with); others are refused unopened.
 IMAGE_FORMATS = ["PNG", "PPM", "BMP", "JPEG", "TIFF", "GIF"]
 #: Largest occupancy image covcli reads (it is held as floats: about 40 bytes a pixel at the peak).
@@ -165,7 +172,15 @@ def read_ros(path: Path, blob: bytes) -> MapModel:
         raise CovcliError(
             f"{path}: origin yaw {rest[0]:g} is not supported (covcli needs an axis-aligned map)"
         )
-    negate = int(_number(path, data, "negate", 0.0))
+    negate = data.get("negate", 0)
+    if negate not in (0, 1) or not isinstance(negate, (bool, int, float)):  # YAML true/false, 0/1
+        raise CovcliError(f"{path}: 'negate' must be 0, 1, false or true, got {repr(negate)[:40]}")
+    negate = bool(negate)
+    alpha_rule = data.get("alpha", "ignore")
+    if alpha_rule not in ALPHA_RULES:
+        raise CovcliError(
+            f"{path}: 'alpha' must be one of {', '.join(ALPHA_RULES)}, got {repr(alpha_rule)[:40]}"
+        )
     occupied = _number(path, data, "occupied_thresh", 0.65)
     free = _number(path, data, "free_thresh", 0.196)
     if not (0 <= free <= occupied <= 1):
@@ -187,8 +202,17 @@ def read_ros(path: Path, blob: bytes) -> MapModel:
     else:
         p = grey if negate else 1.0 - grey
         is_free = p < free
-        if mode == "scale" and alpha is not None:
+        if mode == "scale" and alpha is not None and alpha_rule == "ignore":
             is_free &= alpha >= 1.0
+    if alpha is not None and alpha_rule != "ignore":
+        transparent = alpha < 0.5
+        is_free = np.where(transparent, alpha_rule == "transparent-is-free", is_free)
+    warnings = []
+    if not is_free.any():
+        hint = "negate, the thresholds and mode"
+        if alpha is not None and (alpha < 0.5).any():
+            hint += ", and 'alpha: transparent-is-free' (the image has transparent pixels)"
+        warnings.append(f"{path.name}: no pixel of {image_path.name} is free (check {hint})")
     raster = RasterObstacles(blocked=~is_free[::-1].copy(), resolution=resolution, origin=(ox, oy))
     return MapModel(
         name=path.stem,
@@ -200,4 +224,5 @@ def read_ros(path: Path, blob: bytes) -> MapModel:
         cell_size=None,
         source_hashes={"map": sha256_of_bytes(blob), "image": sha256_of_bytes(image_blob)},
         source_files=[str(image_path)],
+        warnings=warnings,
     )

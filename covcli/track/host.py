@@ -26,7 +26,7 @@ import uuid
 from dataclasses import dataclass, field
 
 from covcli import CovcliError, __version__
-from covcli.artefacts import TrajectoryV1, content_hash
+from covcli.artefacts import Trajectory, content_hash
 from covcli.track import protocol as P
 from covcli.track.transport import LinkAddress, open_link, parse_link_url
 
@@ -101,7 +101,7 @@ class RobotLink:
 
 
 class Host:
-    def __init__(self, traj: TrajectoryV1, robots: dict[int, str], log_path=None, max_error=None,
+    def __init__(self, traj: Trajectory, robots: dict[int, str], log_path=None, max_error=None,
                  connect_timeout=3.0, link_timeout=1.0, start_delay=0.5, progress=None, upload_timeout=60.0,
                  keys: dict[int, bytes] | None = None):  # fmt: skip
         indexes = sorted(r.index for r in traj.robots)
@@ -128,8 +128,9 @@ class Host:
         self.t0 = time.monotonic()
         self.keys = {i: (keys or {}).get(i, b"") for i in robots}  # b"": unauthenticated (--insecure)
         self.robots = {}
-        for r in traj.robots:
-            knots = P.setpoint_knots(r.t, r.x, r.y, r.heading)
+        for r, k in zip(traj.robots, traj.robot_knots()):
+            # version 2 holds knots already; version 1's setpoints are thinned to the knots they need
+            knots = P.setpoint_knots(*k.T) if traj.version == 1 else [tuple(map(float, row)) for row in k]
             self.robots[r.index] = RobotLink(r.index, addresses[r.index], knots)
         self.references = {r.index: P.Reference(self.robots[r.index].knots) for r in traj.robots}
         self.log = None
@@ -597,7 +598,7 @@ def _list(values) -> str:
     return ", ".join(map(str, values))
 
 
-def track(traj: TrajectoryV1, robots: dict[int, str], log_path=None, max_error=None, connect_timeout=3.0,
+def track(traj: Trajectory, robots: dict[int, str], log_path=None, max_error=None, connect_timeout=3.0,
           link_timeout=1.0, start_delay=0.5, progress=None, keys: dict[int, bytes] | None = None) -> TrackResult:  # fmt: skip
     """Run one mission (see the module docstring). ``robots`` maps robot index -> URL, ``keys``
     robot index -> the key it shares with the host (missing or b"": frames carry a tag anyone

@@ -1,12 +1,16 @@
 """Stage 4: timed reference trajectories (report section 5.1.1).
 
-Each robot follows its waypoints (cell centres) at a constant ``speed`` along straight segments;
-setpoints ``(t, x, y, heading)`` are taken every ``dt`` seconds, so on a straight segment they
-are equally spaced, ``speed * dt`` apart, and the heading points along the segment, towards the
-next setpoint. A differential-drive robot turns in place at corners: with ``max_turn_rate``
-(degrees per second) the turn takes ``|turn| / max_turn_rate`` seconds, during which the robot
-stands still and the heading changes linearly the short way round (the first turn is from the
-start pose's heading). Without it the heading jumps at corners.
+Each robot follows its waypoints (cell centres) at a constant ``speed`` along straight segments,
+the heading along the segment. The artefact (version 2) stores each robot's motion as knots
+``(t, x, y, heading)`` between which it is linear in time: a straight run is two knots however
+long, so the file grows with turns and waits, not with mission seconds. The report's setpoints,
+one every ``dt`` seconds (equally spaced, ``speed * dt`` apart on a straight segment), are that
+interpolation sampled (:func:`sample`, :func:`setpoints`; ``covcli export --format setpoints``).
+
+A differential-drive robot turns in place at corners: with ``max_turn_rate`` (degrees per second)
+the turn takes ``|turn| / max_turn_rate`` seconds, during which the robot stands still and the
+heading changes linearly the short way round (the first turn is from the start pose's heading).
+Without it the heading jumps at corners (two knots at one instant).
 
 A robot that has finished stays at its last waypoint. Two robots closer than two robot radii
 (plus ``clearance``) at the same instant would touch (touching exactly, as two robots of one cell's
@@ -26,18 +30,23 @@ from covcli import CovcliError
 from covcli.artefacts import (
     PRODUCER,
     PlanV1,
+    RobotKnots,
     RobotTrajectory,
     TrajectoryDetour,
     TrajectoryV1,
+    TrajectoryV2,
     TrajectoryWait,
     content_hash,
 )
 from covcli.trajectory import collisions
 
 #: Bumped whenever the trajectory of the same inputs changes (part of the `run` cache key).
-STAGE_VERSION = 2  # 2: exact (continuous) closest approach, conflicts resolved by waits, lower bound
-#: Decimal places kept in the artefact: micrometres, microseconds, 1e-4 degrees.
-_ROUND_XY, _ROUND_T, _ROUND_DEG = 6, 6, 4
+STAGE_VERSION = 3  # 3: knots (artefact version 2); 2: exact closest approach, waits, lower bound
+#: Decimal places kept in the artefact: micrometres, microseconds, 1e-4 degrees (1e-6 for the
+#: unwrapped headings of knots, which setpoints are interpolated from).
+_ROUND_XY, _ROUND_T, _ROUND_DEG, _ROUND_KNOT_DEG = 6, 6, 4, 6
+#: Most setpoints :func:`setpoints` makes (about 1.6 GB of floats before JSON).
+MAX_SETPOINTS = 20_000_000
 
 
 def waypoint_positions(plan: PlanV1, robot) -> np.ndarray:
@@ -221,6 +230,91 @@ def sample(knots: np.ndarray, times: np.ndarray) -> np.ndarray:
     return out
 
 
+#: A mission longer than this (s) gets a warning: most likely the map's scale is not what was meant.
+LONG_MISSION_S = 24 * 3600.0
+
+
+def long_mission_warning(traj) -> str | None:
+    """A warning for a mission of more than a day, or None."""
+    if traj.makespan <= LONG_MISSION_S:
+        return None
+    speed = traj.params.get("speed")
+    hint = (
+        " (a Moving AI map: give --map-scale, metres per character)" if traj.map.format == "movingai" else ""
+    )
+    return (
+        f"the mission takes {traj.makespan / 3600:,.0f} h at {speed:g} m/s: check the map's scale and the "
+        f"speed{hint}"
+    )
+
+
+def compress_knots(knots: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+    """The knots without those that interpolation does not need: repeats, middle knots of several
+    at one instant, and knots on the straight line (in t, x, y, heading) between their neighbours.
+
+    A knot on the line between its neighbours means the motion has the same velocity on both
+    sides, so every knot of a run of such knots can go at once: the interpolation of what is left
+    equals the original at every time (within ``tol``, far below the artefact's rounding)."""
+    k = np.asarray(knots, dtype=float)
+    if len(k) < 3:
+        return k
+    # repeats: the same instant and the same pose
+    same = np.all(np.abs(np.diff(k, axis=0)) <= tol, axis=1)
+    k = k[np.concatenate([[True], ~same])]
+    if len(k) < 3:
+        return k
+    t = k[:, 0]
+    prev, mid, nxt = k[:-2], k[1:-1], k[2:]
+    keep = np.ones(len(k), dtype=bool)
+    # of several knots at one instant only the first (reached from before) and last (left from) count
+    keep[1:-1] &= ~((t[:-2] == t[1:-1]) & (t[1:-1] == t[2:]))
+    span = nxt[:, 0] - prev[:, 0]
+    inner = (prev[:, 0] < mid[:, 0]) & (mid[:, 0] < nxt[:, 0])
+    f = np.where(inner, (mid[:, 0] - prev[:, 0]) / np.where(span > 0, span, 1.0), 0.0)
+    line = prev[:, 1:] + f[:, None] * (nxt[:, 1:] - prev[:, 1:])
+    keep[1:-1] &= ~(inner & np.all(np.abs(line - mid[:, 1:]) <= tol, axis=1))
+    return k[keep]
+
+
+def setpoints(traj, dt: float | None = None) -> TrajectoryV1:
+    """The report's sampled form of a trajectory: every robot's pose every ``dt`` seconds (the
+    trajectory's own ``dt`` by default) until it arrives, as a version-1 artefact. Exact: each
+    setpoint is the knots' interpolation at k * dt (:func:`sample`)."""
+    dt = float(traj.params.get("dt", 0.02) if dt is None else dt)
+    if not (math.isfinite(dt) and dt >= 1e-6):
+        raise CovcliError(f"dt must be a number of seconds >= 1e-06, got {dt:g}")
+    knots = traj.robot_knots()
+    total = sum(int(math.ceil(float(k[-1, 0]) / dt - 1e-9)) + 1 for k in knots)
+    if total > MAX_SETPOINTS:
+        raise CovcliError(f"{total:,} setpoints of {dt:g} s: choose a larger --dt")
+    robots = []
+    for r, k in zip(traj.robots, knots):
+        n = int(math.ceil(r.mission_time / dt - 1e-9)) + 1  # this robot's own setpoints, up to its arrival
+        times = np.arange(n) * dt
+        track = sample(k, times)
+        robots.append(
+            RobotTrajectory(
+                index=r.index,
+                mission_time=r.mission_time,
+                setpoints=n,
+                corners_smoothed=r.corners_smoothed,
+                corners_sharp=r.corners_sharp,
+                t=np.round(times, _ROUND_T).tolist(),
+                x=np.round(track[:, 0], _ROUND_XY).tolist(),
+                y=np.round(track[:, 1], _ROUND_XY).tolist(),
+                heading=np.round(_wrap(track[:, 2]), _ROUND_DEG).tolist(),
+            )
+        )
+    fields = traj.model_dump(exclude={"kind", "version", "producer", "inputs", "params", "robots"})
+    return TrajectoryV1(
+        producer=PRODUCER,
+        inputs={"trajectory": content_hash(traj)},
+        params={**traj.params, "dt": dt},
+        robots=robots,
+        **fields,
+    )
+
+
 def _wrap(deg: np.ndarray) -> np.ndarray:
     """Angles in (-180, 180]."""
     w = (deg + 180.0) % 360.0 - 180.0
@@ -299,8 +393,8 @@ def trajectory(
     max_turn_rate: float | None = None,
     smooth: float | None = None,
     clearance: float = 0.0,
-) -> TrajectoryV1:
-    """Timed setpoints for every robot of a plan (see the module docstring).
+) -> TrajectoryV2:
+    """The timed path of every robot of a plan as knots (see the module docstring).
 
     ``smooth`` rounds corners with arcs of that radius (metres) where :func:`smooth_corners` finds
     them safe: every point of the arc inside the robot's own region, and the arc clear of every
@@ -366,28 +460,23 @@ def trajectory(
     durations = [float(k[-1, 0]) for k in knots]
     makespan = max(durations)
     bound = max(plan.team.bound_any_division_m, plan.team.bound_this_division_m) / speed
-    steps = int(math.ceil(makespan / dt - 1e-9))
-    if steps > 20_000_000:
-        raise CovcliError(f"{steps:,} time steps of {dt:g} s: choose a larger --dt")
-    times = np.arange(steps + 1) * dt
-    tracks = [sample(k, times) for k in knots]
     robots = []
-    for r, track, duration, (done, sharp) in zip(plan.robots, tracks, durations, corners):
-        n = int(math.ceil(duration / dt - 1e-9)) + 1  # this robot's own setpoints, up to its arrival
+    for r, k, duration, (done, sharp) in zip(plan.robots, knots, durations, corners):
+        k = compress_knots(k)
         robots.append(
-            RobotTrajectory(
+            RobotKnots(
                 index=r.index,
                 mission_time=round(duration, _ROUND_T),
-                setpoints=n,
+                knots=len(k),
                 corners_smoothed=done,
                 corners_sharp=sharp,
-                t=np.round(times[:n], _ROUND_T).tolist(),
-                x=np.round(track[:n, 0], _ROUND_XY).tolist(),
-                y=np.round(track[:n, 1], _ROUND_XY).tolist(),
-                heading=np.round(_wrap(track[:n, 2]), _ROUND_DEG).tolist(),
+                t=np.round(k[:, 0], _ROUND_T).tolist(),
+                x=np.round(k[:, 1], _ROUND_XY).tolist(),
+                y=np.round(k[:, 2], _ROUND_XY).tolist(),
+                heading=np.round(k[:, 3], _ROUND_KNOT_DEG).tolist(),
             )
         )
-    return TrajectoryV1(
+    return TrajectoryV2(
         producer=PRODUCER,
         inputs={"plan": content_hash(plan)},
         params={
