@@ -21,7 +21,11 @@ are 1 m). Writes ``benchmarks/results/scaling.md`` and the log-log plot ``scalin
 No ratio against a reference is claimed here; the in-process ratios against plain references are
 in bench_movemap.py, bench_divide.py and bench_plan.py (``make bench`` runs all four).
 
-Run: ``make bench`` or ``.venv/bin/python benchmarks/bench_pipeline.py [--quick]``.
+A fourth table compares the trajectory and MCAP files (knots) with the sampled form of the same
+trajectory (every setpoint), both made in one process; ``--only-sizes`` runs just that table
+(into ``benchmarks/results/trajectory_sizes.md``).
+
+Run: ``make bench`` or ``.venv/bin/python benchmarks/bench_pipeline.py [--quick] [--only-sizes]``.
 """
 
 from __future__ import annotations
@@ -277,6 +281,9 @@ def main() -> None:
             config = {"movemap": {"map_scale": 1.0}, "divide": {"ignore_unreachable": True, **CAPPED}}
             case = {"map": str(SHARED / f"{name}.map"), "random": [robots, 1], "config": config}
             say(size_row(f"Moving AI {name}", in_child(case, "--sizes")))
+    if "--only-sizes" in sys.argv:
+        (OUT / "trajectory_sizes.md").write_text("\n".join(lines) + "\n")
+        return
 
     with tempfile.TemporaryDirectory() as tmp:
         sizes = [64, 128, 256] if quick else [64, 128, 256, 512, 1024]

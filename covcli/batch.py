@@ -469,6 +469,11 @@ def _local(specs: list[dict], args: tuple, jobs: int) -> Iterator[tuple[dict, di
             proc.join(2.0)
             if proc.is_alive():
                 proc.kill()
+        # the interpreter's exit handler would wake the pool's manager thread through a pipe that
+        # the shutdown below may already have closed (a traceback after "interrupted"): forget it
+        import concurrent.futures.process as cfp
+
+        getattr(cfp, "_threads_wakeups", {}).pop(getattr(pool, "_executor_manager_thread", None), None)
         raise
     finally:
         # a worker stopped in the middle of sending its result can leave the pool's result pipe

@@ -370,6 +370,9 @@ def trajectory_command(
         typer.Option(help="Keep robots this much further apart than touching (m); waits resolve conflicts."),
     ] = 0.0,
     rate: Annotated[float, typer.Option(help="MCAP: poses per second of mission time between knots.")] = 10.0,
+    foxglove_layout: Annotated[
+        str | None, typer.Option(help="Also write a Foxglove layout for the MCAP file (JSON).")
+    ] = None,
     quiet: QuietOpt = False,
 ) -> None:
     """The timed path (t, x, y, heading) of every robot as knots; optionally an MCAP file.
@@ -387,6 +390,8 @@ def trajectory_command(
     _check_output(output, plan_file)
     if mcap is not None:
         _check_output(mcap, plan_file, output)
+    if foxglove_layout is not None:
+        _check_output(foxglove_layout, plan_file, output)
     from covcli.mcap_io import check_rate
 
     check_rate(rate)
@@ -399,6 +404,13 @@ def trajectory_command(
 
         write_mcap(mcap, plan, result, {"plan.json": plan, "trajectory.json": result}, rate=rate)
     save_artefact(result, output)
+    if foxglove_layout is not None:
+        import json
+
+        from covcli.artefacts import write_text_atomic
+        from covcli.mcap_io import foxglove_layout as layout_of
+
+        write_text_atomic(foxglove_layout, json.dumps(layout_of(result), indent=1, sort_keys=True) + "\n")
     from covcli.trajectory import long_mission_warning
 
     if long_mission_warning(result):
@@ -692,11 +704,17 @@ def export_command(
     csv: trajectory rows t,x,y,yaw (yaw in radians) every --dt s, or plan waypoints x,y.
     geojson: regions (polygons), paths (line strings) and starts (points) in map metres.
     rosbag2: a trajectory and its --plan as a ROS 2 bag folder (MCAP storage): /map, /regions,
-    /robot_i/plan, /tf and /robot_i/pose.
+    /robot_i/plan, /tf and /robot_i/pose; or a covcli track log (.mcap): its poses.
     """
     from covcli.artefacts import load_artefact, write_text_atomic
     from covcli.export import export
 
+    if fmt is ExportFormat.rosbag2 and artefact_file.endswith(".mcap"):  # a covcli track log
+        from covcli.rosbag import track_log_to_rosbag2
+
+        counts = track_log_to_rosbag2(artefact_file, output)
+        _info(f"{output}: rosbag2 of the track log, {sum(counts.values()):,} messages", quiet)
+        return
     if fmt is ExportFormat.rosbag2:
         from covcli.rosbag import write_rosbag2
 
@@ -872,6 +890,9 @@ def track_command(
         ),
     ],
     log: Annotated[str | None, typer.Option(help="MCAP log of every frame and pose (Foxglove).")] = None,
+    log_rosbag2: Annotated[
+        str | None, typer.Option(help="Also write the logged poses as a rosbag2 folder (needs --log).")
+    ] = None,
     max_error: Annotated[
         float | None, typer.Option(help="Stop every robot when one is this far (m) from its reference.")
     ] = None,
@@ -902,6 +923,8 @@ def track_command(
     traj = load_artefact(trajectory_file, expect="covcli.trajectory")
     if log is not None:
         _check_output(log, trajectory_file)
+    if log_rosbag2 is not None and log is None:
+        raise CovcliError("--log-rosbag2 converts the MCAP log: give --log FILE too")
     progress = _TrackProgress(enabled=not quiet and sys.stderr.isatty())
     result = track(traj, robots, log_path=log, max_error=max_error, connect_timeout=connect_timeout,
                    link_timeout=link_timeout, start_delay=start_delay, progress=progress, keys=keys)  # fmt: skip
@@ -912,12 +935,16 @@ def track_command(
             typer.echo(f"robot {r.index} ({r.url}): {r.state}, {100 * r.completion:.1f} % of the trajectory, tracking "
                        f"error RMS {100 * r.rms_error:.2f} cm, max {100 * r.max_error:.2f} cm "
                        f"({r.samples} poses logged)")  # fmt: skip
+    if log_rosbag2 is not None and Path(log).is_file():
+        from covcli.rosbag import track_log_to_rosbag2
+
+        track_log_to_rosbag2(log, log_rosbag2)
     if not result.ok:
         told = " (every robot was told to stop)" if result.connected else ""
         kept = f"; log in {log}" if log is not None and result.connected else ""
         raise CovcliError(f"{result.reason}{told}{kept}")
     if log is not None:
-        _info(f"{log}: MCAP log", quiet)
+        _info(f"{log}: MCAP log" + (f"; {log_rosbag2}: rosbag2" if log_rosbag2 else ""), quiet)
 
 
 @app.command("sim-robot")
@@ -1035,17 +1062,31 @@ def main(argv: list[str] | None = None) -> None:
     args = sys.argv[1:] if argv is None else argv
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _on_sigterm)
+
+    def stop(code: int):
+        # interrupted, as a process of its own: the exit handlers join a worker pool's manager
+        # thread, which a worker killed in the middle of sending its result can leave blocked for
+        # good; if leaving takes more than a few seconds, go without them (every output was
+        # written, atomically, before this point)
+        if argv is None:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            watchdog = threading.Timer(5.0, os._exit, args=(code,))
+            watchdog.daemon = True
+            watchdog.start()
+        sys.exit(code)
+
     try:
         rc = app(args=args, prog_name="covcli", standalone_mode=False)
     except _Terminated:
         typer.echo("covcli: terminated", err=True)
-        sys.exit(143)
+        stop(143)
     except CovcliError as exc:
         typer.echo(f"covcli: error: {exc}", err=True)
         sys.exit(EXIT_ERROR)
     except KeyboardInterrupt:
         typer.echo("covcli: terminated" if _TERMINATED else "covcli: interrupted", err=True)
-        sys.exit(143 if _TERMINATED else 130)
+        stop(143 if _TERMINATED else 130)
     except BrokenPipeError:
         sys.exit(EXIT_ERROR)
     except OSError as exc:  # the file system said no (full disk, permissions, /proc, ...): the user's to fix
@@ -1055,7 +1096,7 @@ def main(argv: list[str] | None = None) -> None:
     except Exception as exc:  # noqa: BLE001 - the last line of defence against tracebacks
         if type(exc).__name__ == "Abort":  # what typer makes of Ctrl-C (and SIGTERM) inside a command
             typer.echo("covcli: terminated" if _TERMINATED else "covcli: interrupted", err=True)
-            sys.exit(143 if _TERMINATED else 130)
+            stop(143 if _TERMINATED else 130)
         usage = getattr(exc, "format_message", None)
         if callable(usage) and hasattr(exc, "exit_code"):  # typer/click usage errors
             ctx = getattr(exc, "ctx", None)
@@ -1072,7 +1113,8 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(70)
     if rc == 130 and _TERMINATED:
         typer.echo("covcli: terminated", err=True)
-        sys.exit(143)
+        stop(143)
     if rc == 130:  # click turns Ctrl-C inside a command into exit code 130, silently
         typer.echo("covcli: interrupted", err=True)
+        stop(130)
     sys.exit(rc if isinstance(rc, int) else 0)

@@ -493,3 +493,57 @@ def _read_partial(path: str | Path) -> dict:
               for cid, ch in sorted(channels.items())}  # fmt: skip
     return {"topics": topics, "metadata": metadata, "attachments": attachments, "complete": False,
             "messages": sum(counts.values()), "duration_s": 0.0 if first is None else (last - first) / 1e9}  # fmt: skip
+
+
+def foxglove_layout(traj) -> dict:
+    """A Foxglove layout (``Layouts > Import from file``) for covcli's MCAP file: a 3D panel in the
+    ``map`` frame, seen from above over the whole map, with the map and regions grids coloured from
+    their RGBA fields, the paths and every robot's pose on; beside it a plot of each robot's x and y
+    over mission time."""
+    x0, y0, x1, y1 = traj.map.bounds
+    span = max(x1 - x0, y1 - y0)
+    topics = {
+        "/map": {"visible": True, "colorMode": "rgba-fields", "frameLocked": True},
+        "/regions": {"visible": True, "colorMode": "rgba-fields", "frameLocked": True},
+        "/paths": {"visible": True},
+    }
+    for r in traj.robots:
+        rgb = ROBOT_RGB[r.index % len(ROBOT_RGB)]
+        topics[f"/robot_{r.index}/pose"] = {
+            "visible": True, "type": "arrow", "color": "#{:02x}{:02x}{:02x}ff".format(*rgb),
+        }  # fmt: skip
+    three_d = {
+        "cameraState": {
+            "perspective": False, "distance": 1.6 * span, "phi": 0.0, "thetaOffset": 90.0,
+            "targetOffset": [(x0 + x1) / 2, (y0 + y1) / 2, 0.0], "target": [0.0, 0.0, 0.0],
+            "targetOrientation": [0.0, 0.0, 0.0, 1.0], "fovy": 45.0, "near": 0.01, "far": 10 * span + 100,
+        },
+        "followTf": "map",
+        "followMode": "follow-none",
+        "scene": {},
+        "transforms": {},
+        "topics": topics,
+        "layers": {},
+        "publish": {"type": "point"},
+        "imageMode": {},
+    }  # fmt: skip
+    plot = {
+        "paths": [
+            {
+                "value": f"/robot_{r.index}/pose.pose.position.{axis}",
+                "enabled": True,
+                "timestampMethod": "receiveTime",
+            }
+            for r in traj.robots
+            for axis in "xy"
+        ],
+        "showLegend": True,
+        "xAxisVal": "timestamp",
+    }
+    return {
+        "configById": {"3D!covcli": three_d, "Plot!covcli": plot},
+        "globalVariables": {},
+        "userNodes": {},
+        "playbackConfig": {"speed": 1.0},
+        "layout": {"first": "3D!covcli", "second": "Plot!covcli", "direction": "row", "splitPercentage": 72},
+    }

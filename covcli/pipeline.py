@@ -531,8 +531,11 @@ def run(
         "mcap", 2, dict(mp), {"trajectory": t_key}, compute_mcap, ext="mcap", check=mcap_check(t_blob)
     )
 
+    from covcli.mcap_io import foxglove_layout
+
+    layout = (json.dumps(foxglove_layout(traj), indent=1, sort_keys=True) + "\n").encode()
     files = {"movemap.json": mm_blob, "division.json": d_blob, "plan.json": p_blob,
-             "trajectory.json": t_blob, "trajectory.mcap": mcap_blob}  # fmt: skip
+             "trajectory.json": t_blob, "trajectory.mcap": mcap_blob, "foxglove-layout.json": layout}  # fmt: skip
     if pictures:
         from covcli.render import png_bytes
 

@@ -1,14 +1,17 @@
 """Pictures of artefacts, as PNG (Pillow) or SVG (plain text).
 
 A picture is drawn once on an abstract :class:`Canvas` in map coordinates; the PNG and SVG
-canvases only differ in how they put shapes on the page. Each artefact kind adds its layers; the
-movement map draws blocked and free cells, the obstacles, and each legal move as a short arrow from
-the cell centre towards the neighbour it leads to (the report's Figures 2.3 to 2.6).
+canvases only differ in how they put shapes on the page (SVG cells are vector rectangles, one path
+per colour, so converters do not blur them). Each artefact kind adds its layers; the movement map
+draws blocked and free cells, the obstacles, and each legal move as a short arrow from the cell
+centre towards the neighbour it leads to (the report's Figures 2.3 to 2.6). Below the map a footer
+holds a scale bar in metres and a legend: each robot's colour with its index and cells, and what
+the marks mean (start and heading, end, revisits, uncovered cells). ROS maps, mostly unknown space
+around what a robot saw, are cropped to their free cells.
 """
 
 from __future__ import annotations
 
-import base64
 import io
 import math
 from pathlib import Path
@@ -28,6 +31,8 @@ ROBOT_COLOURS = [(214, 39, 40), (44, 160, 44), (148, 103, 189), (255, 127, 14), 
                  (140, 86, 75), (188, 189, 34), (127, 127, 127), (31, 119, 180)]  # fmt: skip
 TITLE_HEIGHT = 28
 MARGIN = 10
+FOOTER_LINE = 22  # pixels per line of the scale bar and legend
+LEGEND_TEXT = 12
 
 
 def _hex(rgb) -> str:
@@ -36,19 +41,39 @@ def _hex(rgb) -> str:
 
 
 class Canvas:
-    """Map coordinates (x right, y up) -> page pixels, with a title band above the map."""
+    """Map coordinates (x right, y up) -> page pixels, with a title band above the map and a footer
+    (scale bar and legend entries, laid out in lines) below it."""
 
-    def __init__(self, bounds: tuple[float, float, float, float], longest_side: int):
+    def __init__(self, bounds: tuple[float, float, float, float], longest_side: int, legend=()):
         x0, y0, x1, y1 = bounds
         self.bounds = bounds
         span = max(x1 - x0, y1 - y0)
         self.scale = (longest_side - 2 * MARGIN) / span  # pixels per map unit
         self.width = int(math.ceil((x1 - x0) * self.scale)) + 2 * MARGIN
-        self.height = int(math.ceil((y1 - y0) * self.scale)) + 2 * MARGIN + TITLE_HEIGHT
+        self.map_bottom = int(math.ceil((y1 - y0) * self.scale)) + MARGIN + TITLE_HEIGHT
+        self.legend_rows = _layout(list(legend), self.width, self._scale_bar_width())
+        self.height = self.map_bottom + MARGIN + FOOTER_LINE * len(self.legend_rows)
 
     def px(self, x: float, y: float) -> tuple[float, float]:
         x0, y0, x1, y1 = self.bounds
-        return (MARGIN + (x - x0) * self.scale, self.height - MARGIN - (y - y0) * self.scale)
+        return (MARGIN + (x - x0) * self.scale, self.map_bottom - (y - y0) * self.scale)
+
+    def _scale_bar_width(self) -> float:
+        length = _nice_length(self.bounds[2] - self.bounds[0])
+        return length * self.scale + 6 + _text_width(f"{length:g} m")
+
+    def clip(self, rgba: np.ndarray, bounds):
+        """The part of an image (rows = y up from bounds' ymin) that lies on the page, and its bounds,
+        or None; so a large raster cropped to a small page is never scaled up whole."""
+        x0, y0, x1, y1 = bounds
+        ny, nx = rgba.shape[:2]
+        sx, sy = (x1 - x0) / nx, (y1 - y0) / ny
+        bx0, by0, bx1, by1 = self.bounds
+        i0, i1 = max(0, int(math.floor((bx0 - x0) / sx))), min(nx, int(math.ceil((bx1 - x0) / sx)))
+        j0, j1 = max(0, int(math.floor((by0 - y0) / sy))), min(ny, int(math.ceil((by1 - y0) / sy)))
+        if i0 >= i1 or j0 >= j1:
+            return None
+        return rgba[j0:j1, i0:i1], (x0 + i0 * sx, y0 + j0 * sy, x0 + i1 * sx, y0 + j1 * sy)
 
     # Subclasses implement these.
     def image(self, rgba: np.ndarray, bounds) -> None: ...
@@ -56,14 +81,75 @@ class Canvas:
     def lines(self, segments: np.ndarray, colour, width: float) -> None: ...
     def circle(self, x, y, radius, fill, outline) -> None: ...
     def text(self, x_px, y_px, text, size) -> None: ...
+    def box_px(self, x_px, y_px, w, h, fill, outline=None) -> None: ...
     def save(self, path: str) -> None: ...
+
+
+def _text_width(text: str) -> int:
+    return int(0.62 * LEGEND_TEXT * len(text))  # a generous estimate of the sans-serif text width
+
+
+def _layout(entries: list, width: int, scale_bar: float) -> list[list]:
+    """Legend entries (swatch, label) in lines that fit the page width."""
+    rows, row, used = [], [], MARGIN
+    for entry in entries:
+        need = (scale_bar if entry[0] == "scale" else 18 + _text_width(entry[1])) + 16
+        if row and used + need > width - MARGIN:
+            rows.append(row)
+            row, used = [], MARGIN
+        row.append(entry)
+        used += need
+    if row:
+        rows.append(row)
+    return rows
+
+
+def _nice_length(span: float) -> float:
+    """A round length (1, 2 or 5 x 10^k) of at most a fifth of ``span``, for the scale bar."""
+    target = span / 5
+    k = math.floor(math.log10(target))
+    for m in (5, 2, 1):
+        if m * 10**k <= target:
+            return m * 10**k
+    return 10**k
+
+
+def draw_footer(canvas: Canvas) -> None:
+    """The scale bar (first line) and the legend entries (swatch, label) below the map."""
+    y = canvas.map_bottom + MARGIN
+    for row in canvas.legend_rows:
+        x = MARGIN
+        for swatch, label in row:
+            if swatch == "scale":
+                length = _nice_length(canvas.bounds[2] - canvas.bounds[0])
+                w = length * canvas.scale
+                canvas.box_px(x, y + 7, w, 5, (0, 0, 0))
+                canvas.text(x + w + 6, y + 1, f"{length:g} m", LEGEND_TEXT)
+                x += canvas._scale_bar_width() + 16
+                continue
+            kind, colour = swatch
+            if kind == "fill":
+                canvas.box_px(x, y + 2, 14, 14, colour, (60, 60, 60))
+            elif kind == "start":
+                canvas.box_px(x + 2, y + 4, 10, 10, (255, 255, 255), (0, 0, 0))
+            elif kind == "end":
+                canvas.box_px(x + 1, y + 3, 12, 12, (255, 255, 255), (0, 0, 0))
+                canvas.box_px(x + 4, y + 6, 6, 6, (0, 0, 0))
+            elif kind == "dot":
+                canvas.box_px(x + 5, y + 7, 4, 4, (30, 30, 30))
+            elif kind == "cross":
+                canvas.box_px(x + 2, y + 8, 10, 2, (0, 0, 0))
+                canvas.box_px(x + 6, y + 4, 2, 10, (0, 0, 0))
+            canvas.text(x + 18, y + 1, label, LEGEND_TEXT)
+            x += 18 + _text_width(label) + 16
+        y += FOOTER_LINE
 
 
 class PngCanvas(Canvas):
     SUPERSAMPLE = 2  # draw at twice the size and shrink: cheap anti-aliasing for Pillow's lines
 
-    def __init__(self, bounds, longest_side):
-        super().__init__(bounds, longest_side)
+    def __init__(self, bounds, longest_side, legend=()):
+        super().__init__(bounds, longest_side, legend)
         from PIL import Image, ImageDraw
 
         s = self.SUPERSAMPLE
@@ -86,7 +172,10 @@ class PngCanvas(Canvas):
     def image(self, rgba, bounds):
         from PIL import Image
 
-        x0, y0, x1, y1 = bounds
+        clipped = self.clip(rgba, bounds)
+        if clipped is None:
+            return
+        rgba, (x0, y0, x1, y1) = clipped
         left, top = self._p(x0, y1)
         right, bottom = self._p(x1, y0)
         size = (max(1, round(right - left)), max(1, round(bottom - top)))
@@ -110,6 +199,11 @@ class PngCanvas(Canvas):
             [cx - r, cy - r, cx + r, cy + r], fill=tuple(fill), outline=tuple(outline), width=2
         )
 
+    def box_px(self, x_px, y_px, w, h, fill, outline=None):
+        s = self.SUPERSAMPLE
+        self._draw.rectangle([x_px * s, y_px * s, (x_px + w) * s, (y_px + h) * s], fill=tuple(fill),
+                             outline=outline and tuple(outline), width=2 if outline else 0)  # fmt: skip
+
     def text(self, x_px, y_px, text, size):
         from PIL import ImageFont
 
@@ -130,23 +224,39 @@ class PngCanvas(Canvas):
 
 
 class SvgCanvas(Canvas):
-    def __init__(self, bounds, longest_side):
-        super().__init__(bounds, longest_side)
+    def __init__(self, bounds, longest_side, legend=()):
+        super().__init__(bounds, longest_side, legend)
         self._parts: list[str] = []
 
     def image(self, rgba, bounds):
-        from PIL import Image
-
-        x0, y0, x1, y1 = bounds
+        # cells as rectangles: runs of one colour along each row, one path per colour
+        clipped = self.clip(rgba, bounds)
+        if clipped is None:
+            return
+        rgba, (x0, y0, x1, y1) = clipped
+        ny, nx = rgba.shape[:2]
+        sx, sy = (x1 - x0) / nx * self.scale, (y1 - y0) / ny * self.scale
         left, top = self.px(x0, y1)
-        right, bottom = self.px(x1, y0)
-        buf = io.BytesIO()
-        Image.fromarray(np.ascontiguousarray(rgba[::-1]), "RGBA").save(buf, format="PNG")
-        data = base64.b64encode(buf.getvalue()).decode("ascii")
-        self._parts.append(
-            f'<image x="{left:.2f}" y="{top:.2f}" width="{right - left:.2f}" height="{bottom - top:.2f}" '
-            f'preserveAspectRatio="none" style="image-rendering:pixelated" href="data:image/png;base64,{data}"/>'
-        )
+        codes = rgba.astype(np.uint32)
+        codes = (codes[..., 0] << 24) | (codes[..., 1] << 16) | (codes[..., 2] << 8) | codes[..., 3]
+        runs: dict[int, list[str]] = {}
+        for j in range(ny):
+            row = codes[j]
+            cut = np.flatnonzero(np.diff(row)) + 1
+            starts, ends = np.concatenate([[0], cut]), np.concatenate([cut, [nx]])
+            y = top + (ny - 1 - j) * sy
+            for a, b in zip(starts.tolist(), ends.tolist()):
+                if row[a] & 0xFF:  # not transparent
+                    runs.setdefault(int(row[a]), []).append(
+                        f"M{left + a * sx:.2f} {y:.2f}h{(b - a) * sx:.2f}v{sy:.2f}h{-(b - a) * sx:.2f}z"
+                    )
+        for code, parts in runs.items():
+            colour = _hex(((code >> 24) & 0xFF, (code >> 16) & 0xFF, (code >> 8) & 0xFF))
+            alpha = (code & 0xFF) / 255
+            opacity = f' fill-opacity="{alpha:.3f}"' if alpha < 1 else ""
+            self._parts.append(
+                f'<path d="{"".join(parts)}" fill="{colour}"{opacity} shape-rendering="crispEdges"/>'
+            )
 
     def polygon(self, points, fill, outline=None):
         pts = " ".join("{:.2f},{:.2f}".format(*self.px(x, y)) for x, y in points)
@@ -169,6 +279,12 @@ class SvgCanvas(Canvas):
             f'<circle cx="{cx:.2f}" cy="{cy:.2f}" r="{r:.2f}" fill="{_hex(fill)}" stroke="{_hex(outline)}" stroke-width="2"/>'
         )
 
+    def box_px(self, x_px, y_px, w, h, fill, outline=None):
+        stroke = f' stroke="{_hex(outline)}" stroke-width="2"' if outline else ""
+        self._parts.append(
+            f'<rect x="{x_px:.2f}" y="{y_px:.2f}" width="{w:.2f}" height="{h:.2f}" fill="{_hex(fill)}"{stroke}/>'
+        )
+
     def text(self, x_px, y_px, text, size):
         from xml.sax.saxutils import escape
 
@@ -186,19 +302,35 @@ class SvgCanvas(Canvas):
 
 
 def _page_bounds(artefact) -> tuple[float, float, float, float]:
-    """What a picture shows: the map's bounds and the whole grid (which may stick out of them)."""
+    """What a picture shows: the map's bounds and the whole grid (which may stick out of them); for
+    a ROS map only the part around its free cells (a SLAM map is mostly unknown space)."""
     g, b = artefact.grid, artefact.map.bounds
+    if artefact.map.format == "ros":
+        cells = np.array(artefact.free if isinstance(artefact, MovemapV1) else artefact.assignment)
+        iy, ix = np.nonzero(cells >= (1 if isinstance(artefact, MovemapV1) else 0))
+        if len(ix):
+            pad = 2  # cells of margin, so the walls around the free space show
+            i0, i1 = max(0, ix.min() - pad), min(g.nx, ix.max() + 1 + pad)
+            j0, j1 = max(0, iy.min() - pad), min(g.ny, iy.max() + 1 + pad)
+            c = g.cell_size
+            return (g.xmin + i0 * c, g.ymin + j0 * c, g.xmin + i1 * c, g.ymin + j1 * c)
     return (min(g.xmin, b[0]), min(g.ymin, b[1]),
             max(g.xmin + g.nx * g.cell_size, b[2]), max(g.ymin + g.ny * g.cell_size, b[3]))  # fmt: skip
 
 
-def _canvas_for(path: str, bounds, longest_side: int) -> Canvas:
+def _canvas_for(path: str, bounds, longest_side: int, legend=()) -> Canvas:
     suffix = Path(path).suffix.lower()
+    legend = [("scale", ""), *legend]
     if suffix == ".png":
-        return PngCanvas(bounds, longest_side)
+        return PngCanvas(bounds, longest_side, legend)
     if suffix == ".svg":
-        return SvgCanvas(bounds, longest_side)
+        return SvgCanvas(bounds, longest_side, legend)
     raise CovcliError(f"{path}: picture format must be .png or .svg")
+
+
+def _robot_legend(robots, cells) -> list:
+    return [(("fill", _tint(ROBOT_COLOURS[r % len(ROBOT_COLOURS)], 0.3)), f"robot {r}: {n} cells")
+            for r, n in zip(robots, cells)]  # fmt: skip
 
 
 # ------------------------------------------------------------------------------------ layers
@@ -276,7 +408,11 @@ def render_movemap(
     mm: MovemapV1, path: str, start_set: str | None, moves: bool | None, longest_side: int
 ) -> None:
     g = mm.grid
-    canvas = _canvas_for(path, _page_bounds(mm), longest_side)
+    legend = [(("fill", FREE_CELL), "free cell"), (("fill", BLOCKED_CELL), "blocked cell"),
+              (("fill", OBSTACLE), "obstacle")]  # fmt: skip
+    if start_set is not None:
+        legend.append((("start", None), "start (line: heading)"))
+    canvas = _canvas_for(path, _page_bounds(mm), longest_side, legend)
     draw_cells(canvas, mm)
     draw_obstacles(canvas, mm)
     legible = g.cell_size * canvas.scale >= 12
@@ -293,10 +429,11 @@ def render_movemap(
     canvas.text(
         MARGIN,
         6,
-        f"{mm.map.name}: {g.nx}x{g.ny} cells of {g.cell_size:g}, radius {mm.robot_radius:g}, "
+        f"{mm.map.name}: {g.nx}x{g.ny} cells of {g.cell_size:g} m, robot radius {mm.robot_radius:g} m, "
         f"{c.free_cells} free, {c.legal_moves} moves, {c.components} component(s)",
         14,
     )
+    draw_footer(canvas)
     canvas.save(path)
 
 
@@ -321,7 +458,9 @@ def draw_regions(canvas: Canvas, division: DivisionV1) -> None:
 
 
 def render_division(division: DivisionV1, path: str, longest_side: int) -> None:
-    canvas = _canvas_for(path, _page_bounds(division), longest_side)
+    legend = _robot_legend([r.index for r in division.robots], [r.cells for r in division.robots])
+    legend.append((("start", None), "start (line: heading)"))
+    canvas = _canvas_for(path, _page_bounds(division), longest_side, legend)
     draw_regions(canvas, division)
     draw_obstacles(canvas, division)
     draw_starts(canvas, [r.pose for r in division.robots], division.robot_radius)
@@ -329,16 +468,22 @@ def render_division(division: DivisionV1, path: str, longest_side: int) -> None:
     sizes = "/".join(str(r.cells) for r in division.robots)
     canvas.text(
         MARGIN, 6,
-        f"{division.map.name}: {len(division.robots)} robots, cells {sizes}, {m.iterations} iterations, "
-        f"Gini {m.gini:.4f}, Table 3.2 row {m.ending.row}",
+        f"{division.map.name}: {len(division.robots)} robots, cells {sizes} (of {division.grid.cell_size:g} m), "
+        f"{m.iterations} iterations, Gini {m.gini:.4f}, Table 3.2 row {m.ending.row}",
         14,
     )  # fmt: skip
+    draw_footer(canvas)
     canvas.save(path)
 
 
 def render_plan(plan: PlanV1, path: str, longest_side: int) -> None:
     g = plan.grid
-    canvas = _canvas_for(path, _page_bounds(plan), longest_side)
+    legend = _robot_legend([r.index for r in plan.robots], [r.region_cells for r in plan.robots])
+    legend += [(("start", None), "start (line: heading)"), (("end", None), "end"),
+               (("dot", None), "revisit (a waypoint that covers nothing new)")]  # fmt: skip
+    if plan.team.uncovered_cells:
+        legend.append((("cross", None), "uncovered cell"))
+    canvas = _canvas_for(path, _page_bounds(plan), longest_side, legend)
     draw_regions(canvas, plan)
     draw_obstacles(canvas, plan)
     step = g.cell_size / plan.subdivision
@@ -357,15 +502,25 @@ def render_plan(plan: PlanV1, path: str, longest_side: int) -> None:
             x0, y0 = g.xmin + ix * g.cell_size, g.ymin + iy * g.cell_size
             canvas.lines([((x0, y0), (x0 + g.cell_size, y0 + g.cell_size)),
                           ((x0, y0 + g.cell_size), (x0 + g.cell_size, y0))], (0, 0, 0), 2.0)  # fmt: skip
+    for robot in plan.robots:  # end markers: a square around the last waypoint
+        ix, iy = robot.waypoints[-1]
+        x, y = g.xmin + (ix + 0.5) * step, g.ymin + (iy + 0.5) * step
+        h = max(0.16 * step, 5 / canvas.scale)
+        square = [(x - h, y - h), (x + h, y - h), (x + h, y + h), (x - h, y + h)]
+        canvas.polygon(square, ROBOT_COLOURS[robot.index % len(ROBOT_COLOURS)], (0, 0, 0))
     draw_starts(canvas, [r.pose for r in plan.robots], plan.robot_radius)
     t = plan.team
+    bound = max(t.bound_any_division_m, t.bound_this_division_m)
+    longest = f"longest path {t.makespan_m:.1f} m" + (
+        f" ({t.makespan_m / bound:.2f} x its lower bound)" if bound > 0 else ""
+    )
     canvas.text(
         MARGIN, 6,
         f"{plan.map.name}: {plan.planner} plan, {t.waypoints} waypoints, overlap {100 * t.overlap:.1f} %, "
-        f"makespan {t.makespan_waypoints} ({t.makespan_ratio:.2f} x lower bound)"
-        + (f", {t.uncovered_cells} uncovered" if t.uncovered_cells else ""),
+        + longest + (f", {t.uncovered_cells} cells uncovered" if t.uncovered_cells else ""),
         14,
     )  # fmt: skip
+    draw_footer(canvas)
     canvas.save(path)
 
 

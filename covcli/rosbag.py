@@ -178,3 +178,83 @@ def _plan_hash(plan) -> str:
     from covcli.artefacts import content_hash
 
     return content_hash(plan)
+
+
+def track_log_to_rosbag2(log_path: str | Path, folder: str | Path) -> dict[str, int]:
+    """A ``covcli track`` MCAP log (its poses) as a rosbag2 folder: ``/robot_<i>/pose`` (the
+    measured pose) and ``/robot_<i>/reference`` as geometry_msgs/msg/PoseStamped, ``/tf``
+    (map -> robot_<i>, measured) as tf2_msgs/msg/TFMessage, at the log's times."""
+    import json
+
+    from mcap.reader import make_reader
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    folder = Path(folder)
+    if folder.exists() and not (folder.is_dir() and (folder / "metadata.yaml").is_file()):
+        raise CovcliError(f"{folder} exists and is not a rosbag2 folder: give a new folder name")
+    ts = get_typestore(Stores(STORE))
+    T = ts.types
+    Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
+    Point, Quaternion, Pose = (
+        T["geometry_msgs/msg/Point"],
+        T["geometry_msgs/msg/Quaternion"],
+        T["geometry_msgs/msg/Pose"],
+    )
+    Vector3, Transform = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Transform"]
+    PoseStamped, TransformStamped = (
+        T["geometry_msgs/msg/PoseStamped"],
+        T["geometry_msgs/msg/TransformStamped"],
+    )
+    TFMessage = T["tf2_msgs/msg/TFMessage"]
+
+    def header(ns: int):
+        return Header(stamp=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000), frame_id="map")
+
+    scratch = folder.with_name(f".{folder.name}.partial")
+    if scratch.exists():
+        shutil.rmtree(scratch)
+    scratch.mkdir()
+    tmp = scratch / folder.name
+    counts: dict[str, int] = {}
+    try:
+        with open(log_path, "rb") as f, Writer(tmp, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+            conns = {}
+
+            def put(topic, msgtype, ns, message):
+                if topic not in conns:
+                    conns[topic] = writer.add_connection(topic, msgtype, typestore=ts)
+                writer.write(conns[topic], ns, ts.serialize_cdr(message, msgtype))
+                counts[topic] = counts.get(topic, 0) + 1
+
+            try:
+                messages = list(make_reader(f).iter_messages(log_time_order=True))
+            except Exception as exc:  # noqa: BLE001 - the mcap reader raises many kinds for a damaged file
+                raise CovcliError(
+                    f"{log_path} is not a readable, finished MCAP log ({type(exc).__name__})"
+                ) from None
+            for _, channel, message in messages:
+                topic = channel.topic
+                if topic == "/tf":
+                    d = json.loads(message.data)
+                    tr, rot = d["translation"], d["rotation"]
+                    tf = TransformStamped(
+                        header=header(message.log_time), child_frame_id=d["child_frame_id"],
+                        transform=Transform(translation=Vector3(x=float(tr["x"]), y=float(tr["y"]), z=0.0),
+                                            rotation=Quaternion(**{k: float(rot[k]) for k in "xyzw"})))  # fmt: skip
+                    put("/tf", "tf2_msgs/msg/TFMessage", message.log_time, TFMessage(transforms=[tf]))
+                elif topic.endswith(("/pose", "/reference")) and topic.startswith("/robot_"):
+                    d = json.loads(message.data)["pose"]
+                    p, q = d["position"], d["orientation"]
+                    pose = Pose(position=Point(x=float(p["x"]), y=float(p["y"]), z=0.0),
+                                orientation=Quaternion(**{k: float(q[k]) for k in "xyzw"}))  # fmt: skip
+                    put(topic, "geometry_msgs/msg/PoseStamped", message.log_time,
+                        PoseStamped(header=header(message.log_time), pose=pose))  # fmt: skip
+        if not counts:
+            raise CovcliError(f"{log_path} holds no poses to put in a rosbag2")
+        if folder.exists():
+            shutil.rmtree(folder)
+        tmp.rename(folder)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    return counts

@@ -240,7 +240,16 @@ def test_full_mission_three_udp_robots_and_one_serial(tmp_path, run_cli, arena_f
     try:
         with AgentThread(serial_link):
             log = tmp_path / "track.mcap"
-            args = ["track", traj_file, "--log", log, "--json", "--insecure"]
+            args = [
+                "track",
+                traj_file,
+                "--log",
+                log,
+                "--log-rosbag2",
+                tmp_path / "bag",
+                "--json",
+                "--insecure",
+            ]
             for i, (_, url) in enumerate(procs):
                 args += ["--robot", f"{i}={url}"]
             args += ["--robot", f"3=serial://{os.ttyname(slave)}?baud=115200"]
@@ -267,6 +276,22 @@ def test_full_mission_three_udp_robots_and_one_serial(tmp_path, run_cli, arena_f
         assert topics[f"/robot_{i}/pose"]["messages"] >= 10
         assert topics[f"/robot_{i}/reference"]["messages"] == topics[f"/robot_{i}/pose"]["messages"]
     assert topics["/track/frames"]["messages"] > 100 and topics["/paths"]["messages"] == 1
+    # the same poses in the rosbag2, as ROS 2 reads them
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    with AnyReader([tmp_path / "bag"], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
+        bag = {c.topic: (c.msgtype, c.msgcount) for c in reader.connections}
+        first = next(
+            reader.messages(connections=[c for c in reader.connections if c.topic == "/robot_0/pose"])
+        )
+        pose = reader.deserialize(first[2], first[0].msgtype)
+    assert bag["/tf"] == ("tf2_msgs/msg/TFMessage", topics["/tf"]["messages"])
+    for i in range(4):
+        for kind in ("pose", "reference"):
+            name = f"/robot_{i}/{kind}"
+            assert bag[name] == ("geometry_msgs/msg/PoseStamped", topics[name]["messages"])
+    assert pose.header.frame_id == "map" and abs(pose.pose.orientation.w) <= 1.0
 
 
 class LossyRelay:

@@ -389,3 +389,33 @@ def test_long_missions_get_a_lower_rate_and_a_warning(arena_plan):
     assert "check the map's scale" in long_mission_warning(slow)
     with pytest.raises(CovcliError, match="rate must be a positive number"):
         effective_rate(traj, 0.0)
+
+
+def test_foxglove_layout_names_the_topics_of_the_mcap_file(tmp_path, run_cli):
+    from covcli.mcap_io import read_summary
+
+    out = tmp_path / "run"
+    assert run_cli("run", ARENA, "-o", out, "--start-set", "good", "--cell-size", "0.5", "--no-pictures",
+                   "--no-cache", "-q").exit_code == 0  # fmt: skip
+    layout = json.loads((out / "foxglove-layout.json").read_text())
+    panel = layout["configById"][layout["layout"]["first"]]
+    assert panel["followTf"] == "map"
+    topics = read_summary(out / "trajectory.mcap")["topics"]
+    assert set(panel["topics"]) <= set(topics)
+    assert {"/map", "/regions", "/paths"} <= set(panel["topics"])
+    assert all(panel["topics"][t]["colorMode"] == "rgba-fields" for t in ("/map", "/regions"))
+    assert all(panel["topics"][t]["visible"] for t in panel["topics"])
+    plot = layout["configById"][layout["layout"]["second"]]
+    for p in plot["paths"]:
+        assert p["value"].split(".")[0] in topics
+    # the trajectory command writes the same layout
+    res = run_cli(
+        "trajectory",
+        out / "plan.json",
+        "-o",
+        tmp_path / "t.json",
+        "--foxglove-layout",
+        tmp_path / "l.json",
+        "-q",
+    )
+    assert res.exit_code == 0 and json.loads((tmp_path / "l.json").read_text()) == layout
