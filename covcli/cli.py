@@ -20,7 +20,8 @@ app = typer.Typer(
     name="covcli",
     help="Multi-robot coverage planning in cluttered environments (movement map, division, paths, trajectories).",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,  # --install-completion / --show-completion for bash, zsh, fish, PowerShell
+    rich_markup_mode=None,  # help texts show as written: "[x, y, heading]" is not markup
     pretty_exceptions_enable=False,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
@@ -77,10 +78,63 @@ OutputOpt = Annotated[str, typer.Option("-o", "--output", help="Output file ('-'
 QuietOpt = Annotated[bool, typer.Option("-q", "--quiet", help="Print nothing but errors.")]
 
 
+# Choice options: help lists the values, and a wrong one is a usage error before anything runs.
+class Distance(str, Enum):
+    geodesic = "geodesic"
+    euclidean = "euclidean"
+
+
+class Connectivity(str, Enum):
+    bfs = "bfs"
+    euclidean = "euclidean"
+
+
+class Update(str, Enum):
+    offset = "offset"
+    darp = "darp"
+
+
+class Planner(str, Enum):
+    improved = "improved"
+    greedy = "greedy"
+    stc = "stc"
+
+
+class Balance(str, Enum):
+    cells = "cells"
+    time = "time"
+
+
+class Executor(str, Enum):
+    local = "local"
+    dask = "dask"
+
+
+class PictureFormat(str, Enum):
+    png = "png"
+    svg = "svg"
+
+
+class MapFormat(str, Enum):
+    covcli_yaml = "covcli-yaml"
+    ros = "ros"
+    movingai = "movingai"
+    geojson = "geojson"
+    wkt = "wkt"
+
+
+def _value(choice):
+    """The plain string of a choice option (None stays None)."""
+    return None if choice is None else choice.value
+
+
 @app.command("movemap")
 def movemap_command(
     map_file: Annotated[
-        Path, typer.Argument(help="Map: covcli .yaml, ROS map_server .yaml, or Moving AI .map.")
+        Path,
+        typer.Argument(
+            help="Map: covcli .yaml, ROS map_server .yaml, Moving AI .map, .geojson or .wkt ('-' reads stdin)."
+        ),
     ],
     output: OutputOpt,
     cell_size: Annotated[
@@ -95,6 +149,12 @@ def movemap_command(
     map_scale: Annotated[
         float | None,
         typer.Option(help="Moving AI maps: metres per character (default 1, with a warning)."),
+    ] = None,
+    map_format: Annotated[
+        MapFormat | None,
+        typer.Option(
+            "--format", help="The map's format (default: from its extension, or its content for '-')."
+        ),
     ] = None,
     render: Annotated[
         str | None, typer.Option(help="Also draw the movement map to this .png or .svg file.")
@@ -111,7 +171,7 @@ def movemap_command(
     _check_output(output, map_file)
     if render is not None:
         _check_output(render, map_file, output)
-    map_model = load_map(map_file, map_scale)
+    map_model = load_map(map_file, map_scale, _value(map_format))
     for message in map_model.warnings:
         typer.echo(f"covcli: warning: {message}", err=True)
     _check_output(output, map_file, *map_model.source_files)
@@ -223,14 +283,14 @@ def divide_command(
         str | None, typer.Option(help="Share of the cells per robot, e.g. 0.5,0.3,0.2 (default equal).")
     ] = None,
     distance: Annotated[
-        str, typer.Option(help="Evaluation distances: geodesic (A*-DARP, eq. 3.9) or euclidean (DARP).")
-    ] = "geodesic",
+        Distance, typer.Option(help="Evaluation distances: geodesic (A*-DARP, eq. 3.9) or euclidean (DARP).")
+    ] = Distance.geodesic,
     connectivity: Annotated[
-        str, typer.Option(help="Connectivity matrices: bfs (eq. 3.10) or euclidean (DARP).")
-    ] = "bfs",
+        Connectivity, typer.Option(help="Connectivity matrices: bfs (eq. 3.10) or euclidean (DARP).")
+    ] = Connectivity.bfs,
     update: Annotated[
-        str, typer.Option(help="Fairness update: offset (covcli) or darp (the report's eq. 3.4/3.6).")
-    ] = "offset",
+        Update, typer.Option(help="Fairness update: offset (covcli) or darp (the report's eq. 3.4/3.6).")
+    ] = Update.offset,
     repair: Annotated[
         bool,
         typer.Option("--repair/--no-repair", help="Finish nearly fair divisions by moving boundary cells."),
@@ -259,11 +319,7 @@ def divide_command(
     from covcli.divide import divide, parse_shares, unfair_warning
     from covcli.divide.darp import DarpParams
 
-    for name, value, allowed in (("distance", distance, ("geodesic", "euclidean")),
-                                 ("connectivity", connectivity, ("bfs", "euclidean")),
-                                 ("update", update, ("offset", "darp"))):  # fmt: skip
-        if value not in allowed:
-            raise CovcliError(f"--{name} must be {' or '.join(allowed)}, not {value!r}")
+    distance, connectivity, update = _value(distance), _value(connectivity), _value(update)
     _check_output(output, movemap_file, starts_file)
     movemap = load_artefact(movemap_file, expect="covcli.movemap")
     poses = _load_starts(starts, start_set, starts_file, movemap.start_sets)
@@ -299,12 +355,12 @@ def plan_command(
     division_file: Annotated[str, typer.Argument(help="division.json ('-' reads stdin).")],
     output: OutputOpt,
     planner: Annotated[
-        str,
+        Planner,
         typer.Option(
             help="improved (the default: greedy, then 2-opt/Or-opt on the order of first visits), greedy "
             "(the report's epsilon*-based planner) or stc (spanning tree)."
         ),
-    ] = "improved",
+    ] = Planner.improved,
     heuristics: Annotated[
         str | None, typer.Option(help="Comma-separated heuristics to try (default: all ten).")
     ] = None,
@@ -331,7 +387,7 @@ def plan_command(
         raise CovcliError(f"--weights must be numbers separated by commas, got {weights!r}") from None
     _check_output(output, division_file)
     division = load_artefact(division_file, expect="covcli.division")
-    result = plan(division, planner=planner, heuristics=names, weights=values, jobs=jobs, speed=speed,
+    result = plan(division, planner=planner.value, heuristics=names, weights=values, jobs=jobs, speed=speed,
                   turn_rate=turn_rate)  # fmt: skip
     save_artefact(result, output)
     t = result.team
@@ -460,17 +516,17 @@ def run_command(
         float | None, typer.Option(help="movemap: metres per character of a Moving AI map.")
     ] = None,
     shares: Annotated[str | None, typer.Option(help="divide: share of the cells per robot.")] = None,
-    update: Annotated[str | None, typer.Option(help="divide: offset or darp.")] = None,
+    update: Annotated[Update | None, typer.Option(help="divide: offset or darp.")] = None,
     balance: Annotated[
-        str | None,
+        Balance | None,
         typer.Option(help="divide: balance the cells (the report) or the robots' mission times (time)."),
     ] = None,
     seed: Annotated[int | None, typer.Option(help="divide: random seed.")] = None,
-    planner: Annotated[str | None, typer.Option(help="plan: improved (default), greedy or stc.")] = None,
+    planner: Annotated[Planner | None, typer.Option(help="plan: improved (default), greedy or stc.")] = None,
     heuristics: Annotated[str | None, typer.Option(help="plan: heuristics to try.")] = None,
     weights: Annotated[str | None, typer.Option(help="plan: action-cost weights to try.")] = None,
-    distance: Annotated[str | None, typer.Option(help="divide: geodesic or euclidean.")] = None,
-    connectivity: Annotated[str | None, typer.Option(help="divide: bfs or euclidean.")] = None,
+    distance: Annotated[Distance | None, typer.Option(help="divide: geodesic or euclidean.")] = None,
+    connectivity: Annotated[Connectivity | None, typer.Option(help="divide: bfs or euclidean.")] = None,
     repair: Annotated[bool | None, typer.Option("--repair/--no-repair", help="divide: size repair.")] = None,
     max_iter: Annotated[int | None, typer.Option(help="divide: iterations per first-run stage.")] = None,
     second_run_iter: Annotated[
@@ -522,12 +578,12 @@ def run_command(
         raise CovcliError(f"--weights must be numbers separated by commas, got {weights!r}") from None
     params = merge_params(data, {
         "movemap": {"cell_size": cell_size, "robot_radius": robot_radius, "map_scale": map_scale},
-        "divide": {"shares": parse_shares(shares) if shares else None, "update": update, "seed": seed,
-                   "distance": distance, "connectivity": connectivity, "repair": repair, "max_iter": max_iter,
+        "divide": {"shares": parse_shares(shares) if shares else None, "update": _value(update), "seed": seed,
+                   "distance": _value(distance), "connectivity": _value(connectivity), "repair": repair, "max_iter": max_iter,
                    "second_run_iter": second_run_iter, "final_iter": final_iter, "dcells": dcells, "c": c,
                    "cc_variation": cc_variation, "random_level": random_level,
-                   "ignore_unreachable": ignore_unreachable, "balance": balance},
-        "plan": {"planner": planner, "heuristics": split(heuristics) if heuristics else None, "weights": weight_values},
+                   "ignore_unreachable": ignore_unreachable, "balance": _value(balance)},
+        "plan": {"planner": _value(planner), "heuristics": split(heuristics) if heuristics else None, "weights": weight_values},
         "trajectory": {"speed": speed, "dt": dt, "max_turn_rate": max_turn_rate, "smooth": smooth,
                        "clearance": clearance},
         "mcap": {"rate": rate},
@@ -547,9 +603,30 @@ def run_command(
         warn=lambda msg: typer.echo(f"covcli: warning: {msg}", err=True),
     )  # fmt: skip
     hits = sum(report.cached.values())
+    _info(_run_summary(report), quiet)
     _info(
         f"{output}: {', '.join(report.outputs)} ({hits} of {len(report.cached)} steps from the cache)", quiet
     )
+
+
+def _run_summary(report) -> str:
+    """What a user should see without opening the files: fairness, plan quality, the mission."""
+    d, p, t = (report.artefacts[k] for k in ("division", "plan", "trajectory"))
+    m = d.metrics
+    cells = "/".join(str(r.cells) for r in d.robots)
+    fair = "" if m.fair is None else (" (fair)" if m.fair else " (NOT fair: see the warning above)")
+    team = p.team
+    bound = max(team.bound_any_division_m, team.bound_this_division_m)
+    ratio = f" = {team.makespan_m / bound:.2f} x its lower bound" if bound > 0 else ""
+    lines = [
+        f"  division: cells {cells}, difference {m.cell_difference:g}{fair}",
+        f"  plan ({p.planner}): overlap {100 * team.overlap:.1f} %, longest path {team.makespan_m:.1f} m{ratio}"
+        + (f", {team.uncovered_cells} cells uncovered" if team.uncovered_cells else ""),
+        f"  mission: makespan {t.makespan:.1f} s"
+        + (f" ({t.makespan_ratio:.2f} x the lower bound)" if t.makespan_ratio else "")
+        + (f", {len(t.waits)} waits" if t.waits else ""),
+    ]
+    return "\n".join(lines)
 
 
 class _SweepProgress:
@@ -589,7 +666,9 @@ def batch_command(
         Path, typer.Option("-o", "--output", help="Results folder (results.csv, results.jsonl, jobs/).")
     ],
     jobs: Annotated[int, typer.Option("-j", "--jobs", help="Worker processes (local) or Dask workers.")] = 1,
-    executor: Annotated[str, typer.Option(help="local (processes on this machine) or dask.")] = "local",
+    executor: Annotated[
+        Executor, typer.Option(help="local (processes on this machine) or dask.")
+    ] = Executor.local,
     scheduler: Annotated[
         str | None, typer.Option(help="Dask scheduler address tcp://HOST:8786 (default: a local cluster).")
     ] = None,
@@ -619,6 +698,7 @@ def batch_command(
     from covcli.batch import check_options, expand, load_sweep, run_sweep
     from covcli.pipeline import default_cache_dir
 
+    executor = executor.value
     if dry_run:
         check_options(jobs, executor, scheduler)
         cache = None if no_cache else (cache_dir or default_cache_dir())
@@ -654,12 +734,17 @@ def diff_command(
     b: Annotated[str, typer.Argument(help="Second artefact (same kind).")],
     as_json: Annotated[bool, typer.Option("--json", help="Print the differences as JSON.")] = False,
 ) -> None:
-    """Compare two artefacts of one kind: exit 0 when equal, 1 when they differ."""
+    """Compare two artefacts of one kind: exit 0 when equal, 1 when they differ, 2 on trouble
+    (as diff and cmp do)."""
     from covcli.artefacts import load_artefact
     from covcli.diff import diff_artefacts
 
-    first = load_artefact(a)
-    second = load_artefact(b, expect=first.kind)
+    try:
+        first = load_artefact(a)
+        second = load_artefact(b, expect=first.kind)
+    except CovcliError as exc:
+        typer.echo(f"covcli: error: {exc}", err=True)
+        raise typer.Exit(EXIT_USAGE) from None
     lines, data = diff_artefacts(first, second)
     if as_json:
         from covcli.canonical import dumps_pretty
@@ -781,7 +866,13 @@ def render_command(
     artefact_file: Annotated[
         str, typer.Argument(help="Artefact to draw (movemap.json, ...); '-' reads stdin.")
     ],
-    output: Annotated[str, typer.Option("-o", "--output", help="Picture file: .png or .svg.")],
+    output: Annotated[
+        str, typer.Option("-o", "--output", help="Picture file: .png or .svg ('-': standard output).")
+    ],
+    picture_format: Annotated[
+        PictureFormat | None,
+        typer.Option("--format", help="png or svg (default: the output's suffix; png for '-')."),
+    ] = None,
     start_set: Annotated[str | None, typer.Option(help="Mark the poses of this named start set.")] = None,
     moves: Annotated[
         bool | None,
@@ -797,7 +888,24 @@ def render_command(
     from covcli.render import render_file
 
     _check_output(output, artefact_file)
+    suffix = Path(output).suffix.lower() if output != "-" else ""
+    fmt = _value(picture_format) or (
+        suffix[1:] if suffix in (".png", ".svg") else "png" if output == "-" else None
+    )
+    if fmt is None:
+        raise CovcliError(f"{output}: picture format must be .png or .svg (or give --format)")
+    if output != "-" and suffix != f".{fmt}":
+        raise CovcliError(f"{output}: the file name should end in .{fmt} for --format {fmt}")
     artefact = load_artefact(artefact_file)
+    if output == "-":
+        import tempfile
+
+        with tempfile.TemporaryDirectory(prefix="covcli-render-") as tmp:
+            picture = Path(tmp) / f"picture.{fmt}"
+            render_file(artefact, str(picture), start_set=start_set, moves=moves, longest_side=width)
+            sys.stdout.buffer.write(picture.read_bytes())
+            sys.stdout.flush()
+        return
     render_file(artefact, output, start_set=start_set, moves=moves, longest_side=width)
     _info(f"{output}: picture of {artefact.kind}", quiet)
 
@@ -1013,6 +1121,38 @@ def sim_robot_command(
         agent.run(deadline=None if duration is None else time.monotonic() + duration)
     finally:
         link.close()
+
+
+@app.command("maps")
+def maps_command(
+    copy: Annotated[
+        Path | None, typer.Option(help="Copy the example maps into this folder (made if needed).")
+    ] = None,
+) -> None:
+    """List the example maps that come with covcli (name, size, start sets), or copy them."""
+    import shutil
+
+    from covcli.maps import bundled_maps, load_map
+
+    maps = bundled_maps()
+    if copy is not None:
+        try:
+            copy.mkdir(parents=True, exist_ok=True)
+            for path in maps:
+                target = copy / path.name
+                if target.exists():
+                    raise CovcliError(f"{target} exists: move it away or choose another folder")
+            for path in maps:
+                shutil.copyfile(path, copy / path.name)
+        except OSError as exc:
+            raise CovcliError(f"cannot copy the maps into {copy}: {exc.strerror or exc}") from None
+        typer.echo(f"{copy}: {', '.join(p.name for p in maps)}", err=True)
+        return
+    for path in maps:
+        model = load_map(path)
+        x0, y0, x1, y1 = model.bounds
+        sets = ", ".join(sorted(model.start_sets)) or "none"
+        typer.echo(f"{path.name}: {x1 - x0:g} m x {y1 - y0:g} m, start sets: {sets}\n  {path}")
 
 
 @app.command("schemas")

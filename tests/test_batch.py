@@ -421,10 +421,11 @@ def test_bad_output_and_cache_folders_and_options(run_cli, tmp_path):
         (["-o", afile], "exists and is not a folder"),
         (["-o", tmp_path / "r", "--cache-dir", afile], "exists and is not a folder"),
         (["-o", tmp_path / "r", "--dry-run", "--jobs", "0"], "--jobs must be >= 1"),
-        (["-o", tmp_path / "r", "--dry-run", "--executor", "ray"], "executor must be 'local' or 'dask'"),
+        (["-o", tmp_path / "r", "--dry-run", "--executor", "ray"], "'ray' is not one of 'local', 'dask'"),
     ):
         result = run_cli("batch", sweep, *args)
-        assert result.exit_code == 1 and message in result.stderr, (args, result.stderr)
+        assert result.exit_code == (2 if "is not one of" in message else 1) and message in result.stderr, (
+            args, result.stderr)  # fmt: skip
         assert result.stderr.count("\n") == 1
     assert not (tmp_path / "r").exists()
 

@@ -10,7 +10,7 @@ import xml.etree.ElementTree as ET
 import pytest
 from PIL import Image
 
-from .conftest import ARENA, PROJECT_MAPS
+from .conftest import ARENA, PROJECT_MAPS, ROOT
 
 HEAVY = ("numpy", "shapely", "numba", "PIL", "yaml", "mcap")
 
@@ -161,3 +161,77 @@ def test_movemap_render_option_checks_the_suffix_first(run_cli, tmp_path):
     result = run_cli("movemap", ARENA, "-o", tmp_path / "mm.json", "--render", tmp_path / "mm.gif")
     assert result.exit_code == 1 and "must be .png or .svg" in result.stderr
     assert not (tmp_path / "mm.json").exists()
+
+
+def test_maps_lists_and_copies_the_example_maps(run_cli, tmp_path):
+    from covcli.maps import bundled_maps
+
+    listed = run_cli("maps")
+    assert listed.exit_code == 0 and "jetbot-arena.yaml: 6 m x 3 m" in listed.stdout
+    assert run_cli("maps", "--copy", tmp_path / "m").exit_code == 0
+    copied = sorted(p.name for p in (tmp_path / "m").iterdir())
+    assert copied == [p.name for p in bundled_maps()] and "jetbot-arena.yaml" in copied
+    assert (tmp_path / "m" / "office.yaml").read_bytes() == (ROOT / "maps" / "office.yaml").read_bytes()
+    again = run_cli("maps", "--copy", tmp_path / "m")
+    assert again.exit_code == 1 and "exists" in again.stderr
+
+
+def test_the_wheel_carries_the_example_maps_and_the_licence(tmp_path):
+    import subprocess
+    import zipfile
+
+    subprocess.run([sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps",
+                    "-q", "-w", str(tmp_path)], check=True, capture_output=True)  # fmt: skip
+    (wheel,) = tmp_path.glob("covcli-*.whl")
+    names = zipfile.ZipFile(wheel).namelist()
+    assert {
+        f"covcli/maps/bundled/{n}"
+        for n in ("jetbot-arena.yaml", "maze.yaml", "office.yaml", "open-room.yaml")
+    } <= set(names)
+    meta = next(n for n in names if n.endswith("METADATA"))
+    assert "License: MIT" in zipfile.ZipFile(wheel).read(meta).decode()
+
+
+def test_diff_exit_codes(run_cli, tmp_path):
+    mm = tmp_path / "mm.json"
+    run_cli("movemap", ARENA, "-o", mm, "--cell-size", "0.5", "-q")
+    other = tmp_path / "other.json"
+    run_cli("movemap", ARENA, "-o", other, "--cell-size", "0.6", "-q")
+    assert run_cli("diff", mm, mm).exit_code == 0
+    assert run_cli("diff", mm, other).exit_code == 1
+    trouble = run_cli("diff", mm, tmp_path / "missing.json")
+    assert trouble.exit_code == 2 and "no such file" in trouble.stderr
+
+
+def test_help_shows_brackets_and_choices(run_cli):
+    help_text = run_cli("divide", "--help").stdout
+    assert "[x, y," in help_text  # not eaten as markup
+    assert "offset|darp" in help_text and "geodesic|euclidean" in help_text
+    assert "improved|greedy|stc" in run_cli("plan", "--help").stdout
+    assert max(len(line) for line in help_text.splitlines()) <= 100
+
+
+def test_shell_completion_script():
+    import subprocess
+
+    out = subprocess.run([sys.executable, "-m", "covcli", "--show-completion", "bash"], capture_output=True,
+                         text=True, timeout=60)  # fmt: skip
+    assert out.returncode == 0 and "complete" in out.stdout and "_covcli_completion" in out.stdout
+
+
+def test_maps_and_pictures_through_standard_streams(tmp_path):
+    import subprocess
+
+    arena = (ROOT / "maps" / "jetbot-arena.yaml").read_bytes()
+    cmd = [sys.executable, "-m", "covcli"]
+    mm = subprocess.run(cmd + ["movemap", "-", "--cell-size", "0.5", "-o", "-", "-q"], input=arena,
+                        capture_output=True, timeout=120, check=True).stdout  # fmt: skip
+    assert json.loads(mm)["counts"]["free_cells"] == 64
+    (tmp_path / "mm.json").write_bytes(mm)
+    png = subprocess.run(cmd + ["render", str(tmp_path / "mm.json"), "-o", "-"], capture_output=True, timeout=120,
+                         check=True).stdout  # fmt: skip
+    assert png.startswith(b"\x89PNG")
+    moving_ai = b"type octile\nheight 2\nwidth 3\nmap\n...\n.@.\n"
+    out = subprocess.run(cmd + ["movemap", "-", "-o", "-", "-q", "--map-scale", "0.5"], input=moving_ai,
+                         capture_output=True, timeout=120, check=True).stdout  # fmt: skip
+    assert json.loads(out)["grid"]["cell_size"] == 0.5

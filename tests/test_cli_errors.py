@@ -233,10 +233,12 @@ def test_render_bad_output_suffix(run_cli, tmp_path, movemap_json, name):
     )
 
 
-def test_render_to_stdout_is_refused(run_cli, tmp_path, movemap_json):
-    result = run_cli("render", movemap_json, "-o", "-")
-    assert_clean_failure(result, tmp_path / "-", code=1, match="not '-'")
-    assert result.stdout == ""
+def test_render_needs_a_picture_format(run_cli, tmp_path, movemap_json):
+    # `render -o -` writes a PNG to standard output (tests/test_cli.py); other names need a suffix
+    result = run_cli("render", movemap_json, "-o", tmp_path / "pic.txt")
+    assert_clean_failure(result, tmp_path / "pic.txt", code=1, match="picture format must be .png or .svg")
+    result = run_cli("render", movemap_json, "-o", tmp_path / "pic.png", "--format", "svg")
+    assert_clean_failure(result, tmp_path / "pic.png", code=1, match="should end in .svg")
 
 
 def test_render_unknown_start_set(run_cli, tmp_path, movemap_json):

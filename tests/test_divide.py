@@ -473,7 +473,10 @@ def test_divide_cli_round_trip(run_cli, tmp_path):
         (["--starts", "-2.1,-1;-2.05,-1"], "same cell"),
         (["--starts", "100,0"], "outside"),
         (["--start-set", "good", "--shares", "0.5,0.5,0.5"], "sum to 1"),
-        (["--start-set", "good", "--distance", "manhattan"], "--distance must be"),
+        (
+            ["--start-set", "good", "--distance", "manhattan"],
+            "'manhattan' is not one of 'geodesic', 'euclidean'",
+        ),
         ([], "exactly one of"),
         (["--start-set", "good", "--starts", "0,0"], "exactly one of"),
     ],
@@ -483,7 +486,7 @@ def test_divide_cli_errors(run_cli, tmp_path, extra, message):
     run_cli("movemap", ARENA, "-o", mm, "--cell-size", "0.4", "-q")
     out = tmp_path / "d.json"
     result = run_cli("divide", mm, "-o", out, *extra)
-    assert result.exit_code == 1, result.stderr
+    assert result.exit_code == (2 if "is not one of" in message else 1), result.stderr  # 2: a usage error
     assert len(result.stderr.strip().splitlines()) == 1 and message in result.stderr
     assert "Traceback" not in result.stderr and not out.exists()
 

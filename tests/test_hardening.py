@@ -631,7 +631,7 @@ _COMMANDS = {
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data())
-def test_mutated_artefacts_end_in_exit_0_or_1(chain, tmp_path_factory, run_cli, data):
+def test_mutated_artefacts_end_in_a_clean_exit(chain, tmp_path_factory, run_cli, data):
     kind = data.draw(st.sampled_from(sorted(_COMMANDS)))
     tree = _mutations(data.draw, json.loads(chain[kind].read_text()))
     folder = tmp_path_factory.mktemp("fuzz")
@@ -641,7 +641,8 @@ def test_mutated_artefacts_end_in_exit_0_or_1(chain, tmp_path_factory, run_cli, 
     args = [a.format(f=f, o=folder / "out") for a in command]
     t0 = time.perf_counter()
     result = run_cli(*args)
-    assert result.exit_code in (0, 1), (args, result.stderr)
+    # diff, as diff and cmp: 0 equal, 1 different, 2 trouble (a damaged input)
+    assert result.exit_code in ((0, 1, 2) if args[0] == "diff" else (0, 1)), (args, result.stderr)
     assert "Traceback" not in result.stderr and "internal error" not in result.stderr, result.stderr
     assert time.perf_counter() - t0 < 30
 

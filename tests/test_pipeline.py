@@ -78,7 +78,7 @@ def test_diff_and_inspect(run_cli, tmp_path):
         other.exit_code == 1 and data["differs"] and data["params"]["update"] == {"a": "offset", "b": "darp"}
     )
     kinds = run_cli("diff", tmp_path / "a" / "plan.json", tmp_path / "a" / "division.json")
-    assert kinds.exit_code == 1 and "a covcli.plan artefact is needed" in kinds.stderr
+    assert kinds.exit_code == 2 and "a covcli.plan artefact is needed" in kinds.stderr  # trouble, as cmp
     info = json.loads(run_cli("inspect", tmp_path / "a" / "plan.json").stdout)
     assert info["kind"] == "covcli.plan" and "division" in info["inputs"] and info["metrics"]["robots"] == 3
     mcap = json.loads(run_cli("inspect", tmp_path / "a" / "trajectory.mcap").stdout)

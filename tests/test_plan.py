@@ -407,7 +407,7 @@ def test_plan_cli(run_cli, tmp_path):
         (["--heuristics", "zigzag"], "unknown heuristic 'zigzag'"),
         (["--weights", "0"], "weights must be positive"),
         (["--weights", "a,b"], "--weights must be numbers"),
-        (["--planner", "boustrophedon"], "planner must be"),
+        (["--planner", "boustrophedon"], "'boustrophedon' is not one of 'improved', 'greedy', 'stc'"),
     ],
 )
 def test_plan_cli_errors(run_cli, tmp_path, extra, message):
@@ -415,7 +415,9 @@ def test_plan_cli_errors(run_cli, tmp_path, extra, message):
     run_cli("movemap", ARENA, "-o", mm, "--cell-size", "0.5", "-q")
     run_cli("divide", mm, "--start-set", "good", "-o", d, "-q")
     result = run_cli("plan", d, "-o", p, *extra)
-    assert result.exit_code == 1 and message in result.stderr, result.stderr
+    assert result.exit_code == (2 if "is not one of" in message else 1) and message in result.stderr, (
+        result.stderr
+    )
     assert len(result.stderr.strip().splitlines()) == 1 and not p.exists()
 
 

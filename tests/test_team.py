@@ -138,7 +138,8 @@ def test_run_balance_time_writes_and_reports_both_makespans(run_cli, tmp_path):
     bad = run_cli(
         "run", ARENA, "--start-set", "good", "-o", tmp_path / "bad", "--balance", "speed", "--no-cache"
     )
-    assert bad.exit_code == 1 and "balance must be" in bad.stderr and not (tmp_path / "bad").exists()
+    assert bad.exit_code == 2 and "'speed' is not one of 'cells', 'time'" in bad.stderr
+    assert not (tmp_path / "bad").exists()
 
 
 def test_a_balance_the_full_planner_finds_slower_falls_back_to_the_cell_balanced_division():

@@ -45,6 +45,11 @@ def detect_format(path: Path, blob: bytes) -> str:
     )
 
 
+def bundled_maps() -> list[Path]:
+    """The example maps that come with covcli (in the package, so an installed wheel has them)."""
+    return sorted((Path(__file__).parent / "bundled").glob("*.yaml"))
+
+
 def check_map_scale(map_scale) -> None:
     import math
 
@@ -58,15 +63,48 @@ def check_map_scale(map_scale) -> None:
         raise CovcliError(f"map scale must be a positive number of metres per character, got {map_scale!r}")
 
 
-def load_map(path: str | Path, map_scale: float | None = None) -> MapModel:
+#: Map formats by name (``--format`` of ``covcli movemap -``).
+FORMATS = ("covcli-yaml", "ros", "movingai", "geojson", "wkt")
+
+
+def sniff_format(blob: bytes) -> str:
+    """The format of a map read without a file name (standard input), from its content alone."""
+    head = blob[:4096].lstrip()
+    low = head.lower()
+    if low.startswith(b"type ") or low.startswith(b"height "):
+        return "movingai"
+    if low.startswith(b"{"):
+        if b"featurecollection" in low:
+            return "geojson"
+        raise CovcliError("standard input holds JSON that is not a GeoJSON FeatureCollection: give --format")
+    if low.startswith((b"polygon", b"multipolygon")):
+        return "wkt"
+    from covcli.maps.native import parse_yaml
+
+    data = parse_yaml(blob, Path("<stdin>"))
+    return "ros" if isinstance(data, dict) and "image" in data else "covcli-yaml"
+
+
+def load_map(path: str | Path, map_scale: float | None = None, fmt: str | None = None) -> MapModel:
     """Read any supported map file into a :class:`MapModel`. ``map_scale``: metres per character
-    of a Moving AI map (the one format without a scale of its own)."""
+    of a Moving AI map (the one format without a scale of its own). ``path`` '-' reads standard
+    input, in format ``fmt`` (one of :data:`FORMATS`) or, without it, the one its content shows; a
+    ROS map's image is then found relative to the current folder."""
     from covcli.input_files import read_input
 
     check_map_scale(map_scale)
-    path = Path(path)
-    blob = read_input(path, "map file")
-    fmt = detect_format(path, blob)
+    if fmt is not None and fmt not in FORMATS:
+        raise CovcliError(f"unknown map format {fmt!r} (known: {', '.join(FORMATS)})")
+    if str(path) == "-":
+        import sys
+
+        blob = sys.stdin.buffer.read()
+        fmt = fmt or sniff_format(blob)
+        path = Path.cwd() / "stdin"
+    else:
+        path = Path(path)
+        blob = read_input(path, "map file")
+        fmt = fmt or detect_format(path, blob)
     if map_scale is not None and fmt != "movingai":
         raise CovcliError(
             f"{path}: a map scale applies to Moving AI maps only (this {fmt} map has its own units)"
