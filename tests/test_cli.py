@@ -212,11 +212,17 @@ def test_help_shows_brackets_and_choices(run_cli):
 
 
 def test_shell_completion_script():
+    import shlex
+    import shutil
     import subprocess
 
-    out = subprocess.run([sys.executable, "-m", "covcli", "--show-completion", "bash"], capture_output=True,
-                         text=True, timeout=60)  # fmt: skip
-    assert out.returncode == 0 and "complete" in out.stdout and "_covcli_completion" in out.stdout
+    if shutil.which("bash") is None:
+        pytest.skip("no bash on this machine")
+    # typer finds the user's shell among the parent processes: run under bash, as a user would
+    # (the second command keeps bash from replacing itself with python)
+    command = f"{shlex.quote(sys.executable)} -m covcli --show-completion; true"
+    out = subprocess.run(["bash", "-c", command], capture_output=True, text=True, timeout=60)
+    assert "complete" in out.stdout and "_covcli_completion" in out.stdout, out.stderr
 
 
 def test_maps_and_pictures_through_standard_streams(tmp_path):
