@@ -194,15 +194,18 @@ def movemap_command(
 
 
 class _Progress:
-    """One self-overwriting status line on stderr, only when stderr is a terminal."""
+    """The division's iteration, cell difference and connectivity as a live line (rich), only when
+    stderr is a terminal."""
 
     def __init__(self, enabled: bool):
         import time
 
+        from covcli.progress import LiveLines
+
         self._time = time.monotonic
         self.enabled = enabled and sys.stderr.isatty()
+        self._line = LiveLines(self.enabled)
         self._last = 0.0
-        self._shown = False
 
     def __call__(self, iteration, spread, connected, stage) -> None:
         now = self._time()
@@ -210,17 +213,13 @@ class _Progress:
             return
         self._last = now
         allowed = "lowest Gini" if stage.allowed == float("inf") else f"<= {stage.allowed:g}"
-        sys.stderr.write(
-            f"\r  iteration {iteration:6d}  cell difference {spread:6g} ({allowed}, row {stage.row})  "
-            f"{'connected' if connected else 'not connected'}   "
+        self._line.show(
+            f"  iteration {iteration:6d}  cell difference {spread:6g} ({allowed}, row {stage.row})  "
+            f"{'connected' if connected else 'not connected'}"
         )
-        sys.stderr.flush()
-        self._shown = True
 
     def close(self) -> None:
-        if self._shown:
-            sys.stderr.write("\r" + " " * 100 + "\r")
-            sys.stderr.flush()
+        self._line.close()
 
 
 def _load_starts(starts: str | None, start_set: str | None, starts_file: Path | None, known: dict) -> list:
@@ -596,12 +595,19 @@ def run_command(
         pose_list = _pose_list(given, f"{config}: starts") if given is not None else None
     else:
         pose_list = parse_starts(starts) if starts is not None else None
-    report = run(
-        map_file, output, starts=pose_list, start_set=start_set, params=params,
-        cache_dir=None if no_cache else (cache_dir or default_cache_dir()), pictures=pictures,
-        log=None if quiet else (lambda msg: typer.echo(f"  {msg}", err=True)),
-        warn=lambda msg: typer.echo(f"covcli: warning: {msg}", err=True),
-    )  # fmt: skip
+    from covcli.progress import LiveLines
+
+    live = LiveLines(enabled=not quiet)  # "divide: computing ..." while a stage runs, on a terminal
+    try:
+        report = run(
+            map_file, output, starts=pose_list, start_set=start_set, params=params,
+            cache_dir=None if no_cache else (cache_dir or default_cache_dir()), pictures=pictures,
+            log=None if quiet else (lambda msg: live.print(f"  {msg}")),
+            warn=lambda msg: live.print(f"covcli: warning: {msg}"),
+            on_stage=lambda name: live.show(f"  {name}: computing ..."),
+        )  # fmt: skip
+    finally:
+        live.close()
     hits = sum(report.cached.values())
     _info(_run_summary(report), quiet)
     _info(
@@ -630,11 +636,12 @@ def _run_summary(report) -> str:
 
 
 class _SweepProgress:
-    """Jobs done, failed and time left: a bar redrawn in place on a terminal, else one line per job."""
+    """Jobs done, failed and time left: a bar (rich) on a terminal, else one line per job."""
 
     def __init__(self, quiet: bool):
         self.quiet = quiet
         self.tty = sys.stderr.isatty()
+        self.bar = None
 
     def __call__(self, info: dict) -> None:
         if self.quiet:
@@ -644,17 +651,20 @@ class _SweepProgress:
         eta = f"{int(left // 60)} min {int(left % 60):02d} s" if left >= 60 else f"{left:.0f} s"
         head = f"{info['done']}/{info['total']} jobs, {info['failed']} failed, about {eta} left"
         if self.tty:
-            width = 30
-            filled = int(width * info["done"] / max(info["total"], 1))
-            sys.stderr.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {head}   ")
-            sys.stderr.flush()
+            from covcli.progress import Bar
+
+            if self.bar is None:
+                self.bar = Bar(info["total"], "jobs")
+            self.bar.update(info["done"], f"jobs ({info['failed']} failed)")
+            if row["status"] != "done":
+                self.bar.print(f"  {row['job']}: FAILED: {row['error']}")
         else:
             what = "done" if row["status"] == "done" else f"FAILED: {row['error']}"
             typer.echo(f"  {row['job']}: {what} ({head})", err=True)
 
     def close(self) -> None:
-        if self.tty and not self.quiet:
-            sys.stderr.write("\n")
+        if self.bar is not None:
+            self.bar.close()
 
 
 @app.command("batch")
@@ -911,12 +921,13 @@ def render_command(
 
 
 class _TrackProgress:
-    """One line per robot on a terminal: state, a progress bar, the tracking error."""
+    """One bar per robot on a terminal (rich): state, progress along its trajectory, tracking error."""
 
     def __init__(self, enabled: bool):
         self.enabled = enabled
         self.last = 0.0
-        self.lines = 0
+        self.progress = None
+        self.tasks: dict[int, int] = {}
 
     def __call__(self, host) -> None:
         import time
@@ -924,15 +935,26 @@ class _TrackProgress:
         if not self.enabled or time.monotonic() - self.last < 0.2:
             return
         self.last = time.monotonic()
-        rows = []
+        if self.progress is None:
+            from rich.console import Console
+            from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn
+
+            self.progress = Progress(TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(),
+                                     TextColumn("error {task.fields[error]}"),
+                                     console=Console(file=sys.stderr, highlight=False, markup=False))  # fmt: skip
+            self.progress.start()
         for i, r in sorted(host.robots.items()):
             p = float(r.status.get("progress", 0.0))
-            bar = "#" * int(round(20 * p))
-            rows.append(f"robot {i} {r.state:<8} [{bar:<20}] {100 * p:5.1f} %  error "
-                        f"{100 * float(r.status.get('error', 0.0)):5.2f} cm")  # fmt: skip
-        sys.stderr.write(("\x1b[F" * self.lines) + "".join(f"\x1b[K{row}\n" for row in rows))
-        sys.stderr.flush()
-        self.lines = len(rows)
+            error = f"{100 * float(r.status.get('error', 0.0)):5.2f} cm"
+            description = f"robot {i} {r.state:<8}"
+            if i not in self.tasks:
+                self.tasks[i] = self.progress.add_task(description, total=1.0, error=error)
+            self.progress.update(self.tasks[i], completed=p, description=description, error=error)
+
+    def close(self) -> None:
+        if self.progress is not None:
+            self.progress.stop()
+            self.progress = None
 
 
 def _robot_options(values: list[str]) -> dict[int, str]:
@@ -1034,8 +1056,11 @@ def track_command(
     if log_rosbag2 is not None and log is None:
         raise CovcliError("--log-rosbag2 converts the MCAP log: give --log FILE too")
     progress = _TrackProgress(enabled=not quiet and sys.stderr.isatty())
-    result = track(traj, robots, log_path=log, max_error=max_error, connect_timeout=connect_timeout,
-                   link_timeout=link_timeout, start_delay=start_delay, progress=progress, keys=keys)  # fmt: skip
+    try:
+        result = track(traj, robots, log_path=log, max_error=max_error, connect_timeout=connect_timeout,
+                       link_timeout=link_timeout, start_delay=start_delay, progress=progress, keys=keys)  # fmt: skip
+    finally:
+        progress.close()
     if json_out:
         typer.echo(json.dumps(asdict(result), indent=2, sort_keys=True))
     elif not quiet:

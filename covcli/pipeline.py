@@ -372,8 +372,12 @@ def run(
     log: Callable[[str], None] | None = None,
     report: RunReport | None = None,
     warn: Callable[[str], None] | None = None,
+    on_stage: Callable[[str], None] | None = None,
 ) -> RunReport:
     """Run movemap, divide, plan and trajectory (plus MCAP and pictures) into ``out_dir``.
+
+    ``on_stage(name)`` is called when a stage starts computing (not when it comes from the cache),
+    for a live line on a terminal; ``log`` gets a line when each stage is done.
 
     The robots start at ``starts`` (poses), at the map's start set ``start_set``, or at
     ``random_starts = (n, seed)``: n random joined free cells of the movement map
@@ -408,6 +412,8 @@ def run(
         if hit:
             meta = cache.meta(key, ext)
         else:
+            if on_stage is not None:
+                on_stage(name)
             _memory.reset_peak()
             blob = compute()
             meta = {"seconds": time.perf_counter() - t0, "peak_bytes": _memory.peak_bytes()}

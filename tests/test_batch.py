@@ -378,10 +378,9 @@ def test_progress_bar_on_a_terminal_and_lines_otherwise(monkeypatch):
     bar = _SweepProgress(quiet=False)
     bar(info)
     bar.close()
-    assert (
-        screen.getvalue()
-        == "\r[#######.......................] 3/12 jobs, 1 failed, about 1 min 15 s left   \n"
-    )
+    drawn = screen.getvalue()  # a rich bar: done/total, the failures so far, and the failed job's line
+    assert "3/12" in drawn and "jobs (1 failed)" in drawn and "━" in drawn
+    assert "arena-good-abc: FAILED: start 0 is on a blocked cell" in drawn
     piped = io.StringIO()
     monkeypatch.setattr(sys, "stderr", piped)
     _SweepProgress(quiet=False)(info)

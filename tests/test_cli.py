@@ -241,3 +241,27 @@ def test_maps_and_pictures_through_standard_streams(tmp_path):
     out = subprocess.run(cmd + ["movemap", "-", "-o", "-", "-q", "--map-scale", "0.5"], input=moving_ai,
                          capture_output=True, timeout=120, check=True).stdout  # fmt: skip
     assert json.loads(out)["grid"]["cell_size"] == 0.5
+
+
+def test_track_progress_bars_on_a_terminal(monkeypatch):
+    import io
+    from types import SimpleNamespace
+
+    from covcli.cli import _TrackProgress
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    screen = Terminal()
+    monkeypatch.setattr(sys, "stderr", screen)
+    robots = {
+        i: SimpleNamespace(state="running", status={"progress": 0.25 * (i + 1), "error": 0.004})
+        for i in range(2)
+    }
+    bars = _TrackProgress(enabled=True)
+    bars(SimpleNamespace(robots=robots))
+    bars.close()
+    drawn = screen.getvalue()
+    assert "robot 0 running" in drawn and "robot 1 running" in drawn and "error  0.40 cm" in drawn
+    assert "25%" in drawn and "50%" in drawn
