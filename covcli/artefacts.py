@@ -431,12 +431,12 @@ class PlanV1(Envelope):
 # --------------------------------------------------------------------------------------- trajectory
 
 
-class RobotTrajectory(_Strict):
-    """Setpoints of one robot as four columns: t (s), x and y (m), heading (degrees, (-180, 180])."""
+class _RobotColumns(_Strict):
+    """Fields both forms of a robot's timed path have: four columns t (s), x and y (m), heading
+    (degrees) of equal length, and what the stage says about the robot."""
 
     index: int = Field(ge=0)
     mission_time: float = Field(ge=0, description="seconds until the robot reaches its last waypoint")
-    setpoints: int = Field(ge=1)
     corners_smoothed: int = Field(0, ge=0, description="corners rounded by --smooth")
     corners_sharp: int = Field(
         0, ge=0, description="corners --smooth had to leave sharp (too tight or unsafe)"
@@ -444,12 +444,22 @@ class RobotTrajectory(_Strict):
     t: list[float]
     x: list[float]
     y: list[float]
+
+    def _check_columns(self, count_name: str) -> None:
+        n = getattr(self, count_name)
+        if not (len(self.t) == len(self.x) == len(self.y) == len(self.heading) == n):
+            raise ValueError(f"t, x, y and heading must each hold '{count_name}' values")
+
+
+class RobotTrajectory(_RobotColumns):
+    """Setpoints of one robot (version 1): heading in degrees, (-180, 180]."""
+
+    setpoints: int = Field(ge=1)
     heading: list[float]
 
     @model_validator(mode="after")
     def _columns_match(self) -> RobotTrajectory:
-        if not (len(self.t) == len(self.x) == len(self.y) == len(self.heading) == self.setpoints):
-            raise ValueError("t, x, y and heading must each hold 'setpoints' values")
+        self._check_columns("setpoints")
         return self
 
 
@@ -481,7 +491,7 @@ class TrajectoryDetour(_Strict):
     reason: str
 
 
-class RobotKnots(_Strict):
+class RobotKnots(_RobotColumns):
     """The timed path of one robot as knots, four columns: t (s), x and y (m), heading (degrees,
     unwrapped: consecutive values differ by the turn, so interpolation turns the right way).
 
@@ -492,22 +502,12 @@ class RobotKnots(_Strict):
     setpoint of the report's sampled form, at any dt, is this interpolation
     (:func:`covcli.trajectory.sample`)."""
 
-    index: int = Field(ge=0)
-    mission_time: float = Field(ge=0, description="seconds until the robot reaches its last waypoint")
     knots: int = Field(ge=1)
-    corners_smoothed: int = Field(0, ge=0, description="corners rounded by --smooth")
-    corners_sharp: int = Field(
-        0, ge=0, description="corners --smooth had to leave sharp (too tight or unsafe)"
-    )
-    t: list[float]
-    x: list[float]
-    y: list[float]
     heading: list[float] = Field(description="degrees, unwrapped (not limited to -180..180)")
 
     @model_validator(mode="after")
     def _columns_match(self) -> RobotKnots:
-        if not (len(self.t) == len(self.x) == len(self.y) == len(self.heading) == self.knots):
-            raise ValueError("t, x, y and heading must each hold 'knots' values")
+        self._check_columns("knots")
         return self
 
 

@@ -28,13 +28,8 @@ import numpy as np
 
 from covcli import CovcliError
 
-#: The message definitions used (ROS 2 Humble's; these four types are the same in every release).
+#: The message definitions used (ROS 2 Humble's; these types are the same in every release).
 STORE = "ros2_humble"
-TOPIC_TYPES = {
-    "/map": "nav_msgs/msg/OccupancyGrid",
-    "/regions": "nav_msgs/msg/OccupancyGrid",
-    "/tf": "tf2_msgs/msg/TFMessage",
-}
 
 
 def region_value(robot: int, robots: int) -> int:
@@ -52,13 +47,59 @@ def _latched_qos():
                avoid_ros_namespace_conventions=False)  # fmt: skip
 
 
-def write_rosbag2(folder: str | Path, plan, traj, rate: float | None = None) -> dict[str, int]:
-    """Write the mission as a rosbag2 folder (replaced only once complete); topic -> messages."""
+class _Bag:
+    """A rosbag2 being written: its connections (made on first use), message builders in frame
+    ``map``, and a count of messages per topic."""
+
+    def __init__(self, writer, typestore):
+        self.writer, self.ts, self.T = writer, typestore, typestore.types
+        self.connections: dict[str, object] = {}
+        self.counts: dict[str, int] = {}
+
+    def put(self, topic: str, msgtype: str, ns: int, message, latched: bool = False) -> None:
+        if topic not in self.connections:
+            qos = [_latched_qos()] if latched else []
+            self.connections[topic] = self.writer.add_connection(topic, msgtype, typestore=self.ts,
+                                                                 offered_qos_profiles=qos)  # fmt: skip
+        self.writer.write(self.connections[topic], ns, self.ts.serialize_cdr(message, msgtype))
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def header(self, ns: int):
+        stamp = self.T["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        return self.T["std_msgs/msg/Header"](stamp=stamp, frame_id="map")
+
+    def pose(self, x: float, y: float, quaternion):
+        T = self.T
+        return T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=float(x), y=float(y), z=0.0),
+                                           orientation=quaternion)  # fmt: skip
+
+    def quaternion(self, heading_deg: float | None = None, xyzw=None):
+        if xyzw is None:
+            h = math.radians(heading_deg) / 2
+            xyzw = (0.0, 0.0, math.sin(h), math.cos(h))
+        x, y, z, w = (float(v) for v in xyzw)
+        return self.T["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w)
+
+    def pose_stamped(self, ns: int, x: float, y: float, quaternion):
+        return self.T["geometry_msgs/msg/PoseStamped"](
+            header=self.header(ns), pose=self.pose(x, y, quaternion)
+        )
+
+    def transform(self, ns: int, child: str, x: float, y: float, quaternion):
+        T = self.T
+        tf = T["geometry_msgs/msg/TransformStamped"](
+            header=self.header(ns), child_frame_id=child,
+            transform=T["geometry_msgs/msg/Transform"](translation=T["geometry_msgs/msg/Vector3"](x=float(x), y=float(y), z=0.0),
+                                                        rotation=quaternion))  # fmt: skip
+        return T["tf2_msgs/msg/TFMessage"](transforms=[tf])
+
+
+def _write_bag(folder: str | Path, fill) -> dict[str, int]:
+    """Write a rosbag2 folder with ``fill(bag)``: under a hidden folder beside the target, with the
+    target's name (the storage file inside is named after its folder), moved into place once
+    complete, so a failure leaves no half-written bag. Topic -> messages."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
-
-    from covcli.mcap_io import DEFAULT_RATE, effective_rate, pose_times
-    from covcli.trajectory import sample
 
     folder = Path(folder)
     if str(folder) == "-":
@@ -68,116 +109,70 @@ def write_rosbag2(folder: str | Path, plan, traj, rate: float | None = None) -> 
     parent = folder.parent if str(folder.parent) else Path(".")
     if not parent.is_dir():
         raise CovcliError(f"cannot write {folder}: folder {parent} does not exist")
-    if len(traj.robots) != len(plan.robots) or traj.inputs.get("plan") not in (None, _plan_hash(plan)):
-        raise CovcliError("the trajectory was not made from this plan (its 'inputs.plan' hash differs)")
-    rate = effective_rate(traj, DEFAULT_RATE if rate is None else rate)
-    ts = get_typestore(Stores(STORE))
-    T = ts.types
-    Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
-    Point, Quaternion, Pose = (
-        T["geometry_msgs/msg/Point"],
-        T["geometry_msgs/msg/Quaternion"],
-        T["geometry_msgs/msg/Pose"],
-    )
-    Vector3, Transform = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Transform"]
-    PoseStamped, TransformStamped = (
-        T["geometry_msgs/msg/PoseStamped"],
-        T["geometry_msgs/msg/TransformStamped"],
-    )
-    OccupancyGrid, MapMetaData = T["nav_msgs/msg/OccupancyGrid"], T["nav_msgs/msg/MapMetaData"]
-    PathMsg, TFMessage = T["nav_msgs/msg/Path"], T["tf2_msgs/msg/TFMessage"]
-
-    def stamp(ns: int):
-        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-    def quat(heading_deg: float):
-        h = math.radians(heading_deg) / 2
-        return Quaternion(x=0.0, y=0.0, z=math.sin(h), w=math.cos(h))
-
-    g = plan.grid
-    a = np.array(plan.assignment)
-    n = len(plan.robots)
-    info = MapMetaData(map_load_time=stamp(0), resolution=float(g.cell_size), width=g.nx, height=g.ny,
-                       origin=Pose(position=Point(x=float(g.xmin), y=float(g.ymin), z=0.0), orientation=quat(0.0)))  # fmt: skip
-    regions = np.full(a.shape, -1, dtype=np.int8)
-    for i in range(n):
-        regions[a == i] = region_value(i, n)
-    grids = {
-        "/map": np.where(a >= 0, 0, 100).astype(np.int8),
-        "/regions": regions,
-    }
-    # written under a hidden folder beside the target, with the target's name (the storage file
-    # inside is named after its folder), and moved into place once complete
     scratch = folder.with_name(f".{folder.name}.partial")
     if scratch.exists():
         shutil.rmtree(scratch)
     scratch.mkdir()
-    tmp = scratch / folder.name
-    counts: dict[str, int] = {}
-    knots = traj.robot_knots()
     try:
-        with Writer(tmp, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-            latched = _latched_qos()
-            conn = {topic: writer.add_connection(topic, TOPIC_TYPES[topic], typestore=ts,
-                                                 offered_qos_profiles=[latched] if topic != "/tf" else [])
-                    for topic in TOPIC_TYPES}  # fmt: skip
-            for r in traj.robots:
-                conn[f"/robot_{r.index}/plan"] = writer.add_connection(
-                    f"/robot_{r.index}/plan",
-                    "nav_msgs/msg/Path",
-                    typestore=ts,
-                    offered_qos_profiles=[latched],
-                )
-                conn[f"/robot_{r.index}/pose"] = writer.add_connection(
-                    f"/robot_{r.index}/pose", "geometry_msgs/msg/PoseStamped", typestore=ts
-                )
-
-            def put(topic: str, ns: int, message, msgtype: str) -> None:
-                writer.write(conn[topic], ns, ts.serialize_cdr(message, msgtype))
-                counts[topic] = counts.get(topic, 0) + 1
-
-            for topic, values in grids.items():
-                grid = OccupancyGrid(
-                    header=Header(stamp=stamp(0), frame_id="map"), info=info, data=values.ravel()
-                )
-                put(topic, 0, grid, "nav_msgs/msg/OccupancyGrid")
-            for r, k in zip(traj.robots, knots):
-                poses = [
-                    PoseStamped(header=Header(stamp=stamp(int(round(t * 1e9))), frame_id="map"),
-                                pose=Pose(position=Point(x=float(x), y=float(y), z=0.0), orientation=quat(h)))
-                    for t, x, y, h in k.tolist()
-                ]  # fmt: skip
-                put(f"/robot_{r.index}/plan", 0, PathMsg(header=Header(stamp=stamp(0), frame_id="map"), poses=poses),
-                    "nav_msgs/msg/Path")  # fmt: skip
-            events = []
-            for r, k in zip(traj.robots, knots):
-                when = pose_times(k, rate)
-                at = sample(k, when)
-                events += [
-                    (int(round(t * 1e9)), r.index, x, y, h)
-                    for t, (x, y, h) in zip(when.tolist(), at.tolist())
-                ]
-            events.sort(key=lambda e: (e[0], e[1]))
-            for ns, i, x, y, h in events:
-                header = Header(stamp=stamp(ns), frame_id="map")
-                q = quat(h)
-                tf = TransformStamped(header=header, child_frame_id=f"robot_{i}",
-                                      transform=Transform(translation=Vector3(x=x, y=y, z=0.0), rotation=q))  # fmt: skip
-                put("/tf", ns, TFMessage(transforms=[tf]), "tf2_msgs/msg/TFMessage")
-                pose = PoseStamped(header=header, pose=Pose(position=Point(x=x, y=y, z=0.0), orientation=q))
-                put(f"/robot_{i}/pose", ns, pose, "geometry_msgs/msg/PoseStamped")
+        with Writer(scratch / folder.name, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+            bag = _Bag(writer, get_typestore(Stores(STORE)))
+            fill(bag)
+        if not bag.counts:
+            raise CovcliError("nothing to put in the rosbag2")
         if folder.exists():
             shutil.rmtree(folder)
-        tmp.rename(folder)
+        (scratch / folder.name).rename(folder)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
-    return counts
+    return bag.counts
 
 
-def _plan_hash(plan) -> str:
+def write_rosbag2(folder: str | Path, plan, traj, rate: float | None = None) -> dict[str, int]:
+    """Write the mission as a rosbag2 folder (replaced only once complete); topic -> messages."""
     from covcli.artefacts import content_hash
+    from covcli.mcap_io import DEFAULT_RATE, effective_rate, pose_times
+    from covcli.trajectory import sample
 
-    return content_hash(plan)
+    if len(traj.robots) != len(plan.robots) or traj.inputs.get("plan") not in (None, content_hash(plan)):
+        raise CovcliError("the trajectory was not made from this plan (its 'inputs.plan' hash differs)")
+    rate = effective_rate(traj, DEFAULT_RATE if rate is None else rate)
+    g = plan.grid
+    a = np.array(plan.assignment)
+    n = len(plan.robots)
+    regions = np.full(a.shape, -1, dtype=np.int8)
+    for i in range(n):
+        regions[a == i] = region_value(i, n)
+    grids = {"/map": np.where(a >= 0, 0, 100).astype(np.int8), "/regions": regions}
+    knots = traj.robot_knots()
+
+    def fill(bag: _Bag) -> None:
+        T = bag.T
+        info = T["nav_msgs/msg/MapMetaData"](map_load_time=bag.header(0).stamp, resolution=float(g.cell_size),
+                                             width=g.nx, height=g.ny,
+                                             origin=bag.pose(g.xmin, g.ymin, bag.quaternion(0.0)))  # fmt: skip
+        for topic, values in grids.items():
+            grid = T["nav_msgs/msg/OccupancyGrid"](header=bag.header(0), info=info, data=values.ravel())
+            bag.put(topic, "nav_msgs/msg/OccupancyGrid", 0, grid, latched=True)
+        for r, k in zip(traj.robots, knots):
+            poses = [
+                bag.pose_stamped(int(round(t * 1e9)), x, y, bag.quaternion(h)) for t, x, y, h in k.tolist()
+            ]
+            path = T["nav_msgs/msg/Path"](header=bag.header(0), poses=poses)
+            bag.put(f"/robot_{r.index}/plan", "nav_msgs/msg/Path", 0, path, latched=True)
+        events = []
+        for r, k in zip(traj.robots, knots):
+            when = pose_times(k, rate)
+            at = sample(k, when)
+            events += [
+                (int(round(t * 1e9)), r.index, x, y, h) for t, (x, y, h) in zip(when.tolist(), at.tolist())
+            ]
+        events.sort(key=lambda e: (e[0], e[1]))
+        for ns, i, x, y, h in events:
+            q = bag.quaternion(h)
+            bag.put("/tf", "tf2_msgs/msg/TFMessage", ns, bag.transform(ns, f"robot_{i}", x, y, q))
+            bag.put(f"/robot_{i}/pose", "geometry_msgs/msg/PoseStamped", ns, bag.pose_stamped(ns, x, y, q))
+
+    return _write_bag(folder, fill)
 
 
 def track_log_to_rosbag2(log_path: str | Path, folder: str | Path) -> dict[str, int]:
@@ -187,74 +182,32 @@ def track_log_to_rosbag2(log_path: str | Path, folder: str | Path) -> dict[str, 
     import json
 
     from mcap.reader import make_reader
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_typestore
 
-    folder = Path(folder)
-    if folder.exists() and not (folder.is_dir() and (folder / "metadata.yaml").is_file()):
-        raise CovcliError(f"{folder} exists and is not a rosbag2 folder: give a new folder name")
-    ts = get_typestore(Stores(STORE))
-    T = ts.types
-    Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
-    Point, Quaternion, Pose = (
-        T["geometry_msgs/msg/Point"],
-        T["geometry_msgs/msg/Quaternion"],
-        T["geometry_msgs/msg/Pose"],
-    )
-    Vector3, Transform = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Transform"]
-    PoseStamped, TransformStamped = (
-        T["geometry_msgs/msg/PoseStamped"],
-        T["geometry_msgs/msg/TransformStamped"],
-    )
-    TFMessage = T["tf2_msgs/msg/TFMessage"]
-
-    def header(ns: int):
-        return Header(stamp=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000), frame_id="map")
-
-    scratch = folder.with_name(f".{folder.name}.partial")
-    if scratch.exists():
-        shutil.rmtree(scratch)
-    scratch.mkdir()
-    tmp = scratch / folder.name
-    counts: dict[str, int] = {}
     try:
-        with open(log_path, "rb") as f, Writer(tmp, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-            conns = {}
+        with open(log_path, "rb") as f:
+            messages = [(channel.topic, message.log_time, message.data)
+                        for _, channel, message in make_reader(f).iter_messages(log_time_order=True)]  # fmt: skip
+    except OSError as exc:
+        raise CovcliError(f"cannot read {log_path}: {exc.strerror or exc}") from None
+    except Exception as exc:  # noqa: BLE001 - the mcap reader raises many kinds for a damaged file
+        raise CovcliError(f"{log_path} is not a readable, finished MCAP log ({type(exc).__name__})") from None
 
-            def put(topic, msgtype, ns, message):
-                if topic not in conns:
-                    conns[topic] = writer.add_connection(topic, msgtype, typestore=ts)
-                writer.write(conns[topic], ns, ts.serialize_cdr(message, msgtype))
-                counts[topic] = counts.get(topic, 0) + 1
+    def fill(bag: _Bag) -> None:
+        for topic, ns, data in messages:
+            if topic == "/tf":
+                d = json.loads(data)
+                q = bag.quaternion(xyzw=[d["rotation"][k] for k in "xyzw"])
+                bag.put("/tf", "tf2_msgs/msg/TFMessage", ns,
+                        bag.transform(ns, d["child_frame_id"], d["translation"]["x"], d["translation"]["y"], q))  # fmt: skip
+            elif topic.startswith("/robot_") and topic.endswith(("/pose", "/reference")):
+                d = json.loads(data)["pose"]
+                q = bag.quaternion(xyzw=[d["orientation"][k] for k in "xyzw"])
+                bag.put(topic, "geometry_msgs/msg/PoseStamped", ns,
+                        bag.pose_stamped(ns, d["position"]["x"], d["position"]["y"], q))  # fmt: skip
 
-            try:
-                messages = list(make_reader(f).iter_messages(log_time_order=True))
-            except Exception as exc:  # noqa: BLE001 - the mcap reader raises many kinds for a damaged file
-                raise CovcliError(
-                    f"{log_path} is not a readable, finished MCAP log ({type(exc).__name__})"
-                ) from None
-            for _, channel, message in messages:
-                topic = channel.topic
-                if topic == "/tf":
-                    d = json.loads(message.data)
-                    tr, rot = d["translation"], d["rotation"]
-                    tf = TransformStamped(
-                        header=header(message.log_time), child_frame_id=d["child_frame_id"],
-                        transform=Transform(translation=Vector3(x=float(tr["x"]), y=float(tr["y"]), z=0.0),
-                                            rotation=Quaternion(**{k: float(rot[k]) for k in "xyzw"})))  # fmt: skip
-                    put("/tf", "tf2_msgs/msg/TFMessage", message.log_time, TFMessage(transforms=[tf]))
-                elif topic.endswith(("/pose", "/reference")) and topic.startswith("/robot_"):
-                    d = json.loads(message.data)["pose"]
-                    p, q = d["position"], d["orientation"]
-                    pose = Pose(position=Point(x=float(p["x"]), y=float(p["y"]), z=0.0),
-                                orientation=Quaternion(**{k: float(q[k]) for k in "xyzw"}))  # fmt: skip
-                    put(topic, "geometry_msgs/msg/PoseStamped", message.log_time,
-                        PoseStamped(header=header(message.log_time), pose=pose))  # fmt: skip
-        if not counts:
-            raise CovcliError(f"{log_path} holds no poses to put in a rosbag2")
-        if folder.exists():
-            shutil.rmtree(folder)
-        tmp.rename(folder)
-    finally:
-        shutil.rmtree(scratch, ignore_errors=True)
-    return counts
+    try:
+        return _write_bag(folder, fill)
+    except CovcliError as exc:
+        if str(exc) == "nothing to put in the rosbag2":
+            raise CovcliError(f"{log_path} holds no poses to put in a rosbag2") from None
+        raise
