@@ -386,8 +386,25 @@ def plan_command(
         raise CovcliError(f"--weights must be numbers separated by commas, got {weights!r}") from None
     _check_output(output, division_file)
     division = load_artefact(division_file, expect="covcli.division")
-    result = plan(division, planner=planner.value, heuristics=names, weights=values, jobs=jobs, speed=speed,
-                  turn_rate=turn_rate)  # fmt: skip
+    from covcli.progress import Bar
+
+    bars: dict[str, Bar] = {}
+
+    def progress(step: str, done: int, total: int) -> None:  # a bar per step, on a terminal only
+        if quiet:
+            return
+        if step not in bars:
+            for other in bars.values():
+                other.close()
+            bars[step] = Bar(total, f"  {step}")
+        bars[step].update(done)
+
+    try:
+        result = plan(division, planner=planner.value, heuristics=names, weights=values, jobs=jobs, speed=speed,
+                      turn_rate=turn_rate, progress=progress)  # fmt: skip
+    finally:
+        for bar in bars.values():
+            bar.close()
     save_artefact(result, output)
     t = result.team
     cells = sum(r.region_cells for r in result.robots)

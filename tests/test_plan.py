@@ -445,3 +445,17 @@ def test_plan_refuses_wrong_kind_and_disconnected_regions(run_cli, tmp_path):
     data["version"] = 5
     d.write_text(json.dumps(data))
     assert "version 5 is not supported" in run_cli("plan", d, "-o", p).stderr
+
+
+def test_progress_is_reported_and_changes_nothing():
+    mm = movement_map(load_map(ARENA), cell_size=0.4)
+    division = divide(mm, mm.start_sets["good"])
+    heard = []
+    with_progress = plan(
+        division, jobs=2, progress=lambda step, done, total: heard.append((step, done, total))
+    )
+    assert to_text(with_progress) == to_text(plan(division, jobs=2))
+    candidates_heard = [h for h in heard if h[0] == "candidates"]
+    assert [d for _, d, _ in candidates_heard] == list(range(1, 3 * 55 + 1))
+    assert {t for _, _, t in candidates_heard} == {3 * 55}
+    assert [h for h in heard if h[0] == "improving"] == [("improving", k, 3) for k in (1, 2, 3)]

@@ -71,6 +71,7 @@ def plan(
     jobs: int | None = None,
     speed: float = 0.1,
     turn_rate: float = 90.0,
+    progress=None,
 ) -> PlanV1:
     """Plan one coverage path per robot of a division.
 
@@ -81,7 +82,9 @@ def plan(
     ``heuristics``/``weights`` narrow the greedy planner's candidates (default: all 55);
     ``jobs`` is the number of threads (the result does not depend on it). ``speed`` (m/s) and
     ``turn_rate`` (degrees/s) are the robot the improved planner makes quick (the trajectory
-    stage's ``speed`` and ``max_turn_rate``).
+    stage's ``speed`` and ``max_turn_rate``). ``progress(step, done, total)``, if given, hears
+    of each greedy candidate finished (step "candidates") and each robot's path improved
+    ("improving"); it does not change the result.
     """
     from covcli.plan.heuristics import candidates
 
@@ -99,7 +102,7 @@ def plan(
     pairs = candidates(heuristics, weights)
     if jobs is not None and jobs < 1:
         raise CovcliError("jobs must be >= 1")
-    paths = _greedy_all(division, a, moves, pairs, jobs or os.cpu_count() or 1)
+    paths = _greedy_all(division, a, moves, pairs, jobs or os.cpu_count() or 1, progress)
     params = {
         "heuristics": list(dict.fromkeys(h for h, _ in pairs)),
         "weights": sorted({w for _, w in pairs}),
@@ -109,7 +112,7 @@ def plan(
         for name, value in (("speed", speed), ("turn rate", turn_rate)):
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise CovcliError(f"{name} must be a positive number, got {value!r}")
-        improved = _improve_all(division, a, moves, paths, float(speed), float(turn_rate))
+        improved = _improve_all(division, a, moves, paths, float(speed), float(turn_rate), progress=progress)
         params = {**params, "speed": float(speed), "turn_rate": float(turn_rate)}
     return _artefact(division, a, planner, paths, pairs, params, improved=improved)
 
@@ -167,7 +170,7 @@ IMPROVE_FROM = 5
 
 
 def _improve_all(
-    division, a, moves, per_robot, speed: float, turn_rate: float, kicks: int | None = None
+    division, a, moves, per_robot, speed: float, turn_rate: float, kicks: int | None = None, progress=None
 ) -> dict:
     """robot -> (candidate index, path, record): 2-opt/Or-opt on the best greedy candidates."""
     from covcli.plan.improve import improve_paths
@@ -184,10 +187,12 @@ def _improve_all(
                                             division.grid.cell_size, speed, turn_rate, **extra)  # fmt: skip
         record["from_candidate"] = ranked[index]
         out[robot.index] = (ranked[index], path, record)
+        if progress is not None:
+            progress("improving", len(out), len(division.robots))
     return out
 
 
-def _greedy_all(division, a, moves, pairs, jobs):
+def _greedy_all(division, a, moves, pairs, jobs, progress=None):
     """Run every candidate for every robot (in threads: the kernel releases the GIL) and keep,
     per robot, the one with the fewest revisits, then the lowest action cost, then the first tried."""
     from covcli.plan.greedy import candidate_stats, plan_path
@@ -212,7 +217,15 @@ def _greedy_all(division, a, moves, pairs, jobs):
         return index, order, path, candidate_stats(path, nx, heading)
 
     with ThreadPoolExecutor(max_workers=jobs) as pool:
-        results = list(pool.map(run, tasks))
+        if progress is None:
+            results = list(pool.map(run, tasks))
+        else:
+            from concurrent.futures import as_completed
+
+            results = []
+            for future in as_completed([pool.submit(run, task) for task in tasks]):
+                results.append(future.result())  # stored by (robot, order) below: order does not matter
+                progress("candidates", len(results), len(tasks))
     per_robot: dict[int, list] = {r.index: [None] * len(pairs) for r in division.robots}
     for index, order, path, stats in results:
         per_robot[index][order] = (path, stats)
