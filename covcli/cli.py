@@ -79,48 +79,20 @@ QuietOpt = Annotated[bool, typer.Option("-q", "--quiet", help="Print nothing but
 
 
 # Choice options: help lists the values, and a wrong one is a usage error before anything runs.
-class Distance(str, Enum):
-    geodesic = "geodesic"
-    euclidean = "euclidean"
+def _choices(name: str, *values: str) -> type[Enum]:
+    """A string enum whose members are named after their values, in help's order."""
+    return Enum(name, [(v, v) for v in values], type=str)
 
 
-class Connectivity(str, Enum):
-    bfs = "bfs"
-    euclidean = "euclidean"
-
-
-class Update(str, Enum):
-    offset = "offset"
-    darp = "darp"
-
-
-class Planner(str, Enum):
-    improved = "improved"
-    greedy = "greedy"
-    stc = "stc"
-
-
-class Balance(str, Enum):
-    cells = "cells"
-    time = "time"
-
-
-class Executor(str, Enum):
-    local = "local"
-    dask = "dask"
-
-
-class PictureFormat(str, Enum):
-    png = "png"
-    svg = "svg"
-
-
-class MapFormat(str, Enum):
-    covcli_yaml = "covcli-yaml"
-    ros = "ros"
-    movingai = "movingai"
-    geojson = "geojson"
-    wkt = "wkt"
+Distance = _choices("Distance", "geodesic", "euclidean")
+Connectivity = _choices("Connectivity", "bfs", "euclidean")
+Update = _choices("Update", "offset", "darp")
+Planner = _choices("Planner", "improved", "greedy", "stc")
+Balance = _choices("Balance", "cells", "time")
+Executor = _choices("Executor", "local", "dask")
+PictureFormat = _choices("PictureFormat", "png", "svg")
+MapFormat = _choices("MapFormat", "covcli-yaml", "ros", "movingai", "geojson", "wkt")
+ExportFormat = _choices("ExportFormat", "setpoints", "csv", "geojson", "rosbag2")
 
 
 def _value(choice):
@@ -178,8 +150,9 @@ def movemap_command(
     artefact = movement_map(map_model, cell_size=cell_size, robot_radius=robot_radius)
     from covcli.movemap import no_free_cell_warning
 
-    if no_free_cell_warning(artefact):
-        typer.echo(f"covcli: warning: {no_free_cell_warning(artefact)}", err=True)
+    warning = no_free_cell_warning(artefact)
+    if warning:
+        typer.echo(f"covcli: warning: {warning}", err=True)
     if render is not None:  # the picture first: a failure then leaves no movement map behind
         from covcli.render import render_file
 
@@ -485,8 +458,9 @@ def trajectory_command(
         write_text_atomic(foxglove_layout, json.dumps(layout_of(result), indent=1, sort_keys=True) + "\n")
     from covcli.trajectory import long_mission_warning
 
-    if long_mission_warning(result):
-        typer.echo(f"covcli: warning: {long_mission_warning(result)}", err=True)
+    warning = long_mission_warning(result)
+    if warning:
+        typer.echo(f"covcli: warning: {warning}", err=True)
     d = result.min_robot_distance
     _info(
         f"{_shown(output)}: {len(result.robots)} robots, makespan {result.makespan:.1f} s"
@@ -782,13 +756,6 @@ def diff_command(
     raise typer.Exit(1 if data["differs"] else 0)
 
 
-class ExportFormat(str, Enum):
-    setpoints = "setpoints"
-    csv = "csv"
-    geojson = "geojson"
-    rosbag2 = "rosbag2"
-
-
 @app.command("export")
 def export_command(
     artefact_file: Annotated[str, typer.Argument(help="A trajectory, plan or division ('-' reads stdin).")],
@@ -953,12 +920,12 @@ class _TrackProgress:
             return
         self.last = time.monotonic()
         if self.progress is None:
-            from rich.console import Console
             from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn
 
+            from covcli.progress import stderr_console
+
             self.progress = Progress(TextColumn("{task.description}"), BarColumn(), TaskProgressColumn(),
-                                     TextColumn("error {task.fields[error]}"),
-                                     console=Console(file=sys.stderr, highlight=False, markup=False))  # fmt: skip
+                                     TextColumn("error {task.fields[error]}"), console=stderr_console())  # fmt: skip
             self.progress.start()
         for i, r in sorted(host.robots.items()):
             p = float(r.status.get("progress", 0.0))

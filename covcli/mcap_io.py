@@ -327,6 +327,25 @@ def pose_times(knots: np.ndarray, rate: float) -> np.ndarray:
     return np.unique(np.concatenate([knots[:, 0], grid[grid <= end]]))
 
 
+def pose_events(traj, rate: float) -> list[tuple[int, int, float, float, float]]:
+    """Every pose of a mission file (MCAP or rosbag2): (ns, robot, x, y, heading in degrees,
+    unwrapped) at each robot's :func:`pose_times`, in time order across robots (the robot index
+    breaks ties)."""
+    from covcli.trajectory import sample
+
+    times, robot, poses = [], [], []
+    for r, k in zip(traj.robots, traj.robot_knots()):
+        when = pose_times(k, rate)
+        times.append(np.round(when * 1e9).astype(np.int64))
+        robot.append(np.full(len(when), r.index))
+        poses.append(sample(k, when))
+    times, robot, poses = np.concatenate(times), np.concatenate(robot), np.concatenate(poses)
+    order = np.lexsort((robot, times))
+    return list(
+        zip(times[order].tolist(), robot[order].tolist(), *(poses[order, c].tolist() for c in range(3)))
+    )
+
+
 def write_mcap(
     path: str | Path, plan: PlanV1, traj, sources: dict[str, Envelope], rate: float = DEFAULT_RATE
 ) -> None:
@@ -335,8 +354,6 @@ def write_mcap(
     ``traj`` is a trajectory of either version (setpoints are knots too); poses come at its knots
     and ``rate`` per second between them (see the module docstring)."""
     from mcap.writer import CompressionType, Writer
-
-    from covcli.trajectory import sample
 
     rate = effective_rate(traj, rate)
     if str(path) == "-":
@@ -377,19 +394,8 @@ def write_mcap(
             ):
                 writer.add_message(ch, log_time=0, publish_time=0, data=_dumps(message))
             # robots over time, in time order across robots
-            times, robot, poses = [], [], []
-            for r, k in zip(traj.robots, traj.robot_knots()):
-                when = pose_times(k, rate)
-                times.append(np.round(when * 1e9).astype(np.int64))
-                robot.append(np.full(len(when), r.index))
-                poses.append(sample(k, when))
-            times, robot, poses = np.concatenate(times), np.concatenate(robot), np.concatenate(poses)
-            order = np.lexsort((robot, times))
-            xs, ys = poses[order, 0].tolist(), poses[order, 1].tolist()
-            headings = np.remainder(poses[order, 2], 360.0).tolist()
-            for seq, (ns, index, x, y, h) in enumerate(
-                zip(times[order].tolist(), robot[order].tolist(), xs, ys, headings)
-            ):
+            for seq, (ns, index, x, y, h) in enumerate(pose_events(traj, rate)):
+                h = h % 360.0
                 tf, pose = _setpoint_messages(ns, index, x, y, h)
                 writer.add_message(ch_tf, log_time=ns, publish_time=ns, sequence=seq, data=tf)
                 writer.add_message(ch_pose[index], log_time=ns, publish_time=ns, sequence=seq, data=pose)

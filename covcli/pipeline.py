@@ -456,8 +456,9 @@ def run(
                                      "covcli.movemap",
                                      key_inputs=movemap_inputs(map_model), map_name=map_model.name)  # fmt: skip
     report.artefacts["movemap"] = movemap
-    if movemap_stage.no_free_cell_warning(movemap) and warn is not None:
-        warn(movemap_stage.no_free_cell_warning(movemap))
+    empty = movemap_stage.no_free_cell_warning(movemap)
+    if empty and warn is not None:
+        warn(empty)
 
     if random_starts is not None:
         starts = divide_stage.random_starts(movemap, *random_starts)

@@ -130,8 +130,7 @@ def _write_bag(folder: str | Path, fill) -> dict[str, int]:
 def write_rosbag2(folder: str | Path, plan, traj, rate: float | None = None) -> dict[str, int]:
     """Write the mission as a rosbag2 folder (replaced only once complete); topic -> messages."""
     from covcli.artefacts import content_hash
-    from covcli.mcap_io import DEFAULT_RATE, effective_rate, pose_times
-    from covcli.trajectory import sample
+    from covcli.mcap_io import DEFAULT_RATE, effective_rate, pose_events
 
     if len(traj.robots) != len(plan.robots) or traj.inputs.get("plan") not in (None, content_hash(plan)):
         raise CovcliError("the trajectory was not made from this plan (its 'inputs.plan' hash differs)")
@@ -159,15 +158,7 @@ def write_rosbag2(folder: str | Path, plan, traj, rate: float | None = None) -> 
             ]
             path = T["nav_msgs/msg/Path"](header=bag.header(0), poses=poses)
             bag.put(f"/robot_{r.index}/plan", "nav_msgs/msg/Path", 0, path, latched=True)
-        events = []
-        for r, k in zip(traj.robots, knots):
-            when = pose_times(k, rate)
-            at = sample(k, when)
-            events += [
-                (int(round(t * 1e9)), r.index, x, y, h) for t, (x, y, h) in zip(when.tolist(), at.tolist())
-            ]
-        events.sort(key=lambda e: (e[0], e[1]))
-        for ns, i, x, y, h in events:
+        for ns, i, x, y, h in pose_events(traj, rate):
             q = bag.quaternion(h)
             bag.put("/tf", "tf2_msgs/msg/TFMessage", ns, bag.transform(ns, f"robot_{i}", x, y, q))
             bag.put(f"/robot_{i}/pose", "geometry_msgs/msg/PoseStamped", ns, bag.pose_stamped(ns, x, y, q))
