@@ -263,8 +263,11 @@ def main() -> None:
         say(fmt_row(f"arena {cell} m", in_child(case)))
 
     say()
+    from covcli.mcap_io import DEFAULT_RATE
+
     say(
-        "## Trajectory and MCAP size: knots against every setpoint (speed 0.1 m/s, dt 0.02 s, 10 Hz MCAP poses)"
+        "## Trajectory and MCAP size: knots against every setpoint"
+        f" (speed 0.1 m/s, dt 0.02 s, {DEFAULT_RATE:g} Hz MCAP poses)"
     )
     say()
     say("The x columns compare with the sampled form made from the same trajectory in the same process")

@@ -414,7 +414,7 @@ def trajectory_command(
         float,
         typer.Option(help="Keep robots this much further apart than touching (m); waits resolve conflicts."),
     ] = 0.0,
-    rate: Annotated[float, typer.Option(help="MCAP: poses per second of mission time between knots.")] = 10.0,
+    rate: Annotated[float, typer.Option(help="MCAP: poses per second of mission time between knots.")] = 20.0,
     foxglove_layout: Annotated[
         str | None, typer.Option(help="Also write a Foxglove layout for the MCAP file (JSON).")
     ] = None,
@@ -773,7 +773,7 @@ def export_command(
         str | None, typer.Option("--plan", help="rosbag2: the plan the trajectory was made from.")
     ] = None,
     rate: Annotated[
-        float | None, typer.Option(help="rosbag2: poses per second between knots (default 10).")
+        float | None, typer.Option(help="rosbag2: poses per second between knots (default 20).")
     ] = None,
     quiet: QuietOpt = False,
 ) -> None:

@@ -18,6 +18,10 @@ same motion as the trajectory while the file grows with mission time at a chosen
 ``1 / dt``. A mission so long that this would exceed :data:`MAX_RATE_POSES` poses is written at a
 lower rate (the ``covcli`` metadata record says which).
 
+The file is written whole by :mod:`covcli.mcap_file` (its pose and transform messages as
+fixed-width JSON rows, see :func:`_pose_rows`); the live log of ``covcli track`` goes through
+mcap's own Writer (:class:`McapStream`).
+
 Times are simulated, from 0 at the start of the mission, so files are reproducible. The file also
 holds a ``covcli`` metadata record (version, inputs, parameters) and the JSON artefacts it was
 made from as attachments. The MCAP writer needs a seekable file: it cannot write to a pipe.
@@ -38,7 +42,7 @@ from covcli import CovcliError, __version__
 from covcli.artefacts import Envelope, PlanV1, check_writable, current_umask, to_text
 
 #: Poses per second of mission time between knots.
-DEFAULT_RATE = 10.0
+DEFAULT_RATE = 20.0
 #: Most poses written between knots over all robots (about 30 bytes each after compression);
 #: beyond it the rate is lowered.
 MAX_RATE_POSES = 200_000
@@ -197,19 +201,37 @@ def _dumps(message: dict) -> bytes:
     return json.dumps(message, separators=(",", ":"), sort_keys=True).encode("utf-8")
 
 
-def _setpoint_messages(ns: int, index: int, x: float, y: float, heading_deg: float) -> tuple[bytes, bytes]:
-    """The /tf and /robot_i/pose messages of one setpoint: the bytes ``_dumps`` makes of
-    transform_message and pose_message, formatted directly (the MCAP stage spent most of its time in
-    json.dumps; tests/test_trajectory.py checks the two agree)."""
-    q = _quat(heading_deg)
-    x, y = float(x), float(y)
-    stamp = f'{{"nsec":{ns % 1_000_000_000},"sec":{ns // 1_000_000_000}}}'
-    rot = f'{{"w":{q["w"]!r},"x":0.0,"y":0.0,"z":{q["z"]!r}}}'
-    pos = f'{{"x":{x!r},"y":{y!r},"z":0.0}}'
-    tf = (f'{{"child_frame_id":"robot_{index}","parent_frame_id":"map","rotation":{rot},'
-          f'"timestamp":{stamp},"translation":{pos}}}')  # fmt: skip
-    pose = f'{{"frame_id":"map","pose":{{"orientation":{rot},"position":{pos}}},"timestamp":{stamp}}}'
-    return tf.encode(), pose.encode()
+def _pose_rows(ns: np.ndarray, robot: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The /tf and /robot_i/pose messages of many poses at once, as rows of bytes of one width:
+    the JSON of transform_message and pose_message (keys sorted, as ``_dumps`` writes them) with
+    numbers to nine decimals (fewer past 1,000 km), right-aligned among blanks (tests/test_mcap_file.py checks that they
+    read back as those messages). One width is what lets covcli.mcap_file write them as numpy
+    records."""
+    from covcli.mcap_file import fixed_numbers, pad_rows, text_rows
+
+    n = len(ns)
+    half = np.radians(poses[:, 2] % 360.0) / 2.0
+    w, z = fixed_numbers(np.cos(half), 9), fixed_numbers(np.sin(half), 9)
+    # nine decimals (a nanometre) while that keeps within a double's 15 significant digits
+    biggest = float(np.abs(poses[:, :2]).max()) if n else 0.0
+    places = int(np.clip(15 - len(str(int(biggest))), 0, 9))
+    x, y = fixed_numbers(poses[:, 0], places), fixed_numbers(poses[:, 1], places)
+    sec, nsec = fixed_numbers(ns // 1_000_000_000, 0), fixed_numbers(ns % 1_000_000_000, 0)
+    names = {int(i): f'"robot_{int(i)}"'.encode() for i in np.unique(robot)}
+    name_width = max(len(v) for v in names.values())
+    table = np.full((max(names) + 1, name_width), ord(" "), dtype=np.uint8)
+    for i, v in names.items():
+        table[i, : len(v)] = np.frombuffer(v, dtype=np.uint8)
+    child = table[robot]
+    rotation = [b'{"w":', w, b',"x":0.0,"y":0.0,"z":', z, b"}"]
+    position = [b'{"x":', x, b',"y":', y, b',"z":0.0}']
+    stamp = [b'{"nsec":', nsec, b',"sec":', sec, b"}"]
+    tf = text_rows([b'{"child_frame_id":', child, b',"parent_frame_id":"map","rotation":', *rotation,
+                    b',"timestamp":', *stamp, b',"translation":', *position, b"}"], n)  # fmt: skip
+    pose = text_rows([b'{"frame_id":"map","pose":{"orientation":', *rotation, b',"position":', *position,
+                      b'},"timestamp":', *stamp, b"}"], n)  # fmt: skip
+    width = max(tf.shape[1], pose.shape[1])
+    return pad_rows(tf, width), pad_rows(pose, width)
 
 
 def pose_message(seconds: float, x: float, y: float, heading_deg: float) -> dict:
@@ -327,10 +349,10 @@ def pose_times(knots: np.ndarray, rate: float) -> np.ndarray:
     return np.unique(np.concatenate([knots[:, 0], grid[grid <= end]]))
 
 
-def pose_events(traj, rate: float) -> list[tuple[int, int, float, float, float]]:
-    """Every pose of a mission file (MCAP or rosbag2): (ns, robot, x, y, heading in degrees,
-    unwrapped) at each robot's :func:`pose_times`, in time order across robots (the robot index
-    breaks ties)."""
+def pose_arrays(traj, rate: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every pose of a mission file (MCAP or rosbag2): times (ns), robot indices and poses (x, y,
+    heading in degrees, unwrapped) at each robot's :func:`pose_times`, in time order across robots
+    (the robot index breaks ties)."""
     from covcli.trajectory import sample
 
     times, robot, poses = [], [], []
@@ -341,9 +363,13 @@ def pose_events(traj, rate: float) -> list[tuple[int, int, float, float, float]]
         poses.append(sample(k, when))
     times, robot, poses = np.concatenate(times), np.concatenate(robot), np.concatenate(poses)
     order = np.lexsort((robot, times))
-    return list(
-        zip(times[order].tolist(), robot[order].tolist(), *(poses[order, c].tolist() for c in range(3)))
-    )
+    return times[order], robot[order], poses[order]
+
+
+def pose_events(traj, rate: float) -> list[tuple[int, int, float, float, float]]:
+    """:func:`pose_arrays` as (ns, robot, x, y, heading) tuples."""
+    times, robot, poses = pose_arrays(traj, rate)
+    return list(zip(times.tolist(), robot.tolist(), *(poses[:, c].tolist() for c in range(3))))
 
 
 def write_mcap(
@@ -353,7 +379,7 @@ def write_mcap(
 
     ``traj`` is a trajectory of either version (setpoints are knots too); poses come at its knots
     and ``rate`` per second between them (see the module docstring)."""
-    from mcap.writer import CompressionType, Writer
+    from covcli.mcap_file import McapFile
 
     rate = effective_rate(traj, rate)
     if str(path) == "-":
@@ -368,16 +394,13 @@ def write_mcap(
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=parent)
     try:
         with os.fdopen(fd, "wb") as stream:
-            writer = Writer(stream, compression=CompressionType.ZSTD)
-            writer.start(profile="", library=f"covcli {__version__}")
+            out = McapFile(stream, profile="", library=f"covcli {__version__}")
             schema_ids = {
-                name: writer.register_schema(name=name, encoding="jsonschema", data=_dumps(schema))
-                for name, schema in SCHEMAS.items()
+                name: out.schema(name, "jsonschema", _dumps(schema)) for name, schema in SCHEMAS.items()
             }
 
             def channel(topic, schema, **meta):
-                return writer.register_channel(topic=topic, message_encoding="json", schema_id=schema_ids[schema],
-                                               metadata={k: str(v) for k, v in meta.items()})  # fmt: skip
+                return out.channel(topic, "json", schema_ids[schema], {k: str(v) for k, v in meta.items()})
 
             ch_map = channel("/map", "foxglove.Grid")
             ch_regions = channel("/regions", "foxglove.Grid")
@@ -392,14 +415,22 @@ def write_mcap(
                 (ch_regions, grid_message(plan, region_rgba, "robot", a)),
                 (ch_paths, paths_message(plan)),
             ):
-                writer.add_message(ch, log_time=0, publish_time=0, data=_dumps(message))
-            # robots over time, in time order across robots
-            for seq, (ns, index, x, y, h) in enumerate(pose_events(traj, rate)):
-                h = h % 360.0
-                tf, pose = _setpoint_messages(ns, index, x, y, h)
-                writer.add_message(ch_tf, log_time=ns, publish_time=ns, sequence=seq, data=tf)
-                writer.add_message(ch_pose[index], log_time=ns, publish_time=ns, sequence=seq, data=pose)
-            writer.add_metadata("covcli", {
+                out.message(ch, 0, _dumps(message))
+            # robots over time, in time order across robots: per pose its /tf message, then its pose
+            ns, robot, poses = pose_arrays(traj, rate)
+            tf, pose = _pose_rows(ns, robot, poses)
+            pose_channel = np.zeros(max(ch_pose) + 1, dtype=np.uint16)
+            for index, ch in ch_pose.items():
+                pose_channel[index] = ch
+            out.messages(
+                channels=np.stack(
+                    [np.full(len(ns), ch_tf, dtype=np.uint16), pose_channel[robot]], axis=1
+                ).ravel(),
+                log_times=np.repeat(ns, 2),
+                sequences=np.repeat(np.arange(len(ns)), 2),
+                data=np.stack([tf, pose], axis=1).reshape(2 * len(ns), tf.shape[1]),
+            )
+            out.metadata("covcli", {
                 "version": __version__,
                 "rate_hz": repr(rate),
                 "inputs": json.dumps(traj.inputs, sort_keys=True),
@@ -408,9 +439,8 @@ def write_mcap(
             })  # fmt: skip
             for name, artefact in sources.items():
                 text = artefact if isinstance(artefact, bytes) else to_text(artefact).encode("utf-8")
-                writer.add_attachment(create_time=0, log_time=0, name=name, media_type="application/json",
-                                      data=text)  # fmt: skip
-            writer.finish()
+                out.attachment(name, "application/json", text)
+            out.finish()
         os.chmod(tmp, 0o666 & ~current_umask())
         os.replace(tmp, target)
     except BaseException:

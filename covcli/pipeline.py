@@ -37,7 +37,7 @@ DEFAULTS: dict[str, dict] = {
     },
     "plan": {"planner": "improved", "heuristics": None, "weights": None},
     "trajectory": {"speed": 0.1, "dt": 0.02, "max_turn_rate": None, "smooth": None, "clearance": 0.0},
-    "mcap": {"rate": 10.0},  # covcli.mcap_io.DEFAULT_RATE: poses per second between knots
+    "mcap": {"rate": 20.0},  # covcli.mcap_io.DEFAULT_RATE: poses per second between knots
 }  # fmt: skip
 
 
@@ -293,6 +293,11 @@ def artefact_check(kind: str, inputs: dict, params: dict, map_name: str | None =
     return check
 
 
+#: Version of the MCAP stage's output: 3 since its pose messages are fixed-width JSON rows
+#: (covcli.mcap_file), so files cached before are made again.
+MCAP_STAGE_VERSION = 3
+
+
 def mcap_check(trajectory_blob: bytes):
     """A cache check for the MCAP file: readable, and it carries this very trajectory."""
 
@@ -535,7 +540,13 @@ def run(
 
     mp = params["mcap"]
     _, mcap_blob, _ = stage(
-        "mcap", 2, dict(mp), {"trajectory": t_key}, compute_mcap, ext="mcap", check=mcap_check(t_blob)
+        "mcap",
+        MCAP_STAGE_VERSION,
+        dict(mp),
+        {"trajectory": t_key},
+        compute_mcap,
+        ext="mcap",
+        check=mcap_check(t_blob),
     )
 
     from covcli.mcap_io import foxglove_layout

@@ -203,26 +203,45 @@ def test_smoothing_keeps_unsafe_corners_sharp():
     assert done == 0 and sharp == 1
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=200, deadline=None)
 @given(
-    ns=st.integers(0, 10**13),
-    index=st.integers(0, 63),
-    x=st.floats(-1e4, 1e4, allow_nan=False),
-    y=st.floats(-1e4, 1e4, allow_nan=False),
-    heading=st.floats(-360, 360, allow_nan=False),
+    st.lists(
+        st.tuples(
+            st.integers(0, 10**13),
+            st.integers(0, 63),
+            st.floats(-1e4, 1e4, allow_nan=False),
+            st.floats(-1e4, 1e4, allow_nan=False),
+            st.floats(-3600, 3600, allow_nan=False),
+        ),
+        min_size=1,
+        max_size=20,
+    )
 )
-def test_fast_setpoint_messages_are_the_json_of_the_plain_ones(ns, index, x, y, heading):
-    """The MCAP writer formats its per-setpoint messages directly; they must be byte for byte the
-    json.dumps (sorted keys, compact) of the Foxglove messages built as dicts."""
-    from covcli.mcap_io import _dumps, _quat, _setpoint_messages
+def test_pose_rows_read_back_as_the_plain_messages(events):
+    """The MCAP writer formats its pose and transform messages as rows of one width; each must read
+    back (json) as the Foxglove message built as a dict, numbers to within 1e-9."""
+    from covcli.mcap_io import _pose_rows, pose_message, transform_message
 
-    stamp = {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
-    position = {"x": x, "y": y, "z": 0.0}
-    rotation = _quat(heading)
-    tf = {"timestamp": stamp, "parent_frame_id": "map", "child_frame_id": f"robot_{index}",
-          "translation": position, "rotation": rotation}  # fmt: skip
-    pose = {"timestamp": stamp, "frame_id": "map", "pose": {"position": position, "orientation": rotation}}
-    assert _setpoint_messages(ns, index, x, y, heading) == (_dumps(tf), _dumps(pose))
+    ns = np.array([e[0] for e in events], dtype=np.int64)
+    robot = np.array([e[1] for e in events])
+    poses = np.array([e[2:] for e in events], dtype=np.float64)
+    tf, pose = _pose_rows(ns, robot, poses)
+    assert tf.shape == pose.shape == (len(events), tf.shape[1])
+
+    def close(a, b):
+        if isinstance(b, dict):
+            return a.keys() == b.keys() and all(close(a[k], b[k]) for k in b)
+        if isinstance(b, float):
+            return isinstance(a, (int, float)) and abs(a - b) <= 1e-9 * max(1.0, abs(b))
+        return a == b and type(a) is type(b)
+
+    for row_tf, row_pose, (t, i, x, y, h) in zip(tf, pose, events):
+        seconds = t / 1e9
+        want_tf = transform_message(seconds, f"robot_{i}", x, y, h % 360.0)
+        want_pose = pose_message(seconds, x, y, h % 360.0)
+        want_tf["timestamp"] = want_pose["timestamp"] = {"sec": t // 10**9, "nsec": t % 10**9}
+        assert close(json.loads(bytes(row_tf)), want_tf)
+        assert close(json.loads(bytes(row_pose)), want_pose)
 
 
 # ------------------------------------------------------------------------------ knots (version 2)
