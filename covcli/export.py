@@ -41,11 +41,12 @@ def to_csv(artefact, dt: float | None = None, robot: int | None = None) -> str:
     writer = csv.writer(out, lineterminator="\n")
     lead = [] if robot is not None else ["robot"]
     if artefact.kind == "covcli.trajectory":
-        from covcli.trajectory import setpoints
+        from covcli.trajectory import sampled_robots
 
-        sampled = setpoints(artefact, dt)
+        _robots(artefact, robot)  # a clear error for a robot the trajectory has not
+        step = float(artefact.params.get("dt", 0.02) if dt is None else dt)
         writer.writerow(lead + ["t", "x", "y", "yaw"])
-        for r in _robots(sampled, robot):
+        for r in sampled_robots(artefact, step, only=robot):
             yaw = np.radians(np.asarray(r.heading, dtype=float))
             head = [r.index] if robot is None else []
             for t, x, y, a in zip(r.t, r.x, r.y, np.round(yaw, 6).tolist()):

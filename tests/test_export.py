@@ -48,6 +48,22 @@ def test_trajectory_csv_reads_back_as_the_setpoints(arena_artefacts):
         assert np.allclose(yaw, np.radians(r.heading), atol=1e-6) and np.abs(yaw).max() <= math.pi + 1e-6
     one = list(csv.reader(io.StringIO(to_csv(traj, dt=0.5, robot=2))))
     assert one[0] == ["t", "x", "y", "yaw"] and len(one) - 1 == sampled.robots[2].setpoints
+    assert [row[1:] for row in csv.reader(io.StringIO(to_csv(traj, dt=0.5))) if row[0] == "2"] == one[1:]
+
+
+def test_csv_of_one_robot_counts_its_own_setpoints(arena_artefacts, monkeypatch):
+    """The setpoint cap counts the robot asked for, not the whole team."""
+    import covcli.trajectory as trajectory_stage
+    from covcli.export import to_csv
+
+    _, _, traj = arena_artefacts
+    counts = [r.setpoints for r in setpoints(traj, 0.5).robots]
+    monkeypatch.setattr(trajectory_stage, "MAX_SETPOINTS", max(counts))
+    with pytest.raises(CovcliError, match="choose a larger --dt"):
+        to_csv(traj, dt=0.5)
+    assert len(to_csv(traj, dt=0.5, robot=0).splitlines()) == counts[0] + 1
+    with pytest.raises(CovcliError, match="robots 0 to 2"):
+        to_csv(traj, dt=0.5, robot=3)
 
 
 def test_plan_csv_lists_the_waypoint_centres(arena_artefacts):

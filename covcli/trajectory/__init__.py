@@ -276,19 +276,19 @@ def compress_knots(knots: np.ndarray, tol: float = 1e-9) -> np.ndarray:
     return k[keep]
 
 
-def setpoints(traj, dt: float | None = None) -> TrajectoryV1:
-    """The report's sampled form of a trajectory: every robot's pose every ``dt`` seconds (the
-    trajectory's own ``dt`` by default) until it arrives, as a version-1 artefact. Exact: each
-    setpoint is the knots' interpolation at k * dt (:func:`sample`)."""
-    dt = float(traj.params.get("dt", 0.02) if dt is None else dt)
+def sampled_robots(traj, dt: float, only: int | None = None) -> list[RobotTrajectory]:
+    """Every robot's pose every ``dt`` seconds until it arrives (see :func:`setpoints`); ``only``:
+    that robot alone (by position in the trajectory's list), so that the cap counts its own."""
     if not (math.isfinite(dt) and dt >= 1e-6):
         raise CovcliError(f"dt must be a number of seconds >= 1e-06, got {dt:g}")
-    knots = traj.robot_knots()
-    total = sum(int(math.ceil(float(k[-1, 0]) / dt - 1e-9)) + 1 for k in knots)
+    chosen = list(zip(traj.robots, traj.robot_knots()))
+    if only is not None:
+        chosen = [chosen[only]]
+    total = sum(int(math.ceil(float(k[-1, 0]) / dt - 1e-9)) + 1 for _, k in chosen)
     if total > MAX_SETPOINTS:
         raise CovcliError(f"{total:,} setpoints of {dt:g} s: choose a larger --dt")
     robots = []
-    for r, k in zip(traj.robots, knots):
+    for r, k in chosen:
         n = int(math.ceil(r.mission_time / dt - 1e-9)) + 1  # this robot's own setpoints, up to its arrival
         times = np.arange(n) * dt
         track = sample(k, times)
@@ -305,6 +305,15 @@ def setpoints(traj, dt: float | None = None) -> TrajectoryV1:
                 heading=np.round(_wrap(track[:, 2]), _ROUND_DEG).tolist(),
             )
         )
+    return robots
+
+
+def setpoints(traj, dt: float | None = None) -> TrajectoryV1:
+    """The report's sampled form of a trajectory: every robot's pose every ``dt`` seconds (the
+    trajectory's own ``dt`` by default) until it arrives, as a version-1 artefact. Exact: each
+    setpoint is the knots' interpolation at k * dt (:func:`sample`)."""
+    dt = float(traj.params.get("dt", 0.02) if dt is None else dt)
+    robots = sampled_robots(traj, dt)
     fields = traj.model_dump(exclude={"kind", "version", "producer", "inputs", "params", "robots"})
     return TrajectoryV1(
         producer=PRODUCER,
