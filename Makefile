@@ -9,6 +9,8 @@ setup:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	# bytecode now, for shells that set PYTHONDONTWRITEBYTECODE (every command would compile covcli)
+	$(BIN)/python -m compileall -q covcli
 
 test:
 	$(BIN)/python -m pytest -q -m "not slow"

@@ -6,7 +6,11 @@ output. Each row is the best of ``--repeat`` runs (default 5) of one command on 
 (3 robots, ``good`` starts) at 0.5 m and 0.2 m cells, with a warm numba cache (one run of each
 command first) and, for ``run``, a cold stage cache (``--no-cache``). The reference is
 ``python -c "import numpy"`` measured in the same run; the ratio column is command / reference.
-The targets of issue 17: single-stage commands <= 0.3 s at 0.5 m, ``run`` <= 1 s at 0.2 m.
+The targets of issue 17: single-stage commands <= 0.3 s at 0.5 m, ``run`` <= 1 s at 0.2 m. A
+second reference, the floor of covcli's stack (numpy and pydantic imported and a typer command
+run, :data:`STACK_FLOOR`), shows what no covcli command can go below. Kernels run as Python
+until the work is worth numba's 0.4 s (covcli._jit); ``COVCLI_JIT=compiled`` in the environment
+measures the always-numba processes.
 
 Run: ``.venv/bin/python benchmarks/bench_cli.py [--repeat N]``; writes benchmarks/results/cli.md.
 """
@@ -23,6 +27,20 @@ ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "benchmarks" / "results"
 COVCLI = [sys.executable, "-m", "covcli"]
 ARENA = ROOT / "maps" / "jetbot-arena.yaml"
+
+
+#: What any covcli command pays before its own work: numpy and pydantic imported, and a typer
+#: command with five options parsed and run (typer builds a pydantic adapter per option).
+STACK_FLOOR = """
+from typing import Annotated
+import numpy, pydantic, typer
+app = typer.Typer()
+@app.command()
+def main(a: str, b: Annotated[float, typer.Option()] = 1.0, c: Annotated[int, typer.Option()] = 2,
+         d: Annotated[str | None, typer.Option()] = None, q: bool = False):
+    pass
+app(["x", "--b", "2", "--q"], standalone_mode=False)
+"""
 
 
 def best_of(command: list[str], repeat: int) -> float:
@@ -43,7 +61,10 @@ def main() -> None:
         lines.append(text)
 
     reference = best_of([sys.executable, "-c", "import numpy"], repeat)
+    floor = best_of([sys.executable, "-c", STACK_FLOOR], repeat)
     say(f'Reference `python -c "import numpy"`: {reference:.3f} s (best of {repeat}).')
+    say(f"Floor of the stack (numpy and pydantic imported, a typer command of five options run): "
+        f"{floor:.3f} s = {floor / reference:.1f} x reference.")  # fmt: skip
     say()
     say("| command | cells | seconds | x reference |")
     say("|---|---|---|---|")

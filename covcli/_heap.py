@@ -8,15 +8,15 @@ dead-end escape (covcli.plan.greedy).
 
 from __future__ import annotations
 
-from numba import njit
+from covcli._jit import kernel
 
 
-@njit(cache=True)
+@kernel
 def _less(d1, v1, d2, v2):
     return d1 < d2 or (d1 == d2 and v1 < v2)
 
 
-@njit(cache=True)
+@kernel
 def heap_push(hd, hv, size, d, v):
     """Add (d, v) to the heap in hd/hv[:size]; returns the new size."""
     i = size
@@ -32,7 +32,7 @@ def heap_push(hd, hv, size, d, v):
     return size + 1
 
 
-@njit(cache=True)
+@kernel
 def heap_pop(hd, hv, size):
     """Remove the smallest pair; returns (d, v, new size)."""
     d = hd[0]

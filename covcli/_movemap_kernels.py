@@ -12,17 +12,18 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from covcli._jit import kernel
 
 
-@njit(cache=True)
+@kernel
 def _point_box_dist2(px, py, x0, y0, x1, y1):
     dx = max(x0 - px, 0.0, px - x1)
     dy = max(y0 - py, 0.0, py - y1)
     return dx * dx + dy * dy
 
 
-@njit(cache=True)
+@kernel
 def _point_segment_dist2(px, py, ax, ay, bx, by):
     vx = bx - ax
     vy = by - ay
@@ -36,7 +37,7 @@ def _point_segment_dist2(px, py, ax, ay, bx, by):
     return qx * qx + qy * qy
 
 
-@njit(cache=True)
+@kernel
 def _segment_hits_box(ax, ay, bx, by, x0, y0, x1, y1):
     """Liang-Barsky: does the closed segment meet the closed box?"""
     t0 = 0.0
@@ -70,7 +71,7 @@ def _segment_hits_box(ax, ay, bx, by, x0, y0, x1, y1):
     return True
 
 
-@njit(cache=True)
+@kernel
 def _segment_box_dist2(ax, ay, bx, by, x0, y0, x1, y1):
     """Squared distance between a segment and a box: 0 if they meet, else the closest pair
     involves a vertex of one of the two convex shapes."""
@@ -84,7 +85,7 @@ def _segment_box_dist2(ax, ay, bx, by, x0, y0, x1, y1):
     return d
 
 
-@njit(cache=True)
+@kernel
 def _window(lo, hi, origin, res, n):
     """Inclusive pixel index range covering [lo, hi] along one axis, clipped; empty if i0 > i1."""
     i0 = int(math.floor((lo - origin) / res))
@@ -92,12 +93,12 @@ def _window(lo, hi, origin, res, n):
     return max(i0, 0), min(i1, n - 1)
 
 
-@njit(cache=True)
+@kernel
 def _window_count(sat, i0, i1, j0, j1):
     return sat[j1 + 1, i1 + 1] - sat[j0, i1 + 1] - sat[j1 + 1, i0] + sat[j0, i0]
 
 
-@njit(cache=True)
+@kernel
 def raster_free(blocked, sat, res, ox, oy, xs, ys, reach):
     """True where no blocked pixel lies within ``reach`` of point (xs[n], ys[n])."""
     height, width = blocked.shape
@@ -123,7 +124,7 @@ def raster_free(blocked, sat, res, ox, oy, xs, ys, reach):
     return out
 
 
-@njit(cache=True)
+@kernel
 def raster_segments_clear(blocked, sat, res, ox, oy, ax, ay, bx, by, reach):
     """True where no blocked pixel lies within ``reach`` of segment (ax, ay)-(bx, by)."""
     height, width = blocked.shape

@@ -43,7 +43,7 @@ Pose = tuple[float, float, float]
 
 class _Strict(BaseModel):
     # NaN and infinities are refused in every float field: a NaN setpoint would be driven
-    model_config = ConfigDict(extra="forbid", frozen=False, allow_inf_nan=False)
+    model_config = ConfigDict(extra="forbid", frozen=False, allow_inf_nan=False, defer_build=True)
 
 
 class Envelope(_Strict):

@@ -1211,6 +1211,9 @@ def main(argv: list[str] | None = None) -> None:
     args = sys.argv[1:] if argv is None else argv
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _on_sigterm)
+    # pydantic would scan every installed distribution's entry points for plugins on first use
+    # (about 15 ms of every command); covcli's models need none
+    os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "__all__")
 
     def stop(code: int):
         # interrupted, as a process of its own: the exit handlers join a worker pool's manager

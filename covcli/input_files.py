@@ -117,7 +117,10 @@ def parse_json(text: str | bytes, where: str):
 def _unique_key_loader():
     import yaml
 
-    class UniqueKeyLoader(yaml.SafeLoader):
+    # libyaml's parser where PyYAML has it (about 5 x quicker), the same constructors
+    base = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+    class UniqueKeyLoader(base):
         """SafeLoader that refuses a mapping naming a key twice."""
 
     def mapping(loader, node, deep=False):
@@ -133,7 +136,7 @@ def _unique_key_loader():
                 continue
             if repeated:
                 raise _DuplicateKey(key, key_node.start_mark.line + 1)
-        return yaml.SafeLoader.construct_mapping(loader, node, deep)
+        return base.construct_mapping(loader, node, deep)
 
     UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, mapping)
     return UniqueKeyLoader
@@ -165,6 +168,8 @@ def parse_yaml(text: str | bytes, where: str, expect: str = "YAML"):
     except RecursionError:
         raise CovcliError(f"{where}: lists or mappings nested more than {MAX_NESTING} deep") from None
     except yaml.YAMLError as exc:
+        if "nesting depth" in str(getattr(exc, "problem", "")):  # libyaml's own limit
+            raise CovcliError(f"{where}: lists or mappings nested more than {MAX_NESTING} deep") from None
         mark = getattr(exc, "problem_mark", None)
         at = f" at line {mark.line + 1} column {mark.column + 1}" if mark is not None else ""
         raise CovcliError(f"{where}: malformed {expect}{at}") from None

@@ -485,8 +485,13 @@ def run(
         d_params["balanced_with"] = {**pp, **robot_model}
 
     def compute_division():
+        from covcli import _jit
         from covcli.divide.darp import DarpParams
+        from covcli.plan import expected_work
 
+        # a run that will compile its kernels for the plan does so before the division too
+        free = sum(map(sum, movemap.free))
+        _jit.expect(divide_stage.expected_work(free, len(starts)) + expected_work(free, pp["planner"]))
         fields = {k: v for k, v in dp.items() if k not in _NOT_DARP}
 
         def cells_balanced(shares):

@@ -12,7 +12,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from covcli import CovcliError
+from covcli import CovcliError, _jit
 from covcli.artefacts import (
     PRODUCER,
     DivisionBound,
@@ -244,6 +244,16 @@ def _checked_starts(movemap, free, moves, starts, shares, ignore_unreachable, wa
     return cells, start_flat, reachable, shares, unreachable
 
 
+#: Interpreted kernel work of a division per free cell and robot, in covcli._jit's units (its
+#: fixed part: distances, lanes, the bound; measured on the arena at 0.5 to 0.1 m).
+WORK_PER_CELL_ROBOT = 40
+
+
+def expected_work(free_cells: int, robots: int) -> int:
+    """What a division is expected to cost in covcli._jit's units (see :func:`covcli._jit.expect`)."""
+    return free_cells * robots * WORK_PER_CELL_ROBOT
+
+
 def divide(
     movemap: MovemapV1,
     starts: Sequence[tuple[float, float, float]],
@@ -265,6 +275,7 @@ def divide(
     params = params or DarpParams()
     free = np.array(movemap.free, dtype=bool)
     moves = np.array(movemap.moves, dtype=np.uint8)
+    _jit.expect(expected_work(int(free.sum()), len(starts)))
     cells, start_flat, reachable, shares, unreachable = _checked_starts(
         movemap, free, moves, starts, shares, ignore_unreachable, warn
     )

@@ -39,9 +39,9 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from covcli._heap import heap_pop, heap_push
+from covcli._jit import kernel
 from covcli.divide import kernels
 from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY
 
@@ -80,7 +80,7 @@ class BalanceResult:
 # ----------------------------------------------------------------------------------- kernels
 
 
-@njit(cache=True)
+@kernel
 def _creates_crossing(assign, moves, nx, dx, dy, cross, x, dst):
     """Would giving cell x to region dst make a 2 x 2 square of two crossing region diagonals?"""
     cx = x % nx
@@ -100,7 +100,7 @@ def _creates_crossing(assign, moves, nx, dx, dy, cross, x, dst):
     return False
 
 
-@njit(cache=True)
+@kernel
 def _touches(assign, moves, nx, dx, dy, x, region):
     """Has cell x a legal move into a cell of ``region``?"""
     cx = x % nx
@@ -112,7 +112,7 @@ def _touches(assign, moves, nx, dx, dy, x, region):
     return False
 
 
-@njit(cache=True)
+@kernel
 def _shape_key(assign, moves, nx, dx, dy, x, src, dst, base):
     """The order of cell x in a transfer from src to dst: its ``base`` key (the most dst-like
     first) plus SHAPE per side neighbour of src, minus SHAPE per side neighbour of dst, and a
@@ -138,7 +138,7 @@ def _shape_key(assign, moves, nx, dx, dy, x, src, dst, base):
     return value
 
 
-@njit(cache=True)
+@kernel
 def _build_tree(
     assign, moves, nx, dx, dy, diagonal, src, start, key, depth, parent, nchild, order, head, sib
 ):
@@ -200,7 +200,7 @@ def _build_tree(
     return count
 
 
-@njit(cache=True)
+@kernel
 def _keeps_region_joined(assign, moves, nx, dx, dy, step, x, src, radius):
     """Local test that region src stays connected without cell x (x already given away in
     ``assign``): the cells of src that x has a legal move to are joined to each other by legal
@@ -262,7 +262,7 @@ def _keeps_region_joined(assign, moves, nx, dx, dy, step, x, src, radius):
     return True
 
 
-@njit(cache=True)
+@kernel
 def _peel_simple(
     assign,
     moves,
@@ -317,7 +317,7 @@ def _peel_simple(
     return moved
 
 
-@njit(cache=True)
+@kernel
 def _peel_tree(assign, moves, nx, dx, dy, diagonal, cross, src, dst, start, wanted, limit, key, is_start,
                depth, parent, nchild, order, in_sub, pos, heap_k, heap_v, head, sib, tsize):  # fmt: skip
     """One round of tree peeling: leaves of src's tree that touch dst, most dst-like first, and
@@ -408,7 +408,7 @@ def _peel_tree(assign, moves, nx, dx, dy, diagonal, cross, src, dst, start, want
     return moved, count
 
 
-@njit(cache=True)
+@kernel
 def _shrink_ancestors(parent, pos, tsize, v, by):
     """``by`` cells below v left the tree: the subtree sizes of v's ancestors shrink."""
     p = parent[v]
@@ -417,7 +417,7 @@ def _shrink_ancestors(parent, pos, tsize, v, by):
         p = parent[p]
 
 
-@njit(cache=True)
+@kernel
 def _add_border(assign, moves, nx, dx, dy, src, cand, n_cand, v, head, sib, whole):
     """Cells of src beside cell v (or, ``whole``, beside any cell of v's subtree) now touch dst:
     add them to the candidate roots."""
@@ -441,7 +441,7 @@ def _add_border(assign, moves, nx, dx, dy, src, cand, n_cand, v, head, sib, whol
     return n_cand
 
 
-@njit(cache=True)
+@kernel
 def _best_subtree(assign, moves, nx, dx, dy, cross, src, dst, remaining, limit, key, is_start, pos, tsize, cand,
                   n_cand):  # fmt: skip
     """Among the candidate cells (those of src that touch dst), the root of a subtree with no
@@ -472,7 +472,7 @@ def _best_subtree(assign, moves, nx, dx, dy, cross, src, dst, remaining, limit, 
     return best
 
 
-@njit(cache=True)
+@kernel
 def _move_subtree(assign, moves, nx, dx, dy, cross, src, dst, root, head, sib):
     """Give the subtree of ``root`` (cells still in src) to dst if that creates no crossing
     square; returns the number of cells moved (0 if refused)."""
@@ -499,7 +499,7 @@ def _move_subtree(assign, moves, nx, dx, dy, cross, src, dst, root, head, sib):
     return n if ok else 0
 
 
-@njit(cache=True)
+@kernel
 def _transfer(assign, moves, nx, dx, dy, diagonal, cross, step, src, dst, start, wanted, limit, key, is_start,
               depth, parent, nchild, order, in_sub, pos, heap_k, heap_v, radius, head, sib, tsize):  # fmt: skip
     """Move about ``wanted`` cells (at most ``limit``) of region src to its neighbour dst, keeping
@@ -525,7 +525,7 @@ def _transfer(assign, moves, nx, dx, dy, diagonal, cross, step, src, dst, start,
     return moved
 
 
-@njit(cache=True)
+@kernel
 def _has_crossing_square(assign, moves, nx, dx, dy, cross, x):
     """Is x in a 2 x 2 square of two crossing region diagonals?"""
     cx = x % nx
@@ -546,7 +546,7 @@ def _has_crossing_square(assign, moves, nx, dx, dy, cross, x):
     return False
 
 
-@njit(cache=True)
+@kernel
 def _recombine(assign, moves, nx, dx, dy, diagonal, src, dst, s_src, s_dst, want_dst, seed, tries):
     """ReCom-style split of the union of regions src and dst: a random spanning tree of the
     union (random move weights, Prim; moves along the axes only when they suffice, so no
@@ -681,7 +681,7 @@ def _recombine(assign, moves, nx, dx, dy, diagonal, src, dst, s_src, s_dst, want
     return got
 
 
-@njit(cache=True)
+@kernel
 def region_adjacency(assign, moves, nx, dx, dy, n_robots):
     """Number of legal moves from region i into region j, for every pair (n_robots x n_robots)."""
     adj = np.zeros((n_robots, n_robots), dtype=np.int64)
@@ -700,7 +700,7 @@ def region_adjacency(assign, moves, nx, dx, dy, n_robots):
     return adj
 
 
-@njit(cache=True)
+@kernel
 def _join_strays(assign, moves, nx, dx, dy, diagonal, starts, usable):
     """Give every usable cell that is not joined to its own robot's start (or has no robot) to a
     neighbouring region it is joined to; repeat while that changes something. Returns True when

@@ -41,8 +41,8 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 
+from covcli._jit import kernel
 from covcli.grid import OPPOSITE
 
 
@@ -58,7 +58,7 @@ class SpreadBound:
 # ----------------------------------------------------------------------------------- kernels
 
 
-@njit(cache=True)
+@kernel
 def _label(moves, nx, dx, dy, passable):
     """Component label of every passable cell over the legal moves (-1 elsewhere)."""
     n = moves.shape[0]
@@ -88,7 +88,7 @@ def _label(moves, nx, dx, dy, passable):
     return label, count
 
 
-@njit(cache=True)
+@kernel
 def _cut_pieces(moves, nx, dx, dy, usable, is_start, target, roots):
     """Iterative Tarjan searches from the roots (one per component) over the usable cells.
 
@@ -194,7 +194,7 @@ def _cut_pieces(moves, nx, dx, dy, usable, is_start, target, roots):
             piece_cell[:pieces])  # fmt: skip
 
 
-@njit(cache=True)
+@kernel
 def _cut_pockets(moves, nx, dx, dy, usable, is_start, roots):
     """The ``pocket`` count of :func:`_cut_pieces` alone."""
     target = np.zeros(moves.shape[0])

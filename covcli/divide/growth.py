@@ -13,9 +13,8 @@ reason goes, at the end, to a region it is joined to (covcli.divide.balance.join
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
-from numba.typed import List
 
+from covcli._jit import kernel
 from covcli.divide.balance import _creates_crossing, join_strays
 from covcli.divide.kernels import _CROSS
 from covcli.grid import MOVE_DX, MOVE_DY
@@ -24,7 +23,7 @@ _DX = MOVE_DX.astype(np.int64)
 _DY = MOVE_DY.astype(np.int64)
 
 
-@njit(cache=True)
+@kernel
 def _push(keys, cells, sizes, r, key, cell):
     """Add (key, cell) to robot r's binary heap, growing its arrays when full."""
     hk = keys[r]
@@ -51,7 +50,7 @@ def _push(keys, cells, sizes, r, key, cell):
     sizes[r] += 1
 
 
-@njit(cache=True)
+@kernel
 def _pop(keys, cells, sizes, r):
     hk = keys[r]
     hc = cells[r]
@@ -78,7 +77,7 @@ def _pop(keys, cells, sizes, r):
     return cell
 
 
-@njit(cache=True)
+@kernel
 def _grow(moves, nx, dx, dy, cross, usable, starts, targets, key, keys, cells, sizes):
     n = moves.shape[0]
     n_robots = starts.shape[0]
@@ -135,7 +134,7 @@ def balanced_growth(usable, moves, nx, starts, targets, e0) -> np.ndarray | None
         key = (finite - others) + 1e-3 * finite
     else:
         key = finite.copy()
-    keys, cells = List(), List()
+    keys, cells = [], []
     for _ in range(n_robots):
         keys.append(np.empty(16))
         cells.append(np.empty(16, dtype=np.int64))

@@ -7,9 +7,9 @@ Cells are flat indices ``iy * nx + ix``. ``moves`` is the flat uint8 move mask o
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from covcli._heap import heap_pop, heap_push
+from covcli._jit import kernel
 from covcli.grid import MOVE_DX, MOVE_DY
 
 INF = np.inf
@@ -22,7 +22,7 @@ for _k in range(8):
             _CROSS[_k] = _j
 
 
-@njit(cache=True)
+@kernel
 def geodesic_distances(moves, nx, dx, dy, weights, sources, passable):
     """Shortest path lengths from a set of source cells over the legal moves (Dijkstra).
 
@@ -61,7 +61,7 @@ def geodesic_distances(moves, nx, dx, dy, weights, sources, passable):
     return dist
 
 
-@njit(cache=True)
+@kernel
 def crossing_blocked(assign, moves, nx, dx, dy, a, k):
     """True when diagonal move k from cell a must not count as a connection (report 3.2.2).
 
@@ -78,7 +78,7 @@ def crossing_blocked(assign, moves, nx, dx, dy, a, k):
     return (moves[b] >> _CROSS[k]) & 1 == 1
 
 
-@njit(cache=True)
+@kernel
 def region_reached(assign, moves, nx, dx, dy, diagonal, robot, start):
     """Cells of ``robot``'s region connected to ``start`` by legal moves inside the region,
     not counting crossing diagonals. Returns a boolean mask (all False if start is not the robot's)."""
@@ -86,7 +86,7 @@ def region_reached(assign, moves, nx, dx, dy, diagonal, robot, start):
     return _reach_within_regions(assign, moves, nx, dx, dy, diagonal, seeds)
 
 
-@njit(cache=True)
+@kernel
 def assign_argmin(values, candidates):
     """Index of the smallest value per cell (first index wins ties); -1 where ``candidates`` is False."""
     n_robots, n = values.shape
@@ -104,7 +104,7 @@ def assign_argmin(values, candidates):
     return out
 
 
-@njit(cache=True)
+@kernel
 def squared_edt_1d(f):
     """Felzenszwalb-Huttenlocher 1-D squared distance transform of a sampled function."""
     n = f.shape[0]
@@ -143,7 +143,7 @@ def squared_edt_1d(f):
     return d
 
 
-@njit(cache=True)
+@kernel
 def euclidean_distance_to_set(mask2d):
     """Exact Euclidean distance (in cells) from every cell to the nearest True cell of mask2d."""
     ny, nx = mask2d.shape
@@ -158,7 +158,7 @@ def euclidean_distance_to_set(mask2d):
     return np.sqrt(g)
 
 
-@njit(cache=True)
+@kernel
 def assign_offsets(e0, offsets, product, use_product, candidates):
     """Per cell, the robot with the smallest ``product * (e0 + offset)`` (first index wins ties);
     -1 where ``candidates`` is False. Fuses the evaluation of covcli's offset update with eq. 3.7."""
@@ -180,7 +180,7 @@ def assign_offsets(e0, offsets, product, use_product, candidates):
     return out
 
 
-@njit(cache=True)
+@kernel
 def reached_from_starts(assign, moves, nx, dx, dy, diagonal, starts):
     """Cells joined to their own robot's start inside their region (all robots in one pass),
     with the crossing-diagonal rule. A cell whose robot's start is not its own is never reached."""
@@ -193,7 +193,7 @@ def reached_from_starts(assign, moves, nx, dx, dy, diagonal, starts):
     return _reach_within_regions(assign, moves, nx, dx, dy, diagonal, seeds[:n_seeds])
 
 
-@njit(cache=True)
+@kernel
 def _reach_within_regions(assign, moves, nx, dx, dy, diagonal, seeds):
     """Breadth-first search from the seeds, each step staying in the region of the cell it
     leaves and skipping crossing diagonals (report 3.2.2)."""
@@ -227,7 +227,7 @@ def _reach_within_regions(assign, moves, nx, dx, dy, diagonal, seeds):
     return seen
 
 
-@njit(cache=True)
+@kernel
 def boundary_counts(assign, moves, nx, dx, dy, n_robots):
     """Number of cells of each region with a legal move into another region."""
     counts = np.zeros(n_robots)
@@ -247,7 +247,7 @@ def boundary_counts(assign, moves, nx, dx, dy, n_robots):
     return counts
 
 
-@njit(cache=True)
+@kernel
 def bfs_hops(moves, nx, dx, dy, sources, passable):
     """Breadth-first number of moves from the nearest source cell over the legal moves (the
     report's BFS distances of eq. 3.10); inf where unreached."""
@@ -277,7 +277,7 @@ def bfs_hops(moves, nx, dx, dy, sources, passable):
     return dist
 
 
-@njit(cache=True)
+@kernel
 def region_moves(assign, moves, nx, dx, dy, diagonal):
     """Per cell, the legal moves into the cell's own region, without the diagonals that do not
     count under the crossing rule (report 3.2.2); 0 outside the regions."""

@@ -21,10 +21,9 @@ Used as one of the starting divisions of covcli.divide.portfolio; the balance do
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
-from numba.typed import List
 
 from covcli._heap import heap_pop, heap_push
+from covcli._jit import kernel
 from covcli.divide import kernels
 from covcli.divide.balance import _creates_crossing, join_strays
 from covcli.divide.growth import _pop, _push
@@ -54,7 +53,7 @@ def territory_cells(usable, moves, nx, starts, k: int) -> np.ndarray:
     return np.asarray(chosen, dtype=np.int64)
 
 
-@njit(cache=True)
+@kernel
 def _lanes(moves, nx, dx, dy, axes, opp, usable, is_start, starts, is_goal):
     """Vertex-disjoint paths along the axes from every start to distinct goal cells with the
     fewest moves in all (successive shortest paths with Johnson potentials on the cells split in
@@ -190,7 +189,7 @@ def _lanes(moves, nx, dx, dy, axes, opp, usable, is_start, starts, is_goal):
     return nxt, found
 
 
-@njit(cache=True)
+@kernel
 def _grow_from(assign, moves, nx, dx, dy, cross, usable, targets, key, keys, cells, sizes):
     """Balanced growth (covcli.divide.growth) from the regions already in ``assign``."""
     n = moves.shape[0]
@@ -267,7 +266,7 @@ def lane_division(usable, moves, nx, starts, targets) -> np.ndarray | None:
     for r in range(n_robots):
         d = kernels.bfs_hops(moves, nx, _DX, _DY, np.array([ends[r]], dtype=np.int64), usable)
         key[r] = np.where(np.isfinite(d), d, 1e12)
-    keys, cells = List(), List()
+    keys, cells = [], []
     for _ in range(n_robots):
         keys.append(np.empty(16))
         cells.append(np.empty(16, dtype=np.int64))

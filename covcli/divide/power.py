@@ -23,9 +23,9 @@ and moves the last cells. Used as one of the starting divisions of covcli.divide
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from covcli._heap import heap_pop, heap_push
+from covcli._jit import kernel
 from covcli.grid import MOVE_DX, MOVE_DY, MOVE_NAMES
 
 #: Width of the band of near-tied cells that measures the border lengths (cells).
@@ -36,7 +36,7 @@ MAX_STEPS = 40
 _AXES = np.array([MOVE_NAMES.index(name) for name in ("left", "right", "down", "up")], dtype=np.int64)
 
 
-@njit(cache=True)
+@kernel
 def _fast_marching(moves, nx, dx, dy, axes, source, passable):
     """Travel times from ``source`` (fast marching, unit speed, cells of size 1): each cell's
     time solves the upwind quadratic with its smallest known neighbours along x and along y
@@ -101,7 +101,7 @@ def travel_times(usable, moves, nx, starts) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@kernel
 def _assign(times, offsets, candidates, starts, band):
     """Assignment to the smallest ``times + offsets``, sizes, and the border densities: for each
     pair, the cells whose best two robots are that pair and within ``band`` of a tie."""

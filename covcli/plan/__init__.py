@@ -16,7 +16,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from covcli import CovcliError
+from covcli import CovcliError, _jit
 from covcli.artefacts import (
     PRODUCER,
     Candidate,
@@ -63,6 +63,22 @@ def _check_connected(division: DivisionV1, a: np.ndarray, moves: np.ndarray) -> 
             )
 
 
+#: Interpreted kernel work per region cell (covcli._jit's units, measured on the arena): of one
+#: greedy candidate, and of one kick of the improvement's iterated local search.
+WORK_PER_CANDIDATE_CELL = 5
+WORK_PER_KICK_CELL = 80
+
+
+def expected_work(free_cells: int, planner: str = "improved", candidates: int = 55) -> int:
+    """What planning ``free_cells`` cells is expected to cost in covcli._jit's units."""
+    from covcli.plan.improve import KICKS
+
+    if planner == "stc":
+        return 0
+    work = candidates * free_cells * WORK_PER_CANDIDATE_CELL
+    return work + (KICKS * free_cells * WORK_PER_KICK_CELL if planner == "improved" else 0)
+
+
 def plan(
     division: DivisionV1,
     planner: str = "improved",
@@ -102,6 +118,7 @@ def plan(
     pairs = candidates(heuristics, weights)
     if jobs is not None and jobs < 1:
         raise CovcliError("jobs must be >= 1")
+    _jit.expect(expected_work(int((a >= 0).sum()), planner, len(pairs)))
     paths = _greedy_all(division, a, moves, pairs, jobs or os.cpu_count() or 1, progress)
     params = {
         "heuristics": list(dict.fromkeys(h for h, _ in pairs)),
@@ -216,16 +233,25 @@ def _greedy_all(division, a, moves, pairs, jobs, progress=None):
         path = plan_path(flat_moves, nx, region, start, heading, field, w)
         return index, order, path, candidate_stats(path, nx, heading)
 
-    with ThreadPoolExecutor(max_workers=jobs) as pool:
-        if progress is None:
-            results = list(pool.map(run, tasks))
-        else:
-            from concurrent.futures import as_completed
-
-            results = []
-            for future in as_completed([pool.submit(run, task) for task in tasks]):
-                results.append(future.result())  # stored by (robot, order) below: order does not matter
+    if jobs == 1 or not _jit.compiled():
+        # interpreted kernels gain nothing from threads, and in order the switch to compiled ones
+        # (covcli._jit) falls at the same candidate on every run
+        results = []
+        for task in tasks:
+            results.append(run(task))
+            if progress is not None:
                 progress("candidates", len(results), len(tasks))
+    else:
+        with ThreadPoolExecutor(max_workers=jobs) as pool:
+            if progress is None:
+                results = list(pool.map(run, tasks))
+            else:
+                from concurrent.futures import as_completed
+
+                results = []
+                for future in as_completed([pool.submit(run, task) for task in tasks]):
+                    results.append(future.result())  # stored by (robot, order) below: order does not matter
+                    progress("candidates", len(results), len(tasks))
     per_robot: dict[int, list] = {r.index: [None] * len(pairs) for r in division.robots}
     for index, order, path, stats in results:
         per_robot[index][order] = (path, stats)

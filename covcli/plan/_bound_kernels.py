@@ -5,9 +5,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from covcli._heap import heap_pop, heap_push
+from covcli._jit import kernel
 from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY
 
 _DX = MOVE_DX.astype(np.int64)
@@ -15,7 +15,7 @@ _DY = MOVE_DY.astype(np.int64)
 _LEN = np.where(DIAGONAL, math.sqrt(2.0), 1.0)
 
 
-@njit(cache=True)
+@kernel
 def _farthest(moves, owner, nx, robot, start, dx, dy, length):
     n = moves.size
     dist = np.full(n, np.inf)

@@ -26,9 +26,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from covcli._heap import heap_pop, heap_push
+from covcli._jit import kernel
 from covcli.grid import MOVE_DX, MOVE_DY, MOVE_LENGTH
 
 #: Direction of each move (radians), from the one move table.
@@ -42,7 +42,7 @@ _QUARTER = math.pi / 4.0
 _SAME = 1e-9
 
 
-@njit(cache=True)
+@kernel
 def _turn(heading, angle):
     """Absolute angle between two directions, in [0, pi]."""
     d = (angle - heading) % (2.0 * math.pi)
@@ -51,12 +51,12 @@ def _turn(heading, angle):
     return d
 
 
-@njit(cache=True)
+@kernel
 def _action_cost(heading, k, angles, lengths):
     return lengths[k] + _turn(heading, angles[k]) / (math.pi / 4.0)
 
 
-@njit(cache=True)
+@kernel
 def nearest_uncovered(moves, nx, dx, dy, lengths, angles, turn_units, source, heading, covered,
                       dist, done, touched, pos, order, best, via, hd, hv, back):  # fmt: skip
     """The escape from a dead end: the least-turning shortest path to the nearest uncovered cell.
@@ -166,7 +166,7 @@ def nearest_uncovered(moves, nx, dx, dy, lengths, angles, turn_units, source, he
     return target, steps, end_heading
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def greedy_path(moves, nx, region, start, heading, field, weight, dx, dy, lengths, angles):
     """Waypoints (flat cell indices) of one greedy coverage path; see the module docstring."""
     n = moves.shape[0]
@@ -278,7 +278,7 @@ def plan_path(
     )
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def path_stats(path, nx, heading, dx, dy, lengths, angles):
     """(waypoints, revisits, length in cells, action cost, turns, turning radians) of a path:
     the fast twin of covcli.plan.metrics.path_metrics, used to rank the candidates."""

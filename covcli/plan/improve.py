@@ -24,9 +24,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from covcli._heap import heap_pop, heap_push
+from covcli._jit import kernel
 from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY
 from covcli.plan.metrics import mission_time
 
@@ -45,8 +45,12 @@ _DX = MOVE_DX.astype(np.int64)
 _DY = MOVE_DY.astype(np.int64)
 _LEN = np.where(DIAGONAL, math.sqrt(2.0), 1.0)
 
+# The distance matrix is float32. Where its values meet a Python float (eps, a sum) the kernels
+# convert them with float(): numba compares and sums them as doubles anyway, and numpy, running the
+# same kernel interpreted (covcli._jit), would otherwise round the Python float to float32.
 
-@njit(cache=True)
+
+@kernel
 def _region_distances(cells, local, moves, nx, dx, dy, length):
     """dist[i, j]: shortest path length from cells[i] to cells[j] over the moves (inf if none)."""
     n = cells.shape[0]
@@ -77,7 +81,7 @@ def _region_distances(cells, local, moves, nx, dx, dy, length):
     return dist
 
 
-@njit(cache=True)
+@kernel
 def _nearest(dist, k):
     """For each cell the k others nearest to it (ties: lower index), as an (n, k) array."""
     n = dist.shape[0]
@@ -102,15 +106,15 @@ def _nearest(dist, k):
     return out
 
 
-@njit(cache=True)
+@kernel
 def _cost(order, dist):
     c = 0.0
     for t in range(order.shape[0] - 1):
-        c += dist[order[t], order[t + 1]]
+        c += float(dist[order[t], order[t + 1]])  # float(): a double sum, compiled or not
     return c
 
 
-@njit(cache=True)
+@kernel
 def _reverse(order, pos, i, j):
     while i < j:
         a, b = order[i], order[j]
@@ -120,7 +124,7 @@ def _reverse(order, pos, i, j):
         j -= 1
 
 
-@njit(cache=True)
+@kernel
 def _two_opt(order, pos, dist, near, eps):
     """One pass of 2-opt moves; returns how many were applied."""
     n = order.shape[0]
@@ -132,7 +136,7 @@ def _two_opt(order, pos, dist, near, eps):
         for q in range(near.shape[1]):
             c = near[a, q]
             dac = dist[a, c]
-            if dac >= dab - eps:
+            if float(dac) >= float(dab) - eps:  # float(): compared as doubles, compiled or not
                 break  # neighbours come nearest first: no later one can help
             j = pos[c]
             if j > i + 1:  # new edges (a, c) and (b, after c): reverse order[i+1 .. j]
@@ -140,21 +144,21 @@ def _two_opt(order, pos, dist, near, eps):
                 if j + 1 < n:
                     e = order[j + 1]
                     delta += dist[b, e] - dist[c, e]
-                if delta < -eps:
+                if float(delta) < -eps:
                     _reverse(order, pos, i + 1, j)
                     applied += 1
                     break
             elif j < i and j >= 0:  # new edges (c, a) and (after c, b): reverse order[j+1 .. i]
                 f = order[j + 1]
                 delta = dac + dist[f, b] - dist[c, f] - dab
-                if delta < -eps:
+                if float(delta) < -eps:
                     _reverse(order, pos, j + 1, i)
                     applied += 1
                     break
     return applied
 
 
-@njit(cache=True)
+@kernel
 def _or_opt(order, pos, dist, near, eps, scratch):
     """One pass of Or-opt moves (runs of 1-3 cells, never the start); returns how many were applied."""
     n = order.shape[0]
@@ -188,8 +192,8 @@ def _or_opt(order, pos, dist, near, eps, scratch):
                         add = dist[c, first]
                         if d_next >= 0:
                             add += dist[last, d_next] - dist[c, d_next]
-                        if add - gain < best:
-                            best = add - gain
+                        if float(add - gain) < best:
+                            best = float(add - gain)
                             where = t
                             flip = rev == 1
             if where >= 0:
@@ -212,7 +216,7 @@ def _or_opt(order, pos, dist, near, eps, scratch):
     return applied
 
 
-@njit(cache=True)
+@kernel
 def _improve_order(order, dist, near, max_passes):
     """2-opt and Or-opt passes until neither shortens the order; returns (passes, moves applied)."""
     n = order.shape[0]
@@ -232,7 +236,7 @@ def _improve_order(order, dist, near, max_passes):
     return passes, moves
 
 
-@njit(cache=True)
+@kernel
 def _shortest_path(cells, local, moves, nx, dx, dy, length, a, b):
     """The cells (local indices) of one shortest path from a to b, both included."""
     n = cells.shape[0]
