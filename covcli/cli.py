@@ -614,13 +614,22 @@ def _run_summary(report) -> str:
     fair = "" if m.fair is None else (" (fair)" if m.fair else " (NOT fair: see the warning above)")
     team = p.team
     bound = max(team.bound_any_division_m, team.bound_this_division_m)
-    ratio = f" = {team.makespan_m / bound:.2f} x its lower bound" if bound > 0 else ""
+    # a plan that leaves cells out is measured against the bound of the cells it covers: say so
+    # first, so that a ratio near 1 is not read as a good plan
+    total = sum(r.region_cells for r in p.robots)
+    covers = ""
+    of = ""
+    if team.uncovered_cells:
+        covered = total - team.uncovered_cells
+        covers = f"covers {covered} of {total} cells ({100 * covered / max(total, 1):.0f} %), "
+        of = " of the covered cells"
+    ratio = f" = {team.makespan_m / bound:.2f} x its lower bound{of}" if bound > 0 else ""
     lines = [
         f"  division: cells {cells}, difference {m.cell_difference:g}{fair}",
-        f"  plan ({p.planner}): overlap {100 * team.overlap:.1f} %, longest path {team.makespan_m:.1f} m{ratio}"
-        + (f", {team.uncovered_cells} cells uncovered" if team.uncovered_cells else ""),
+        f"  plan ({p.planner}): {covers}overlap {100 * team.overlap:.1f} %, longest path {team.makespan_m:.1f} m"
+        + ratio,
         f"  mission: makespan {t.makespan:.1f} s"
-        + (f" ({t.makespan_ratio:.2f} x the lower bound)" if t.makespan_ratio else "")
+        + (f" ({t.makespan_ratio:.2f} x the lower bound{of})" if t.makespan_ratio else "")
         + (f", {len(t.waits)} waits" if t.waits else ""),
     ]
     return "\n".join(lines)

@@ -63,6 +63,10 @@ def metrics_of(artefact: Envelope, with_candidates: bool = False) -> dict:
         out.update(artefact.team.model_dump())
         bound = max(artefact.team.bound_any_division_m, artefact.team.bound_this_division_m)
         out["makespan_m_ratio"] = round(artefact.team.makespan_m / bound, 6) if bound > 0 else None
+        # share of the region cells the paths cover, beside every ratio (makespan_ratio counts all
+        # cells in its bound, makespan_m_ratio only the covered ones)
+        cells = sum(r.region_cells for r in artefact.robots)
+        out["coverage"] = round(1.0 - artefact.team.uncovered_cells / cells, 6) if cells else None
         out["per_robot"] = [
             {"robot": r.index, "heuristic": r.heuristic, "weight": r.weight, "cells": r.region_cells,
              "uncovered": len(r.uncovered), **r.metrics.model_dump(), **_improvement(r)}

@@ -265,3 +265,22 @@ def test_track_progress_bars_on_a_terminal(monkeypatch):
     drawn = screen.getvalue()
     assert "robot 0 running" in drawn and "robot 1 running" in drawn and "error  0.40 cm" in drawn
     assert "25%" in drawn and "50%" in drawn
+
+
+def test_a_plan_that_leaves_cells_out_says_how_much_it_covers(run_cli, tmp_path):
+    """STC on a Moving AI map at the default radius leaves cells beside obstacles out: the run's
+    summary and the report put the coverage beside the ratios (which count only covered cells)."""
+    rows = ["........", "..@@....", "..@@....", "........", "....@...", "........"]
+    (tmp_path / "m.map").write_text("type octile\nheight 6\nwidth 8\nmap\n" + "\n".join(rows) + "\n")
+    out = tmp_path / "out"
+    result = run_cli("run", tmp_path / "m.map", "--map-scale", "1", "--starts", "0.5,0.5,0;7.5,5.5,180",
+                     "--planner", "stc", "-o", out, "--no-cache")  # fmt: skip
+    assert result.exit_code == 0, result.stderr
+    plan = json.loads((out / "plan.json").read_text())
+    cells = sum(r["region_cells"] for r in plan["robots"])
+    uncovered = plan["team"]["uncovered_cells"]
+    assert 0 < uncovered < cells
+    assert f"covers {cells - uncovered} of {cells} cells" in result.stderr
+    assert "lower bound of the covered cells" in result.stderr
+    report = run_cli("report", out / "plan.json", "--json")
+    assert json.loads(report.stdout)["coverage"] == pytest.approx(1 - uncovered / cells, abs=1e-6)
