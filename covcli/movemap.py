@@ -113,27 +113,41 @@ def movement_map(
     )
 
 
-def free_and_moves(map_model: MapModel, grid: GridGeometry, radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """Free mask ``(ny, nx)`` bool and move mask ``(ny, nx)`` uint8 of a map on a grid."""
+def free_and_moves(
+    map_model: MapModel, grid: GridGeometry, radius: float, touching: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """Free mask ``(ny, nx)`` bool and move mask ``(ny, nx)`` uint8 of a map on a grid.
+
+    ``touching``: a disk may touch obstacles, as it may touch a boundary wall (the spanning-tree
+    planner's sub-cells, which are the robot's own footprint; the movement map keeps the report's
+    rule, under which touching an obstacle blocks)."""
     xmin, ymin, xmax, ymax = map_model.bounds
     tol = 1e-9 * max(1.0, abs(xmin), abs(ymin), abs(xmax), abs(ymax))
+    reach = _obstacle_reach(radius, tol, touching)
     if map_model.raster is not None:
-        free, forward = _raster_free_and_forward(map_model, grid, radius, tol)
+        free, forward = _raster_free_and_forward(map_model, grid, radius, tol, reach)
     else:
-        free, forward = _vector_free_and_forward(map_model, grid, radius, tol)
+        free, forward = _vector_free_and_forward(map_model, grid, radius, tol, reach)
     return free, _mirror_moves(free, forward, grid.shape)
+
+
+def _obstacle_reach(radius: float, tol: float, touching: bool) -> float:
+    """How near an obstacle may come before it blocks: within the radius (touching blocks), or,
+    with ``touching``, closer than the radius (the boundary wall's rule)."""
+    return max(radius - 2 * tol, 0.0) if touching else radius + tol
 
 
 class SegmentChecker:
     """Tests segments against a map's obstacles the way legal moves are tested (see
     :func:`segments_clear`); the spatial index is built once, so later stages can call it often."""
 
-    def __init__(self, map_model: MapModel, radius: float):
+    def __init__(self, map_model: MapModel, radius: float, touching: bool = False):
         import shapely
 
         self.model, self.radius = map_model, radius
         xmin, ymin, xmax, ymax = map_model.bounds
         self.tol = 1e-9 * max(1.0, abs(xmin), abs(ymin), abs(xmax), abs(ymax))
+        self.reach = _obstacle_reach(radius, self.tol, touching)  # see free_and_moves
         if map_model.raster is not None:
             r = map_model.raster
             self.blocked = np.ascontiguousarray(r.blocked, dtype=np.bool_)
@@ -160,7 +174,7 @@ class SegmentChecker:
 
             r = self.model.raster
             ok = raster_segments_clear(self.blocked, self.sat, r.resolution, r.origin[0], r.origin[1],
-                                       a[:, 0].copy(), a[:, 1].copy(), b[:, 0].copy(), b[:, 1].copy(), radius + tol)  # fmt: skip
+                                       a[:, 0].copy(), a[:, 1].copy(), b[:, 0].copy(), b[:, 1].copy(), self.reach)  # fmt: skip
             bx0, by0, bx1, by1 = r.bounds
             for p in (a, b):
                 ok &= (p[:, 0] - bx0 >= radius - tol) & (bx1 - p[:, 0] >= radius - tol)
@@ -169,7 +183,7 @@ class SegmentChecker:
         import shapely
 
         segs = shapely.linestrings(np.stack([a, b], axis=1))
-        bad = _near(self.edge_tree, segs, radius + tol)
+        bad = _near(self.edge_tree, segs, self.reach)
         if self.poly_tree is not None:
             bad |= _near(self.poly_tree, segs, 0.0)
         if self.area is not None:
@@ -245,7 +259,9 @@ def _near(tree, geoms, distance: float) -> np.ndarray:
     return hit
 
 
-def _vector_free_and_forward(map_model: MapModel, grid: GridGeometry, radius: float, tol: float):
+def _vector_free_and_forward(
+    map_model: MapModel, grid: GridGeometry, radius: float, tol: float, reach: float
+):
     import shapely
 
     edges = _edges(map_model.polygons)
@@ -261,7 +277,7 @@ def _vector_free_and_forward(map_model: MapModel, grid: GridGeometry, radius: fl
     cx, cy = grid.centres()
     points = shapely.points(cx.ravel(), cy.ravel())
     # Obstacles: the centre must lie outside every polygon and farther than the radius from its edges.
-    blocked = _near(edge_tree, points, radius + tol)
+    blocked = _near(edge_tree, points, reach)
     if poly_tree is not None:
         blocked[np.unique(poly_tree.query(points, predicate="intersects")[0])] = True
     # Boundary: the centre must lie inside; as a wall, the whole disk (touching allowed).
@@ -283,7 +299,7 @@ def _vector_free_and_forward(map_model: MapModel, grid: GridGeometry, radius: fl
         bx = ax + MOVE_DX[k] * grid.cell_size
         by = ay + MOVE_DY[k] * grid.cell_size
         segs = shapely.linestrings(np.stack([np.stack([ax, ay], -1), np.stack([bx, by], -1)], axis=1))
-        bad = _near(edge_tree, segs, radius + tol)
+        bad = _near(edge_tree, segs, reach)
         if boundary is not None and map_model.boundary_is_wall:
             # A rectangle is convex, so segments between inside centres stay inside; a polygon may not be.
             bad |= ~shapely.covers(boundary, segs)
@@ -298,7 +314,9 @@ def _vector_free_and_forward(map_model: MapModel, grid: GridGeometry, radius: fl
 # ------------------------------------------------------------------------------------ raster maps
 
 
-def _raster_free_and_forward(map_model: MapModel, grid: GridGeometry, radius: float, tol: float):
+def _raster_free_and_forward(
+    map_model: MapModel, grid: GridGeometry, radius: float, tol: float, reach: float
+):
     from covcli._movemap_kernels import raster_free, raster_segments_clear
 
     raster = map_model.raster
@@ -311,7 +329,7 @@ def _raster_free_and_forward(map_model: MapModel, grid: GridGeometry, radius: fl
     cx, cy = grid.centres()
     x, y = cx.ravel(), cy.ravel()
     res = raster.resolution
-    obstacle_clear = raster_free(blocked, sat, res, ox, oy, x, y, radius + tol)
+    obstacle_clear = raster_free(blocked, sat, res, ox, oy, x, y, reach)
     # The raster's extent is the boundary wall: the disk must stay inside it (touching allowed).
     r = radius - tol
     inside = (x - bx0 >= r) & (bx1 - x >= r) & (y - by0 >= r) & (by1 - y >= r)
@@ -323,7 +341,7 @@ def _raster_free_and_forward(map_model: MapModel, grid: GridGeometry, radius: fl
         ax, ay = cx[iy, ix], cy[iy, ix]
         bx = ax + MOVE_DX[k] * grid.cell_size
         by = ay + MOVE_DY[k] * grid.cell_size
-        ok = raster_segments_clear(blocked, sat, res, ox, oy, ax, ay, bx, by, radius + tol)
+        ok = raster_segments_clear(blocked, sat, res, ox, oy, ax, ay, bx, by, reach)
         legal = np.zeros(grid.shape, dtype=bool)
         legal[iy[ok], ix[ok]] = True
         forward.append(legal)

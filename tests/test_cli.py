@@ -268,13 +268,11 @@ def test_track_progress_bars_on_a_terminal(monkeypatch):
 
 
 def test_a_plan_that_leaves_cells_out_says_how_much_it_covers(run_cli, tmp_path):
-    """STC on a Moving AI map at the default radius leaves cells beside obstacles out: the run's
-    summary and the report put the coverage beside the ratios (which count only covered cells)."""
-    rows = ["........", "..@@....", "..@@....", "........", "....@...", "........"]
-    (tmp_path / "m.map").write_text("type octile\nheight 6\nwidth 8\nmap\n" + "\n".join(rows) + "\n")
+    """STC on the arena at 0.5 m cannot use most cells (tape walls through them): the run's summary
+    and the report put the coverage beside the ratios (which count only the covered cells)."""
     out = tmp_path / "out"
-    result = run_cli("run", tmp_path / "m.map", "--map-scale", "1", "--starts", "0.5,0.5,0;7.5,5.5,180",
-                     "--planner", "stc", "-o", out, "--no-cache")  # fmt: skip
+    result = run_cli("run", ARENA, "--start-set", "good", "--cell-size", "0.5", "--planner", "stc",
+                     "-o", out, "--no-cache")  # fmt: skip
     assert result.exit_code == 0, result.stderr
     plan = json.loads((out / "plan.json").read_text())
     cells = sum(r["region_cells"] for r in plan["robots"])
@@ -284,3 +282,19 @@ def test_a_plan_that_leaves_cells_out_says_how_much_it_covers(run_cli, tmp_path)
     assert "lower bound of the covered cells" in result.stderr
     report = run_cli("report", out / "plan.json", "--json")
     assert json.loads(report.stdout)["coverage"] == pytest.approx(1 - uncovered / cells, abs=1e-6)
+
+
+def test_stc_covers_a_grid_map_at_a_quarter_cell_radius(run_cli, tmp_path):
+    """A robot half a cell wide fills its sub-cell: beside a wall it touches it, which STC allows
+    (as the movement map allows touching the boundary), so every cell of a Moving AI map is
+    covered at the default radius, and the trajectory stage accepts the steps."""
+    rows = ["........", "..@@....", "..@@....", "........", "....@...", "........"]
+    (tmp_path / "m.map").write_text("type octile\nheight 6\nwidth 8\nmap\n" + "\n".join(rows) + "\n")
+    out = tmp_path / "out"
+    result = run_cli("run", tmp_path / "m.map", "--map-scale", "1", "--starts", "0.5,0.5,0;7.5,5.5,180",
+                     "--planner", "stc", "-o", out, "--no-cache")  # fmt: skip
+    assert result.exit_code == 0, result.stderr
+    plan = json.loads((out / "plan.json").read_text())
+    assert plan["team"]["uncovered_cells"] == 0 and plan["team"]["overlap"] == 0
+    assert sum(r["region_cells"] for r in plan["robots"]) == 43
+    assert "cells (" not in result.stderr  # no "covers N of M cells (P %)"

@@ -398,3 +398,23 @@ def test_a_point_on_a_cell_edge_belongs_to_the_cell_above_and_right():
     assert grid.cell_of(-3.0, -1.5) == (0, 0)
     assert grid.cell_of(2.9999, 1.4999) == (29, 14)
     assert grid.cell_of(3.0, 0.0) is None
+
+
+@pytest.mark.parametrize("kind", ["raster", "vector"])
+def test_touching_an_obstacle_blocks_unless_asked(kind):
+    """The report's rule (a disk touching an obstacle is blocked) by default; ``touching=True``
+    (STC's sub-cells) lets a disk touch but not cross it, for pixels and polygons alike."""
+    if kind == "raster":
+        blocked = np.zeros((2, 4), bool)
+        blocked[:, 2:] = True  # x >= 2 is blocked
+        model = MapModel(name="t", format="movingai", bounds=(0, 0, 4, 2),
+                         raster=RasterObstacles(blocked=blocked, resolution=1.0, origin=(0.0, 0.0)))  # fmt: skip
+    else:
+        model = MapModel(name="t", format="native", bounds=(0, 0, 4, 2), polygons=[shapely.box(2, 0, 4, 2)])
+    grid = GridGeometry(0.0, 0.0, 0.5, 8, 4)  # centres at 0.25, 0.75, ...: 1.75 is 0.25 from x = 2
+    strict, _ = free_and_moves(model, grid, 0.25)
+    touch, _ = free_and_moves(model, grid, 0.25, touching=True)
+    assert strict[:, :3].all() and not strict[:, 3:].any()
+    assert touch[:, :4].all() and not touch[:, 4:].any()
+    closer, _ = free_and_moves(model, grid, 0.26, touching=True)  # a disk that crosses: blocked
+    assert closer[1:3, 1:3].all() and not closer[:, 3:].any()  # (0.26 is too near the boundary too)

@@ -31,7 +31,7 @@ from covcli.artefacts import (
 from covcli.grid import MOVE_DX, MOVE_DY
 
 #: Bumped whenever the plan of the same inputs changes (part of the `run` cache key).
-STAGE_VERSION = 3  # 2: least-turning escapes; 3: lower bounds in metres in the team metrics
+STAGE_VERSION = 4  # 2: least-turning escapes; 3: lower bounds in metres in the team metrics; 4: STC sub-cells may touch obstacles
 
 #: The planners: the report's greedy one, greedy + 2-opt/Or-opt improvement, spanning-tree coverage.
 PLANNERS = ("greedy", "improved", "stc")

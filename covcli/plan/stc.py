@@ -10,6 +10,9 @@ The catch, in a cluttered map: the robot must fit on every sub-cell centre (a qu
 from the cell centre) and on every sub-cell step. A cell whose four sub-cells, or the steps
 between them, do not keep the robot radius clear is unusable, and so is every cell that is only
 reachable through unusable ones. The plan lists those cells as uncovered instead of hiding them.
+Here the robot may touch an obstacle (as it may touch the boundary wall in the movement map): a
+robot of half a cell's width fills its sub-cell exactly, and every sub-cell beside a wall would
+otherwise be lost. The trajectory stage checks an STC plan's steps by the same rule.
 
 Of a few tree shapes (breadth- and depth-first, preferring horizontal or vertical edges) the one
 whose walk has the fewest turns is kept.
@@ -38,7 +41,9 @@ def subcell_movemap(division: DivisionV1) -> tuple[np.ndarray, np.ndarray]:
 
     g = division.grid
     sub = GridGeometry(g.xmin, g.ymin, g.cell_size / 2.0, 2 * g.nx, 2 * g.ny)
-    return free_and_moves(map_model_from_artefact(division), sub, division.robot_radius)
+    # a sub-cell is the robot's own footprint when the radius is a quarter cell (Moving AI's
+    # default): it may touch the walls around it, or no sub-cell beside a wall would be usable
+    return free_and_moves(map_model_from_artefact(division), sub, division.robot_radius, touching=True)
 
 
 def _has(moves, y, x, k) -> bool:

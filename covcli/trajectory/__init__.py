@@ -334,7 +334,8 @@ def _segment_checker(plan: PlanV1):
     from covcli.maps import map_model_from_artefact
     from covcli.movemap import SegmentChecker
 
-    return SegmentChecker(map_model_from_artefact(plan), plan.robot_radius)
+    # STC's sub-cells may touch obstacles (covcli.plan.stc.subcell_movemap): its steps are checked so
+    return SegmentChecker(map_model_from_artefact(plan), plan.robot_radius, touching=plan.planner == "stc")
 
 
 def check_steps(plan: PlanV1, clear=None) -> None:
