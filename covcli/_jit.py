@@ -16,7 +16,8 @@ the arena at 0.5 m takes far less than that when the kernels simply run as Pytho
 - a kernel calling another calls it the way it runs itself: compiled code calls the compiled one
   directly, an interpreted kernel the Python function (the switch happens between top-level
   calls only); a Python list handed to a compiled kernel becomes numba's typed List on the way
-  in (a copy: kernels that replace its items are only called by other kernels).
+  in (a copy: items a kernel replaces stay in the copy, so a caller must not read such a list
+  back; covcli's two callers, the region growers, do not).
 
 The switch depends on the work counted, never on the clock, so a given input always takes the
 same path. The two paths compute the same results (tests/test_jit.py runs whole stages both ways

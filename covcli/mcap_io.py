@@ -43,6 +43,8 @@ from covcli.artefacts import Envelope, PlanV1, check_writable, current_umask, to
 
 #: Poses per second of mission time between knots.
 DEFAULT_RATE = 20.0
+#: Poses formatted and written at a time by write_mcap (bounds its memory: about 70 MB a slice).
+POSES_PER_SLICE = 50_000
 #: Most poses written between knots over all robots (about 30 bytes each after compression);
 #: beyond it the rate is lowered.
 MAX_RATE_POSES = 200_000
@@ -418,18 +420,22 @@ def write_mcap(
                 out.message(ch, 0, _dumps(message))
             # robots over time, in time order across robots: per pose its /tf message, then its pose
             ns, robot, poses = pose_arrays(traj, rate)
-            tf, pose = _pose_rows(ns, robot, poses)
             pose_channel = np.zeros(max(ch_pose) + 1, dtype=np.uint16)
             for index, ch in ch_pose.items():
                 pose_channel[index] = ch
-            out.messages(
-                channels=np.stack(
-                    [np.full(len(ns), ch_tf, dtype=np.uint16), pose_channel[robot]], axis=1
-                ).ravel(),
-                log_times=np.repeat(ns, 2),
-                sequences=np.repeat(np.arange(len(ns)), 2),
-                data=np.stack([tf, pose], axis=1).reshape(2 * len(ns), tf.shape[1]),
-            )
+            # in slices, so that the rows in memory stay bounded (about 1.4 kB a pose while built)
+            for start in range(0, len(ns), POSES_PER_SLICE):
+                part = slice(start, start + POSES_PER_SLICE)
+                n = len(ns[part])
+                tf, pose = _pose_rows(ns[part], robot[part], poses[part])
+                out.messages(
+                    channels=np.stack(
+                        [np.full(n, ch_tf, dtype=np.uint16), pose_channel[robot[part]]], axis=1
+                    ).ravel(),
+                    log_times=np.repeat(ns[part], 2),
+                    sequences=np.repeat(np.arange(start, start + n), 2),
+                    data=np.stack([tf, pose], axis=1).reshape(2 * n, tf.shape[1]),
+                )
             out.metadata("covcli", {
                 "version": __version__,
                 "rate_hz": repr(rate),

@@ -149,3 +149,38 @@ def test_mcap_file_matches_mcap_writer(singles, runs, chunk_size):
         assert [(m.name, m.metadata) for m in reader.iter_metadata()] == [("m", {"k": "v"})]
         assert [(x.name, x.data) for x in reader.iter_attachments()] == [("a.json", b"[1]")]
     _check_layout(ours)
+
+
+def test_a_mission_file_written_in_slices_holds_the_same_messages(tmp_path, monkeypatch):
+    """write_mcap formats and writes the poses in slices (to bound its memory): the messages read
+    back are the same as from one slice, in time order, /tf before each pose."""
+    import covcli.mcap_io as mcap_io
+    from covcli.divide import divide
+    from covcli.maps import load_map
+    from covcli.movemap import movement_map
+    from covcli.plan import plan
+    from covcli.trajectory import trajectory
+
+    from .conftest import ARENA
+
+    mm = movement_map(load_map(ARENA), cell_size=0.5)
+    p = plan(divide(mm, mm.start_sets["good"]), planner="greedy")
+    traj = trajectory(p, max_turn_rate=90.0)
+
+    def messages(path):
+        with open(path, "rb") as f:
+            return [(ch.topic, m.log_time, m.sequence, m.data.strip())
+                    for _, ch, m in make_reader(f, validate_crcs=True).iter_messages()]  # fmt: skip
+
+    mcap_io.write_mcap(tmp_path / "one.mcap", p, traj, {})
+    monkeypatch.setattr(mcap_io, "POSES_PER_SLICE", 7)
+    mcap_io.write_mcap(tmp_path / "sliced.mcap", p, traj, {})
+    one, sliced = messages(tmp_path / "one.mcap"), messages(tmp_path / "sliced.mcap")
+    assert len(one) == len(sliced) > 3 + 2 * 7
+    # rows may be padded to another width per slice: the same JSON, not always the same bytes
+    assert [(t, ns, s, json.loads(d)) for t, ns, s, d in one] == [
+        (t, ns, s, json.loads(d)) for t, ns, s, d in sliced
+    ]
+    times = [ns for _, ns, _, _ in one]
+    assert times == sorted(times)
+    assert all(one[i][0] == "/tf" and one[i + 1][0].endswith("/pose") for i in range(3, len(one), 2))
