@@ -356,9 +356,16 @@ class Improvement(_Strict):
         data = handler(self)
         if data.get("seconds") is None:
             data.pop("seconds", None)
+        if data.get("stopped") is None:
+            data.pop("stopped", None)  # plans without a time limit keep their bytes
         return data
 
     skipped: str | None = None
+    stopped: str | None = Field(
+        default=None,
+        description="'time limit': the plan's time_limit ended the improvement early (such a plan "
+        "depends on the machine's speed)",
+    )
 
 
 class RobotPath(_Strict):

@@ -346,6 +346,13 @@ def plan_command(
     turn_rate: Annotated[
         float, typer.Option(help="improved: the robot's turn rate in place, degrees/s.")
     ] = 90.0,
+    time_limit: Annotated[
+        float | None,
+        typer.Option(
+            help="improved: seconds per robot for the improvement, best path so far kept "
+            "(the plan then depends on the machine's speed)."
+        ),
+    ] = None,
     quiet: QuietOpt = False,
 ) -> None:
     """Plan one coverage path per robot inside its region."""
@@ -374,7 +381,7 @@ def plan_command(
 
     try:
         result = plan(division, planner=planner.value, heuristics=names, weights=values, jobs=jobs, speed=speed,
-                      turn_rate=turn_rate, progress=progress)  # fmt: skip
+                      turn_rate=turn_rate, progress=progress, time_limit=time_limit)  # fmt: skip
     finally:
         for bar in bars.values():
             bar.close()
@@ -515,6 +522,9 @@ def run_command(
     planner: Annotated[Planner | None, typer.Option(help="plan: improved (default), greedy or stc.")] = None,
     heuristics: Annotated[str | None, typer.Option(help="plan: heuristics to try.")] = None,
     weights: Annotated[str | None, typer.Option(help="plan: action-cost weights to try.")] = None,
+    time_limit: Annotated[
+        float | None, typer.Option(help="plan: seconds per robot for the improvement (see plan --help).")
+    ] = None,
     distance: Annotated[Distance | None, typer.Option(help="divide: geodesic or euclidean.")] = None,
     connectivity: Annotated[Connectivity | None, typer.Option(help="divide: bfs or euclidean.")] = None,
     repair: Annotated[bool | None, typer.Option("--repair/--no-repair", help="divide: size repair.")] = None,
@@ -573,7 +583,8 @@ def run_command(
                    "second_run_iter": second_run_iter, "final_iter": final_iter, "dcells": dcells, "c": c,
                    "cc_variation": cc_variation, "random_level": random_level,
                    "ignore_unreachable": ignore_unreachable, "balance": _value(balance)},
-        "plan": {"planner": _value(planner), "heuristics": split(heuristics) if heuristics else None, "weights": weight_values},
+        "plan": {"planner": _value(planner), "heuristics": split(heuristics) if heuristics else None, "weights": weight_values,
+                 "time_limit": time_limit},
         "trajectory": {"speed": speed, "dt": dt, "max_turn_rate": max_turn_rate, "smooth": smooth,
                        "clearance": clearance},
         "mcap": {"rate": rate},

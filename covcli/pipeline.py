@@ -17,6 +17,7 @@ half-written file.
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from collections.abc import Callable
@@ -35,7 +36,7 @@ DEFAULTS: dict[str, dict] = {
         "second_run_iter": 1000, "final_iter": 12000, "dcells": 2, "c": 0.1, "cc_variation": 0.01,
         "random_level": 0.0001, "seed": 0, "shares": None, "ignore_unreachable": False, "balance": "cells",
     },
-    "plan": {"planner": "improved", "heuristics": None, "weights": None},
+    "plan": {"planner": "improved", "heuristics": None, "weights": None, "time_limit": None},
     "trajectory": {"speed": 0.1, "dt": 0.02, "max_turn_rate": None, "smooth": None, "clearance": 0.0},
     "mcap": {"rate": 20.0},  # covcli.mcap_io.DEFAULT_RATE: poses per second between knots
 }  # fmt: skip
@@ -151,6 +152,13 @@ def check_params(params: dict[str, dict]) -> None:
         candidates(pp["heuristics"], pp["weights"])
     except CovcliError as exc:
         raise CovcliError(f"plan: {exc}") from None
+    limit = pp.get("time_limit")
+    if limit is not None and (
+        isinstance(limit, bool)
+        or not isinstance(limit, (int, float))
+        or not (math.isfinite(limit) and limit > 0)
+    ):
+        raise CovcliError(f"plan: time_limit must be a positive number of seconds, got {limit!r}")
     tp = params["trajectory"]
     for name in ("speed", "dt", "max_turn_rate", "smooth", "clearance"):
         value = tp[name]
@@ -475,6 +483,8 @@ def run(
     dp = dict(params["divide"])
     d_params = {**dp, "starts": [list(map(float, s)) for s in starts]}
     pp = dict(params["plan"])
+    if pp.get("time_limit") is None:  # no limit: the plan's cache key and params as before it existed
+        pp.pop("time_limit", None)
     tp = params["trajectory"]
     robot_model = {"speed": float(tp["speed"]), "turn_rate": float(tp["max_turn_rate"] or 90.0)}
     if (
@@ -514,7 +524,7 @@ def run(
         warn(unfair)
     report.starts = [list(map(float, s)) for s in starts]
 
-    extra = {k: pp[k] for k in ("speed", "turn_rate") if k in pp}
+    extra = {k: pp[k] for k in ("speed", "turn_rate", "time_limit") if k in pp}
     _, p_blob, plan = json_stage("plan", plan_stage.STAGE_VERSION, pp, {"division": content_hash(division)},
                                  lambda: plan_stage.plan(division, planner=pp["planner"], heuristics=pp["heuristics"],
                                                          weights=pp["weights"], **extra), "covcli.plan")  # fmt: skip

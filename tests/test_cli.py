@@ -298,3 +298,14 @@ def test_stc_covers_a_grid_map_at_a_quarter_cell_radius(run_cli, tmp_path):
     assert plan["team"]["uncovered_cells"] == 0 and plan["team"]["overlap"] == 0
     assert sum(r["region_cells"] for r in plan["robots"]) == 43
     assert "cells (" not in result.stderr  # no "covers N of M cells (P %)"
+
+
+def test_run_refuses_a_bad_time_limit_before_any_stage(run_cli, tmp_path):
+    out = tmp_path / "out"
+    result = run_cli("run", ARENA, "--start-set", "good", "--time-limit", "-1", "-o", out, "--no-cache")
+    assert result.exit_code == 1 and "time_limit must be a positive number" in result.stderr
+    assert not out.exists()
+    ok = run_cli("run", ARENA, "--start-set", "good", "--cell-size", "0.5", "--time-limit", "30", "-o", out,
+                 "--no-cache", "-q")  # fmt: skip
+    assert ok.exit_code == 0, ok.stderr
+    assert json.loads((out / "plan.json").read_text())["params"]["time_limit"] == 30.0

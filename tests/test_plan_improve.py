@@ -177,3 +177,32 @@ def test_improved_plans_are_byte_identical_reruns_and_old_ones_with_seconds_stil
         r["improvement"]["seconds"] = 0.02  # what plans of the previous version held
     again = parse_artefact(json.dumps(old), "old improved plan")
     assert to_text(again) == text
+
+
+def test_a_time_limit_ends_the_improvement_early_and_says_so():
+    """Anytime: with a time limit the kicks stop (at once here), the path kept is still a valid
+    improvement of the greedy one, and the plan records the limit and where it stopped; without
+    one nothing of it appears in the plan."""
+    import pytest
+
+    from covcli import CovcliError
+
+    region, moves, n, start = _region(5)
+    greedy = _greedy(region, moves, n, start)
+    _, path, record = I.improve_paths([greedy, greedy], moves, n, region, 0.0, time_limit=1e-9)
+    assert record["stopped"] == "time limit" and record.get("kicks", 0) == 0 and record["tried"] == 1
+    assert set(path.tolist()) == set(greedy.tolist()) and len(path) <= len(greedy)
+    _, _, full = I.improve_paths([greedy], moves, n, region, 0.0)
+    assert "stopped" not in full
+
+    mm = movement_map(load_map(ARENA), cell_size=0.4)
+    d = divide(mm, [tuple(p) for p in mm.start_sets["good"]])
+    limited = plan(d, planner="improved", time_limit=1e-9)
+    assert limited.params["time_limit"] == 1e-9
+    assert all(r.improvement.stopped == "time limit" and r.improvement.kicks == 0 for r in limited.robots)
+    text = to_text(plan(d, planner="improved"))
+    assert "time_limit" not in text and '"stopped"' not in text
+    assert parse_artefact(to_text(limited), "limited plan").robots[0].improvement.stopped == "time limit"
+    for bad in (0, -1.0, float("nan")):
+        with pytest.raises(CovcliError, match="time limit must be a positive number"):
+            plan(d, planner="improved", time_limit=bad)

@@ -88,6 +88,7 @@ def plan(
     speed: float = 0.1,
     turn_rate: float = 90.0,
     progress=None,
+    time_limit: float | None = None,
 ) -> PlanV1:
     """Plan one coverage path per robot of a division.
 
@@ -100,7 +101,9 @@ def plan(
     ``turn_rate`` (degrees/s) are the robot the improved planner makes quick (the trajectory
     stage's ``speed`` and ``max_turn_rate``). ``progress(step, done, total)``, if given, hears
     of each greedy candidate finished (step "candidates") and each robot's path improved
-    ("improving"); it does not change the result.
+    ("improving"); it does not change the result. ``time_limit`` (seconds per robot, improved
+    planner) ends each robot's improvement early, keeping the best path found so far; a plan
+    made with it depends on the machine's speed (its robots' records say where it stopped).
     """
     from covcli.plan.heuristics import candidates
 
@@ -129,8 +132,15 @@ def plan(
         for name, value in (("speed", speed), ("turn rate", turn_rate)):
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise CovcliError(f"{name} must be a positive number, got {value!r}")
-        improved = _improve_all(division, a, moves, paths, float(speed), float(turn_rate), progress=progress)
+        if time_limit is not None and not (
+            isinstance(time_limit, (int, float)) and math.isfinite(time_limit) and time_limit > 0
+        ):
+            raise CovcliError(f"time limit must be a positive number of seconds, got {time_limit!r}")
+        improved = _improve_all(division, a, moves, paths, float(speed), float(turn_rate), progress=progress,
+                                time_limit=time_limit)  # fmt: skip
         params = {**params, "speed": float(speed), "turn_rate": float(turn_rate)}
+        if time_limit is not None:  # recorded only when given: plans without one keep their bytes
+            params["time_limit"] = float(time_limit)
     return _artefact(division, a, planner, paths, pairs, params, improved=improved)
 
 
@@ -187,7 +197,15 @@ IMPROVE_FROM = 5
 
 
 def _improve_all(
-    division, a, moves, per_robot, speed: float, turn_rate: float, kicks: int | None = None, progress=None
+    division,
+    a,
+    moves,
+    per_robot,
+    speed: float,
+    turn_rate: float,
+    kicks: int | None = None,
+    progress=None,
+    time_limit: float | None = None,
 ) -> dict:
     """robot -> (candidate index, path, record): 2-opt/Or-opt on the best greedy candidates."""
     from covcli.plan.improve import improve_paths
@@ -200,6 +218,8 @@ def _improve_all(
         ranked = sorted(range(len(runs)), key=lambda i: (runs[i][1][1], runs[i][1][3], i))[:IMPROVE_FROM]
         region = (a == robot.index).ravel()
         extra = {} if kicks is None else {"kicks": kicks}
+        if time_limit is not None:
+            extra["time_limit"] = float(time_limit)
         index, path, record = improve_paths([runs[i][0] for i in ranked], flat_moves, nx, region, robot.pose[2],
                                             division.grid.cell_size, speed, turn_rate, **extra)  # fmt: skip
         record["from_candidate"] = ranked[index]

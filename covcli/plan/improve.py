@@ -294,15 +294,29 @@ def _is_move(a: int, b: int, moves: np.ndarray, nx: int) -> bool:
 
 
 def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading_deg: float,
-                  cell_size: float = 1.0, speed: float = 0.1, turn_rate: float = 90.0, kicks: int = KICKS):  # fmt: skip
+                  cell_size: float = 1.0, speed: float = 0.1, turn_rate: float = 90.0, kicks: int = KICKS,
+                  time_limit: float | None = None):  # fmt: skip
     """(index, path, record): of the improvements of the given paths (greedy candidates over one
     region from one start, the one the report's rule chose first), the quickest for the robot
     (:func:`mission_time`) among those no longer than the first path - or the first path itself
     when none is quicker: never longer, never slower, with or without turning time. ``moves`` are
     the flat allowed moves, ``region`` the flat mask of the robot's cells. Regions above
     :data:`MAX_CELLS` cells are left as they are (the record says so). ``kicks`` bounds the kicks of
-    the iterated local search (fewer on large regions, see :data:`KICK_WORK`; 0 for a quick estimate)."""
+    the iterated local search (fewer on large regions, see :data:`KICK_WORK`; 0 for a quick estimate).
+    ``time_limit`` (seconds, optional) ends the improvement once that much time has passed, after
+    the first candidate's local search at the least (anytime: the best path so far is kept, and
+    the record says ``stopped``); without it the same inputs always give the same path."""
+    import time
+
     from covcli.plan.metrics import path_metrics
+
+    deadline = None if time_limit is None else time.perf_counter() + time_limit
+
+    def out_of_time() -> bool:
+        if deadline is not None and time.perf_counter() > deadline:
+            record["stopped"] = "time limit"
+            return True
+        return False
 
     def measure(p):
         m = path_metrics(p, nx, cell_size, heading_deg)
@@ -337,6 +351,8 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
                           action_cost_after=m["action_cost"], mission_time_after=t)  # fmt: skip
 
     for index, path in enumerate(paths):
+        if index > 0 and out_of_time():
+            break
         first = list(dict.fromkeys(int(v) for v in path))  # the order of first visits
         order = local[np.array(first, dtype=np.int64)]
         passes, applied = _improve_order(order, dist, near, MAX_PASSES)
@@ -348,7 +364,9 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
         rng = np.random.default_rng(len(cells))
         best, best_cost = winner_order.copy(), _cost(winner_order, dist)
         budget, kicks = kicks, 0
-        while kicks < min(budget, KICK_WORK // len(best)) and len(best) >= 8:
+        while kicks < min(budget, KICK_WORK // len(best)) and len(best) >= 8 and "stopped" not in record:
+            if out_of_time():
+                break
             kicks += 1
             a, b, c = np.sort(rng.choice(np.arange(1, len(best)), size=3, replace=False))
             trial = np.concatenate([best[:a], best[b:c], best[a:b], best[c:]])
