@@ -44,6 +44,7 @@ import math
 import os
 import re
 import socket
+import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator
@@ -439,6 +440,14 @@ def _local(specs: list[dict], args: tuple, jobs: int) -> Iterator[tuple[dict, di
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
+
+    # An interrupted batch exits without waiting for its pool (below), and the resource tracker
+    # then frees the pool's semaphores itself, saying "There appear to be N leaked semaphore
+    # objects" on stderr after "interrupted": noise, kept out of the tracker (a process of its own,
+    # started with this process's -W options) here.
+    quiet_tracker = "ignore:resource_tracker:UserWarning"
+    if quiet_tracker not in sys.warnoptions:
+        sys.warnoptions.append(quiet_tracker)
 
     def pool_of(n):
         # spawn, not fork: numba's threads and the parent's state do not survive a fork reliably
