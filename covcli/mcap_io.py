@@ -206,9 +206,9 @@ def _dumps(message: dict) -> bytes:
 def _pose_rows(ns: np.ndarray, robot: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The /tf and /robot_i/pose messages of many poses at once, as rows of bytes of one width:
     the JSON of transform_message and pose_message (keys sorted, as ``_dumps`` writes them) with
-    numbers to nine decimals (fewer past 1,000 km), right-aligned among blanks (tests/test_mcap_file.py checks that they
-    read back as those messages). One width is what lets covcli.mcap_file write them as numpy
-    records."""
+    numbers to nine decimals (fewer past 1,000 km), right-aligned among blanks (tests check that
+    they read back as those messages). One width is what lets covcli.mcap_file write them as
+    numpy records."""
     from covcli.mcap_file import fixed_numbers, pad_rows, text_rows
 
     n = len(ns)

@@ -17,7 +17,6 @@ half-written file.
 from __future__ import annotations
 
 import json
-import math
 import os
 import time
 from collections.abc import Callable
@@ -135,7 +134,7 @@ def check_params(params: dict[str, dict]) -> None:
     ):
         raise CovcliError(f"divide: shares must be a list of positive numbers, got {shares!r}")
     pp = params["plan"]
-    from covcli.plan import PLANNERS
+    from covcli.plan import PLANNERS, check_time_limit
 
     if pp["planner"] not in PLANNERS:
         raise CovcliError(
@@ -152,13 +151,10 @@ def check_params(params: dict[str, dict]) -> None:
         candidates(pp["heuristics"], pp["weights"])
     except CovcliError as exc:
         raise CovcliError(f"plan: {exc}") from None
-    limit = pp.get("time_limit")
-    if limit is not None and (
-        isinstance(limit, bool)
-        or not isinstance(limit, (int, float))
-        or not (math.isfinite(limit) and limit > 0)
-    ):
-        raise CovcliError(f"plan: time_limit must be a positive number of seconds, got {limit!r}")
+    try:
+        check_time_limit(pp.get("time_limit"), "time_limit")
+    except CovcliError as exc:
+        raise CovcliError(f"plan: {exc}") from None
     tp = params["trajectory"]
     for name in ("speed", "dt", "max_turn_rate", "smooth", "clearance"):
         value = tp[name]

@@ -79,6 +79,16 @@ def expected_work(free_cells: int, planner: str = "improved", candidates: int = 
     return work + (KICKS * free_cells * WORK_PER_KICK_CELL if planner == "improved" else 0)
 
 
+def check_time_limit(value, name: str = "time limit") -> None:
+    """Refuse a time limit that is not None or a positive number of seconds."""
+    if value is not None and (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not (math.isfinite(value) and value > 0)
+    ):
+        raise CovcliError(f"{name} must be a positive number of seconds, got {value!r}")
+
+
 def plan(
     division: DivisionV1,
     planner: str = "improved",
@@ -132,10 +142,7 @@ def plan(
         for name, value in (("speed", speed), ("turn rate", turn_rate)):
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise CovcliError(f"{name} must be a positive number, got {value!r}")
-        if time_limit is not None and not (
-            isinstance(time_limit, (int, float)) and math.isfinite(time_limit) and time_limit > 0
-        ):
-            raise CovcliError(f"time limit must be a positive number of seconds, got {time_limit!r}")
+        check_time_limit(time_limit)
         improved = _improve_all(division, a, moves, paths, float(speed), float(turn_rate), progress=progress,
                                 time_limit=time_limit)  # fmt: skip
         params = {**params, "speed": float(speed), "turn_rate": float(turn_rate)}

@@ -364,8 +364,8 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
         rng = np.random.default_rng(len(cells))
         best, best_cost = winner_order.copy(), _cost(winner_order, dist)
         budget, kicks = kicks, 0
-        while kicks < min(budget, KICK_WORK // len(best)) and len(best) >= 8 and "stopped" not in record:
-            if out_of_time():
+        while kicks < min(budget, KICK_WORK // len(best)) and len(best) >= 8:
+            if out_of_time():  # also when the candidates above ran out of it
                 break
             kicks += 1
             a, b, c = np.sort(rng.choice(np.arange(1, len(best)), size=3, replace=False))
