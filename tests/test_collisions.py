@@ -235,6 +235,7 @@ def test_a_dock_of_sixteen_leaves_an_open_room(monkeypatch, shared_maps):
     # cells: a robot on a diagonal step passes 0.71 m from a robot standing next to it). Without the
     # dock rule robots 2 and 3 take diagonals past each other's starts first, and neither can leave
     import covcli.divide as D
+    from covcli.divide import portfolio
 
     map_file = shared_maps / "movingai" / "random-64-64-10.map"
     mm = movement_map(load_map(map_file), cell_size=1.0, robot_radius=0.45)
@@ -243,6 +244,9 @@ def test_a_dock_of_sixteen_leaves_an_open_room(monkeypatch, shared_maps):
                    max_turn_rate=90.0)  # fmt: skip
     assert t.min_robot_distance >= 0.9 - 1e-6
     monkeypatch.setattr(D, "start_safe_moves", lambda moves, *args: moves)
+    # the division covcli found before it had the lanes to centres (without the dock rule, that
+    # start's division happens to send robots 2 and 3 straight up)
+    monkeypatch.setattr(portfolio, "_side_by_side", lambda *args: False)
     before = plan(divide(mm, starts, ignore_unreachable=True), planner="greedy")
     with pytest.raises(CovcliError, match="robots 2 and 3 .* no waits resolve it"):
         trajectory(before, speed=1.0, dt=0.05, max_turn_rate=90.0)

@@ -30,7 +30,7 @@ from covcli.divide.lanes import lane_division
 from covcli.divide.metrics import size_spread
 from covcli.divide.power import _AXES, _fast_marching, power_division, travel_times
 from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, MOVE_NAMES
-from covcli.maps import MapModel, RasterObstacles
+from covcli.maps import MapModel, RasterObstacles, load_map
 from covcli.movemap import movement_map
 
 from .test_divide import ref_crossing, ref_region_reached
@@ -458,10 +458,11 @@ def test_starting_divisions_cover_every_cell_and_are_connected(case, n_robots):
     if grown is not None:
         assert np.array_equal(grown >= 0, usable) and np.array_equal(grown[starts], np.arange(n_robots))
         assert all_connected(grown, moves, nx, starts)
-    laned = lane_division(usable, moves, nx, starts, targets)
-    if laned is not None:
-        assert np.array_equal(laned >= 0, usable) and np.array_equal(laned[starts], np.arange(n_robots))
-        assert all_connected(laned, moves, nx, starts)
+    for centred in (False, True):
+        laned = lane_division(usable, moves, nx, starts, targets, centred=centred)
+        if laned is not None:
+            assert np.array_equal(laned >= 0, usable) and np.array_equal(laned[starts], np.arange(n_robots))
+            assert all_connected(laned, moves, nx, starts)
     times = travel_times(usable, moves, nx, starts)
     powered, _steps = power_division(times, usable, starts, targets)
     assert np.array_equal(powered >= 0, usable) and np.array_equal(powered[starts], np.arange(n_robots))
@@ -641,6 +642,71 @@ def test_lanes_are_disjoint_and_as_many_and_short_as_possible(seed, ny, nx, dens
         seen |= set(path)
         total += len(path) - 1
     assert len(ends) == found and total == want_total
+
+
+def plain_nearest_source(usable, moves, nx, sources):
+    """Label of the source fewest moves away (ties: the lowest source index), -1 where none."""
+    best = np.full(usable.size, np.inf)
+    label = np.full(usable.size, -1)
+    for i, s in enumerate(sources):
+        hops = np.full(usable.size, np.inf)
+        hops[s] = 0
+        queue = deque([int(s)])
+        while queue:
+            v = queue.popleft()
+            y, x = divmod(v, nx)
+            for k in range(8):
+                if (int(moves[v]) >> k) & 1:
+                    t = (y + int(MOVE_DY[k])) * nx + x + int(MOVE_DX[k])
+                    if usable[t] and hops[t] == np.inf:
+                        hops[t] = hops[v] + 1
+                        queue.append(t)
+        closer = hops < best
+        best[closer] = hops[closer]
+        label[closer] = i
+    return label, best
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(small_maps, st.integers(1, 5))
+def test_lloyd_kernels_match_plain_versions(case, k):
+    from covcli.divide.lanes import _AXES, _edge_cells, _nearest_source, centred_territories
+
+    mm = random_map(*case)
+    usable, moves = largest_component(mm)
+    nx = mm.grid.nx
+    cells = np.flatnonzero(usable)
+    if cells.size < k + 1:
+        return
+    sources = np.random.default_rng(case[0] % 997).choice(cells, k, replace=False).astype(np.int64)
+    label = _nearest_source(moves, nx, DX, DY, sources, usable)
+    want, hops = plain_nearest_source(usable, moves, nx, sources)
+    # the fewest moves agree; on a tie the kernel's wave may come from any of the nearest sources
+    assert np.array_equal(label >= 0, want >= 0)
+    for v in np.flatnonzero(label >= 0):
+        assert hops[v] == plain_nearest_source(usable, moves, nx, sources[label[v] : label[v] + 1])[1][v]
+    edge = _edge_cells(moves, nx, DX, DY, _AXES, label, usable)
+    for v in np.flatnonzero(usable):
+        y, x = divmod(int(v), nx)
+        expect = False
+        for kk in _AXES:
+            t = (y + int(MOVE_DY[kk])) * nx + x + int(MOVE_DX[kk])
+            if not (int(moves[v]) >> kk) & 1 or not usable[t] or label[t] != label[v]:
+                expect = True
+        assert edge[v] == expect
+    starts = cells[:1].astype(np.int64)
+    centres = centred_territories(usable, moves, nx, starts, k)
+    assert len(set(centres.tolist())) == len(centres) <= k and usable[centres].all()
+
+
+def test_lanes_to_centres_make_a_dock_of_eight_fair(shared_maps):
+    """den520d with 8 robots side by side (bench_divide_maps.py's dock, seed 1): the lanes to the
+    farthest cells end 89 cells apart; to the centres of equal regions, fair."""
+    mm = movement_map(load_map(shared_maps / "movingai" / "den520d.map"), cell_size=1.0, robot_radius=0.25)
+    starts = [(226.5 + i, 158.5, 90.0) for i in range(8)]
+    division = divide(mm, starts, ignore_unreachable=True)
+    m = division.metrics
+    assert m.fair and m.cell_difference <= 1 and m.strategy == "lanes to centres + balance"
 
 
 def test_unfair_warning_tells_the_map_from_the_algorithm():

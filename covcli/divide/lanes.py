@@ -5,7 +5,11 @@ obstacle; region growing from the starts does the same. What such a team needs i
 every robot: its own lane from the dock to a part of the map nobody else needs to cross.
 
 1. **Territories**: k cells spread over the free space by farthest-point sampling (each the cell
-   furthest, in moves, from the starts and the cells chosen before).
+   furthest, in moves, from the starts and the cells chosen before). The portfolio also tries
+   ``centred`` territories: those cells moved by a few rounds of Lloyd's method to the centres
+   of k regions of about equal size, so each robot grows into a region of about its share
+   instead of into a corner (on den520d with a dock of 8 robots that is the difference between
+   89 cells apart and fair).
 2. **Lanes**: paths from the starts to the territory cells that share no cell, use moves along
    the axes only (so no crossing diagonal can cut one) and pass no other robot's start, as many
    as the map allows (a narrow door lets few through) and with the fewest moves in all: a
@@ -36,6 +40,8 @@ _OPP = OPPOSITE.astype(np.int64)
 
 #: Lanes are tried while robots x cells stays below this (each lane is one shortest-path search).
 LANE_WORK = 12_000_000
+#: Rounds of Lloyd's method that move the territory cells to the centres of their regions.
+CENTRE_ROUNDS = 6
 
 
 def territory_cells(usable, moves, nx, starts, k: int) -> np.ndarray:
@@ -51,6 +57,84 @@ def territory_cells(usable, moves, nx, starts, k: int) -> np.ndarray:
         chosen.append(v)
         dist = np.minimum(dist, kernels.bfs_hops(moves, nx, _DX, _DY, np.array([v], dtype=np.int64), usable))
     return np.asarray(chosen, dtype=np.int64)
+
+
+@kernel
+def _nearest_source(moves, nx, dx, dy, sources, usable):
+    """Breadth-first labels: each usable cell the index of the source it is fewest moves from
+    (ties: the source whose wave got there first), -1 where none reaches."""
+    n = moves.shape[0]
+    label = np.full(n, -1, dtype=np.int64)
+    queue = np.empty(n, dtype=np.int64)
+    tail = 0
+    for i in range(sources.shape[0]):
+        s = sources[i]
+        if usable[s] and label[s] < 0:
+            label[s] = i
+            queue[tail] = s
+            tail += 1
+    head = 0
+    while head < tail:
+        v = queue[head]
+        head += 1
+        m = moves[v]
+        x = v % nx
+        y = v // nx
+        for k in range(8):
+            if (m >> k) & 1:
+                t = (y + dy[k]) * nx + (x + dx[k])
+                if usable[t] and label[t] < 0:
+                    label[t] = label[v]
+                    queue[tail] = t
+                    tail += 1
+    return label
+
+
+@kernel
+def _edge_cells(moves, nx, dx, dy, axes, label, usable):
+    """Usable cells next to another label, an obstacle or the map's edge (a move along an axis
+    missing or leading elsewhere)."""
+    n = moves.shape[0]
+    edge = np.zeros(n, dtype=np.bool_)
+    for v in range(n):
+        if not usable[v]:
+            continue
+        m = moves[v]
+        x = v % nx
+        y = v // nx
+        for k in axes:
+            if not (m >> k) & 1:
+                edge[v] = True
+                break
+            t = (y + dy[k]) * nx + (x + dx[k])
+            if not usable[t] or label[t] != label[v]:
+                edge[v] = True
+                break
+    return edge
+
+
+def centred_territories(usable, moves, nx, starts, k: int, rounds: int = CENTRE_ROUNDS) -> np.ndarray:
+    """k territory cells that are the centres of k regions of about equal size: farthest-point
+    cells (territory_cells), then ``rounds`` of Lloyd's method on the moves: each cell to the
+    nearest territory, then each territory to the cell of its region furthest from the region's
+    edge (its border with other regions and with obstacles)."""
+    cells = territory_cells(usable, moves, nx, starts, k)
+    if len(cells) < k:
+        return cells
+    for _ in range(rounds):
+        label = _nearest_source(moves, nx, _DX, _DY, cells, usable)
+        edge = _edge_cells(moves, nx, _DX, _DY, _AXES, label, usable)
+        depth = kernels.bfs_hops(moves, nx, _DX, _DY, np.flatnonzero(edge), usable)
+        depth = np.where(usable & np.isfinite(depth), depth, -1.0)
+        moved = cells.copy()
+        for i in range(k):
+            members = np.flatnonzero(label == i)
+            if members.size:
+                moved[i] = members[np.argmax(depth[members])]  # ties: the lowest cell index
+        if np.array_equal(moved, cells) or len(np.unique(moved)) < k:
+            break
+        cells = moved
+    return cells
 
 
 @kernel
@@ -232,7 +316,7 @@ def _grow_from(assign, moves, nx, dx, dy, cross, usable, targets, key, keys, cel
     return assign
 
 
-def lane_division(usable, moves, nx, starts, targets) -> np.ndarray | None:
+def lane_division(usable, moves, nx, starts, targets, centred=False) -> np.ndarray | None:
     """The division of the module docstring (flat robot index per cell, -1 where not usable), or
     None when no robot can get a lane. Where doors are too narrow for a lane per robot, the flow's
     maximum number of lanes is laid and the other robots grow from their start cells."""
@@ -242,7 +326,7 @@ def lane_division(usable, moves, nx, starts, targets) -> np.ndarray | None:
     n_robots = len(starts)
     if n_robots < 2 or n_robots * int(usable.sum()) > LANE_WORK:
         return None
-    goals = territory_cells(usable, moves, nx, starts, n_robots)
+    goals = (centred_territories if centred else territory_cells)(usable, moves, nx, starts, n_robots)
     if len(goals) < n_robots:
         return None
     is_start = np.zeros(usable.size, dtype=np.bool_)

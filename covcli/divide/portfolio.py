@@ -11,11 +11,13 @@ Table 3.2 by itself. When it stalls instead, :class:`Finisher` takes over:
 3. **balance** (balance.py) of the most nearly fair connected division the iterations found,
    aiming at Table 3.2's first allowed difference, or at the bound when that is higher;
 4. **restarts** while the result misses that aim: the same balance from other starting
-   divisions: lanes for robots side by side (lanes.py), the power division on smooth distances
-   (power.py), balanced region growing (growth.py) and the geodesic Voronoi division of the
-   evaluation matrices (iteration 1 of the offset update), the nearest to fair first; then the
-   Voronoi division with the move lengths perturbed by other seeds (``restarts`` of them); all
-   within a total work bound (``FINISH_WORK``). The fairest result is kept (ties: the first).
+   divisions: lanes for robots side by side (lanes.py; when every start touches another one,
+   also lanes to centred territories), the power division on smooth distances (power.py),
+   balanced region growing (growth.py) and the geodesic Voronoi division of the evaluation
+   matrices (iteration 1 of the offset update), the nearest to fair first; then the Voronoi
+   division with the move lengths perturbed by other seeds (``restarts`` of them); all within a
+   total work bound (``FINISH_WORK``), except that small problems (``SMALL_PROBLEM``) always try
+   every listed start. The fairest result is kept (ties: the first).
 
 Every step is recorded (:class:`Step`), with what it started from, and the artefact names the
 starting division that won. ``--no-repair`` switches all of this off: the report's loop alone.
@@ -41,6 +43,9 @@ from covcli.divide.repair import repair_sizes
 #: end early. Deterministic, and about proportional to the time; it keeps the hard cases of a
 #: 512 x 512 map with 32 robots under a minute here.
 FINISH_WORK = 120
+#: Below this many cells x robots every listed starting division gets its balance whatever the
+#: work bound says (each balance keeps its own bound): a fraction of a second there.
+SMALL_PROBLEM = 200_000
 
 
 @dataclass
@@ -87,14 +92,16 @@ class Finisher:
         best = None  # ((spread, sum of squared deviations), assignment, start name, cells moved)
         cells = max(int(np.count_nonzero(p.free)), 1)
         work_left = FINISH_WORK * cells
-        for name, start, e0 in self._starts(candidate, params):
-            if work_left <= 0:
+        small = cells * p.n_robots <= SMALL_PROBLEM
+        for name, start, e0, listed in self._starts(candidate, params):
+            always = small and listed
+            if work_left <= 0 and not always:
                 break
             a = join_strays(start, p.moves, p.nx, p.starts)
             if a is None:
                 continue
             result = balance(a, p.moves, p.nx, p.starts, p.targets, e0, aim,
-                             max_work=min(MAX_WORK, work_left / cells))  # fmt: skip
+                             max_work=MAX_WORK if always else min(MAX_WORK, work_left / cells))  # fmt: skip
             work_left -= max(result.work, cells)  # a start costs at least one pass over the cells
             steps.append(Step("balance", name, result.transfers, result.moved, result.spread))
             if not p.regions(result.assignment)[1]:
@@ -120,17 +127,21 @@ class Finisher:
                           bound=self.bound)  # fmt: skip
 
     def _starts(self, candidate, params):
-        """(name, assignment, distances that order the balance's cells): the loop's division
-        first; then the other starting divisions, the nearest to fair first (the fewest cells to
-        move: sum of squared deviations from the targets; ties in the listed order); then the
-        Voronoi divisions of re-perturbed distances."""
+        """(name, assignment, distances that order the balance's cells, listed): the loop's
+        division first; then the other starting divisions, the nearest to fair first (the fewest
+        cells to move: sum of squared deviations from the targets; ties in the listed order); then
+        the Voronoi divisions of re-perturbed distances (not ``listed``)."""
         if candidate is not None:
-            yield "darp", candidate, self.e0
+            yield "darp", candidate, self.e0, True
         p = self.p
         others = []
         laned = lane_division(p.free, p.moves, p.nx, p.starts, p.targets)
         if laned is not None:
             others.append(("lanes", laned, self.e0))
+        if _side_by_side(p.starts, p.nx):
+            centred = lane_division(p.free, p.moves, p.nx, p.starts, p.targets, centred=True)
+            if centred is not None:
+                others.append(("lanes to centres", centred, self.e0))
         times = travel_times(p.free, p.moves, p.nx, p.starts)
         powered, _steps = power_division(times, p.candidates, p.starts, p.targets)
         others.append(("power", powered, times))
@@ -143,12 +154,13 @@ class Finisher:
             sizes = np.bincount(item[1][item[1] >= 0], minlength=p.n_robots)
             return round(float(np.sum((sizes - p.targets) ** 2)), 6)
 
-        yield from sorted(others, key=distance_to_fair)  # stable: ties keep the order above
+        for name, start, e0 in sorted(others, key=distance_to_fair):  # stable: ties keep the order above
+            yield name, start, e0, True
         if params.distance != "geodesic":
             return  # straight-line distances have no move lengths to perturb
         for j in range(1, params.restarts + 1):
             e0 = self.p.distance_matrices(seed=params.seed + j)
-            yield f"voronoi (seed {params.seed + j})", self._voronoi(e0), e0
+            yield f"voronoi (seed {params.seed + j})", self._voronoi(e0), e0, False
 
     def _voronoi(self, e0) -> np.ndarray:
         """Each cell to the robot with the nearest start (the offset update's first assignment)."""
@@ -167,3 +179,11 @@ class Finisher:
             if not math.isinf(stage.allowed) and spread <= stage.allowed + 1e-9:
                 return stage
         return next(s for s in self.plan if math.isinf(s.allowed))
+
+
+def _side_by_side(starts, nx: int) -> bool:
+    """Does every start cell touch another one (a dock, or a chain of robots)?"""
+    ys, xs = np.divmod(np.asarray(starts, dtype=np.int64), nx)
+    near = (np.abs(ys[:, None] - ys[None, :]) <= 1) & (np.abs(xs[:, None] - xs[None, :]) <= 1)
+    np.fill_diagonal(near, False)
+    return len(starts) > 1 and bool(near.any(axis=1).all())
