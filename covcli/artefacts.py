@@ -356,8 +356,9 @@ class Improvement(_Strict):
         data = handler(self)
         if data.get("seconds") is None:
             data.pop("seconds", None)
-        if data.get("stopped") is None:
-            data.pop("stopped", None)  # plans without a time limit keep their bytes
+        for key in ("stopped", "windows", "windows_kept"):
+            if data.get(key) is None:
+                data.pop(key, None)  # plans without a time limit or windows keep their bytes
         return data
 
     skipped: str | None = None
@@ -366,6 +367,13 @@ class Improvement(_Strict):
         description="'time limit': the plan's time_limit ended the improvement early (such a plan "
         "depends on the machine's speed)",
     )
+    windows: int | None = Field(
+        default=None,
+        ge=0,
+        description="regions above 5,000 cells: windows of consecutive cells of the order improved "
+        "one at a time (covcli.plan.improve.WINDOW cells each)",
+    )
+    windows_kept: int | None = Field(default=None, ge=0, description="windows whose new stretch was shorter")
 
 
 class RobotPath(_Strict):

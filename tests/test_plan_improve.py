@@ -159,12 +159,61 @@ def test_the_improved_planner_on_the_arena_beats_greedy_and_its_artefact_reads()
     assert improved.team.length_m < greedy.team.length_m
 
 
-def test_regions_too_large_are_left_as_they_are(monkeypatch):
-    region, moves, n, start = _region(3)
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10_000), st.floats(1.0, 6.0))
+def test_window_distances_are_exact_near_and_a_lower_bound_beyond(seed, radius):
+    region, moves, n, _start = _region(seed, n=11)
+    cells = np.flatnonzero(region).astype(np.int64)
+    local = np.full(region.size, -1, dtype=np.int64)
+    local[cells] = np.arange(len(cells))
+    subset = np.arange(0, len(cells), 2, dtype=np.int64)
+    dist = I._subset_distances(subset, cells, local, moves, n, I._DX, I._DY, I._LEN, radius)
+    for i, si in enumerate(subset):
+        ref = _dijkstra(region, moves, n, int(cells[si]))
+        for j, sj in enumerate(subset):
+            true = ref.get(int(cells[sj]), math.inf)
+            if true <= radius:
+                assert math.isclose(dist[i, j], true, rel_tol=1e-6, abs_tol=1e-6)
+            else:
+                ddx, ddy = abs(cells[sj] % n - cells[si] % n), abs(cells[sj] // n - cells[si] // n)
+                octile = max(ddx, ddy) + (math.sqrt(2) - 1) * min(ddx, ddy)
+                assert dist[i, j] == np.float32(max(radius, octile)) and dist[i, j] <= true + 1e-6
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10_000), st.sampled_from([0.1, 0.5, 1.5]), st.integers(4, 30))
+def test_windows_improve_large_regions_legally_and_never_worse(seed, weight, window):
+    """Regions above MAX_CELLS: improved a window of the order at a time (here small windows on
+    small regions, so that many windows and their seams are exercised)."""
+    region, moves, n, start = _region(seed, n=12)
+    assume(region.sum() >= 10)
+    greedy = _greedy(region, moves, n, start, weight=weight)
+    old = (I.MAX_CELLS, I.WINDOW)
+    I.MAX_CELLS, I.WINDOW = 5, window
+    try:
+        index, path, record = I.improve_paths([greedy], moves, n, region, 0.0)
+    finally:
+        I.MAX_CELLS, I.WINDOW = old
+    assert index == 0 and path[0] == greedy[0] and record["method"].endswith(f"windows of {window} cells")
+    assert set(path.tolist()) == set(np.flatnonzero(region).tolist())
+    _legal(path.tolist(), region, moves, n)
+    before, after = path_metrics(greedy, n, 1.0, 0.0), path_metrics(path, n, 1.0, 0.0)
+    assert after["length_m"] <= before["length_m"] + 1e-9
+    assert I.mission_time(after, 0.1, 90.0) <= I.mission_time(before, 0.1, 90.0) + 1e-9
+    assert record["windows"] >= 1 and record["kept"] == (not np.array_equal(path, greedy))
+
+
+def test_windows_shorten_a_large_region():
+    region, moves, n, start = _region(11, n=40, p=0.15)
     greedy = _greedy(region, moves, n, start)
-    monkeypatch.setattr(I, "MAX_CELLS", 2)
-    _, path, record = I.improve_paths([greedy], moves, n, region, 0.0)
-    assert np.array_equal(path, greedy) and not record["kept"] and "above" in record["skipped"]
+    old = I.MAX_CELLS
+    I.MAX_CELLS = 200
+    try:
+        _, path, record = I.improve_paths([greedy], moves, n, region, 0.0)
+    finally:
+        I.MAX_CELLS = old
+    ratio = path_metrics(path, n, 1.0, 0.0)["length_m"] / path_metrics(greedy, n, 1.0, 0.0)["length_m"]
+    assert record["kept"] and ratio < 0.95
 
 
 def test_improved_plans_are_byte_identical_reruns_and_old_ones_with_seconds_still_read():

@@ -31,7 +31,7 @@ from covcli.artefacts import (
 from covcli.grid import MOVE_DX, MOVE_DY
 
 #: Bumped whenever the plan of the same inputs changes (part of the `run` cache key).
-STAGE_VERSION = 4  # 2: least-turning escapes; 3: lower bounds in metres in the team metrics; 4: STC sub-cells may touch obstacles
+STAGE_VERSION = 5  # 2: least-turning escapes; 3: lower bounds in metres in the team metrics; 4: STC sub-cells may touch obstacles; 5: regions above 5,000 cells improved in windows
 
 #: The planners: the report's greedy one, greedy + 2-opt/Or-opt improvement, spanning-tree coverage.
 PLANNERS = ("greedy", "improved", "stc")
@@ -132,7 +132,8 @@ def plan(
     if jobs is not None and jobs < 1:
         raise CovcliError("jobs must be >= 1")
     _jit.expect(expected_work(int((a >= 0).sum()), planner, len(pairs)))
-    paths = _greedy_all(division, a, moves, pairs, jobs or os.cpu_count() or 1, progress)
+    tried = _candidates_per_robot(division, a, pairs, planner)
+    paths = _greedy_all(division, a, moves, tried, jobs or os.cpu_count() or 1, progress)
     params = {
         "heuristics": list(dict.fromkeys(h for h, _ in pairs)),
         "weights": sorted({w for _, w in pairs}),
@@ -144,11 +145,11 @@ def plan(
                 raise CovcliError(f"{name} must be a positive number, got {value!r}")
         check_time_limit(time_limit)
         improved = _improve_all(division, a, moves, paths, float(speed), float(turn_rate), progress=progress,
-                                time_limit=time_limit)  # fmt: skip
+                                time_limit=time_limit, jobs=jobs or os.cpu_count() or 1)  # fmt: skip
         params = {**params, "speed": float(speed), "turn_rate": float(turn_rate)}
         if time_limit is not None:  # recorded only when given: plans without one keep their bytes
             params["time_limit"] = float(time_limit)
-    return _artefact(division, a, planner, paths, pairs, params, improved=improved)
+    return _artefact(division, a, planner, paths, tried, params, improved=improved)
 
 
 def region_mission_times(
@@ -181,7 +182,7 @@ def region_mission_times(
     wanted = set(robots)
     subset = SimpleNamespace(robots=[r for r in division.robots if r.index in wanted], grid=division.grid)
     pairs = candidates(heuristics, weights)
-    paths = _greedy_all(subset, a, m, pairs, os.cpu_count() or 1)
+    paths = _greedy_all(subset, a, m, _candidates_per_robot(subset, a, pairs, planner), os.cpu_count() or 1)
     nx = a.shape[1]
     step = division.grid.cell_size
     out = {}
@@ -213,6 +214,7 @@ def _improve_all(
     kicks: int | None = None,
     progress=None,
     time_limit: float | None = None,
+    jobs: int | None = None,
 ) -> dict:
     """robot -> (candidate index, path, record): 2-opt/Or-opt on the best greedy candidates."""
     from covcli.plan.improve import improve_paths
@@ -220,7 +222,8 @@ def _improve_all(
     nx = a.shape[1]
     flat_moves = moves.ravel()
     out = {}
-    for robot in division.robots:
+
+    def improve(robot):
         runs = per_robot[robot.index]
         ranked = sorted(range(len(runs)), key=lambda i: (runs[i][1][1], runs[i][1][3], i))[:IMPROVE_FROM]
         region = (a == robot.index).ravel()
@@ -230,15 +233,45 @@ def _improve_all(
         index, path, record = improve_paths([runs[i][0] for i in ranked], flat_moves, nx, region, robot.pose[2],
                                             division.grid.cell_size, speed, turn_rate, **extra)  # fmt: skip
         record["from_candidate"] = ranked[index]
-        out[robot.index] = (ranked[index], path, record)
+        return robot.index, (ranked[index], path, record)
+
+    def done(index, result) -> None:
+        out[index] = result
         if progress is not None:
             progress("improving", len(out), len(division.robots))
-    return out
+
+    if jobs is None or jobs == 1 or len(division.robots) == 1 or not _jit.compiled():
+        for robot in division.robots:  # (interpreted kernels gain nothing from threads)
+            done(*improve(robot))
+    else:
+        # robots in threads: the kernels release the GIL, and each path depends on its robot alone
+        from concurrent.futures import as_completed
+
+        with ThreadPoolExecutor(max_workers=jobs) as pool:
+            for future in as_completed([pool.submit(improve, robot) for robot in division.robots]):
+                done(*future.result())
+    return {r.index: out[r.index] for r in division.robots}
+
+
+def _candidates_per_robot(division, a, pairs, planner: str) -> dict[int, list]:
+    """robot -> the (heuristic, weight) candidates its greedy planner runs: all of them, except
+    that the improved planner, on a region above covcli.plan.improve.MAX_CELLS cells, runs one
+    weight per heuristic, the lowest asked for (on large regions the sweeps of the heuristic
+    decide, and the lowest weights have won there): it improves only the best of them there (a
+    window at a time), and 55 greedy paths over 250,000 cells take most of a minute."""
+    from covcli.plan.improve import MAX_CELLS
+
+    weights = [w for h, w in pairs if h != "null"]
+    lowest = min(weights) if weights else None
+    few = [(h, w) for h, w in pairs if h == "null" or w == lowest]
+    sizes = np.bincount(a[a >= 0].ravel(), minlength=max(r.index for r in division.robots) + 1)
+    big = planner == "improved" and len(few) < len(pairs)
+    return {r.index: few if big and sizes[r.index] > MAX_CELLS else pairs for r in division.robots}
 
 
 def _greedy_all(division, a, moves, pairs, jobs, progress=None):
-    """Run every candidate for every robot (in threads: the kernel releases the GIL) and keep,
-    per robot, the one with the fewest revisits, then the lowest action cost, then the first tried."""
+    """Run every candidate of each robot (``pairs``: robot -> its candidates; in threads: the
+    kernel releases the GIL); robot -> [(path, stats)] in the order of its candidates."""
     from covcli.plan.greedy import candidate_stats, plan_path
     from covcli.plan.heuristics import heuristic_field
 
@@ -248,11 +281,12 @@ def _greedy_all(division, a, moves, pairs, jobs, progress=None):
     for robot in division.robots:
         region = (a == robot.index).ravel()
         start = robot.cell[1] * nx + robot.cell[0]
+        mine = pairs[robot.index]
         fields = {
             h: heuristic_field(h, a.shape, tuple(robot.cell)).ravel()
-            for h in dict.fromkeys(h for h, _ in pairs)
+            for h in dict.fromkeys(h for h, _ in mine)
         }
-        for order, (h, w) in enumerate(pairs):
+        for order, (h, w) in enumerate(mine):
             tasks.append((robot.index, order, region, start, robot.pose[2], fields[h], w))
 
     def run(task):
@@ -279,7 +313,7 @@ def _greedy_all(division, a, moves, pairs, jobs, progress=None):
                 for future in as_completed([pool.submit(run, task) for task in tasks]):
                     results.append(future.result())  # stored by (robot, order) below: order does not matter
                     progress("candidates", len(results), len(tasks))
-    per_robot: dict[int, list] = {r.index: [None] * len(pairs) for r in division.robots}
+    per_robot: dict[int, list] = {r.index: [None] * len(pairs[r.index]) for r in division.robots}
     for index, order, path, stats in results:
         per_robot[index][order] = (path, stats)
     return per_robot
@@ -316,9 +350,10 @@ def _artefact(division, a, planner, per_robot, pairs, params, subdivision: int =
     metrics_list = []
     for robot in division.robots:
         runs = per_robot[robot.index]
+        mine = pairs[robot.index] if isinstance(pairs, dict) else pairs  # robot -> candidates, or one list
         region_cells = int(np.count_nonzero(a == robot.index))
         table = []
-        for (h, w), (_path, stats) in zip(pairs, runs):
+        for (h, w), (_path, stats) in zip(mine, runs):
             n, revisits, _length, action, turns, _turning = stats
             table.append(Candidate(heuristic=h, weight=w, waypoints=int(n), overlap=float(revisits / n),
                                    action_cost=float(action), turns=int(turns)))  # fmt: skip
@@ -355,8 +390,8 @@ def _artefact(division, a, planner, per_robot, pairs, params, subdivision: int =
                 index=robot.index,
                 pose=robot.pose,
                 region_cells=region_cells,
-                heuristic=pairs[best][0],
-                weight=pairs[best][1],
+                heuristic=mine[best][0],
+                weight=mine[best][1],
                 metrics=PathMetrics(**m),
                 uncovered=uncovered,
                 waypoints=[(int(v % nx), int(v // nx)) for v in path],

@@ -50,7 +50,7 @@ _LEN = np.where(DIAGONAL, math.sqrt(2.0), 1.0)
 # same kernel interpreted (covcli._jit), would otherwise round the Python float to float32.
 
 
-@kernel
+@kernel(nogil=True)
 def _region_distances(cells, local, moves, nx, dx, dy, length):
     """dist[i, j]: shortest path length from cells[i] to cells[j] over the moves (inf if none)."""
     n = cells.shape[0]
@@ -81,7 +81,7 @@ def _region_distances(cells, local, moves, nx, dx, dy, length):
     return dist
 
 
-@kernel
+@kernel(nogil=True)
 def _nearest(dist, k):
     """For each cell the k others nearest to it (ties: lower index), as an (n, k) array."""
     n = dist.shape[0]
@@ -216,7 +216,7 @@ def _or_opt(order, pos, dist, near, eps, scratch):
     return applied
 
 
-@kernel
+@kernel(nogil=True)
 def _improve_order(order, dist, near, max_passes):
     """2-opt and Or-opt passes until neither shortens the order; returns (passes, moves applied)."""
     n = order.shape[0]
@@ -236,9 +236,10 @@ def _improve_order(order, dist, near, max_passes):
     return passes, moves
 
 
-@kernel
+@kernel(nogil=True)
 def _shortest_path(cells, local, moves, nx, dx, dy, length, a, b):
-    """The cells (local indices) of one shortest path from a to b, both included."""
+    """The cells (local indices) of one shortest path from a to b, both included (none when b
+    cannot be reached)."""
     n = cells.shape[0]
     best = np.full(n, np.inf)
     prev = np.full(n, -1, dtype=np.int64)
@@ -260,6 +261,8 @@ def _shortest_path(cells, local, moves, nx, dx, dy, length, a, b):
                     best[j] = d + length[k]
                     prev[j] = i
                     size = heap_push(hd, hv, size, best[j], j)
+    if best[b] == np.inf:
+        return np.empty(0, dtype=np.int64)  # b cannot be reached through these cells
     steps = 0
     at = b
     while at != a:
@@ -329,9 +332,20 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
               "action_cost_before": base["action_cost"], "action_cost_after": base["action_cost"], "kept": False}  # fmt: skip
     best = 0
     cells = np.flatnonzero(region).astype(np.int64)
-    if len(cells) < 3 or len(cells) > MAX_CELLS:
-        record["skipped"] = "region too small" if len(cells) < 3 else f"region above {MAX_CELLS} cells"
+    if len(cells) < 3:
+        record["skipped"] = "region too small"
         return best, paths[best], record
+    if len(cells) > MAX_CELLS:
+        # too large for one distance matrix: the first candidate, a window of its order at a time
+        record["method"] = f"2-opt + or-opt in windows of {WINDOW} cells"
+        new, stats = _improve_in_windows(paths[0], region, np.ascontiguousarray(moves, dtype=np.uint8), int(nx),
+                                         kicks, out_of_time)  # fmt: skip
+        record.update(tried=1, **stats)
+        m, t = measure(new)
+        if m["length_m"] <= base["length_m"] + 1e-9 and t < base_time - 1e-9:
+            record.update(kept=True, action_cost_after=m["action_cost"], mission_time_after=t)
+            return 0, new, record
+        return 0, paths[0], record
     local = np.full(region.shape[0], -1, dtype=np.int64)
     local[cells] = np.arange(len(cells))
     flat_moves = np.ascontiguousarray(moves, dtype=np.uint8)
@@ -379,6 +393,189 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
                 )
         record["kicks"] = kicks
     return int(record["from_candidate"]), winner, record
+
+
+@kernel(nogil=True)
+def _subset_distances(subset, cells, local, moves, nx, dx, dy, length, radius):
+    """dist[i, j]: shortest path length from cells[subset[i]] to cells[subset[j]] over the moves
+    through ``cells`` when it is at most ``radius``; otherwise a lower bound of it, the larger of
+    ``radius`` and the octile distance (each search ends at ``radius``, which keeps the work
+    near each cell)."""
+    m = subset.shape[0]
+    n = cells.shape[0]
+    dist = np.empty((m, m), dtype=np.float32)
+    sq = math.sqrt(2.0) - 1.0
+    for i in range(m):
+        xi = cells[subset[i]] % nx
+        yi = cells[subset[i]] // nx
+        for j in range(m):
+            ddx = abs(cells[subset[j]] % nx - xi)
+            ddy = abs(cells[subset[j]] // nx - yi)
+            dist[i, j] = max(radius, max(ddx, ddy) + sq * min(ddx, ddy))
+    best = np.full(n, np.inf)
+    slot = np.full(n, -1, dtype=np.int64)
+    for i in range(m):
+        slot[subset[i]] = i
+    seen = np.empty(n, dtype=np.int64)
+    hd = np.empty(8 * n + 8, dtype=np.float64)
+    hv = np.empty(8 * n + 8, dtype=np.int64)
+    for s in range(m):
+        n_seen = 0
+        best[subset[s]] = 0.0
+        seen[n_seen] = subset[s]
+        n_seen += 1
+        size = heap_push(hd, hv, 0, 0.0, subset[s])
+        while size > 0:
+            d, i, size = heap_pop(hd, hv, size)
+            if d > best[i]:
+                continue
+            if d > radius:
+                break
+            if slot[i] >= 0:
+                dist[s, slot[i]] = d
+            v = cells[i]
+            mv = moves[v]
+            for k in range(8):
+                if (mv >> k) & 1:
+                    j = local[v + dy[k] * nx + dx[k]]
+                    if j >= 0:
+                        nd = d + length[k]
+                        if nd < best[j] - 1e-12:
+                            if best[j] == np.inf:
+                                seen[n_seen] = j
+                                n_seen += 1
+                            best[j] = nd
+                            size = heap_push(hd, hv, size, nd, j)
+        for t in range(n_seen):
+            best[seen[t]] = np.inf
+    return dist
+
+
+@kernel(nogil=True)
+def _grow_mask(mask, region, moves, nx, dx, dy, rings):
+    """``mask`` and the region's cells up to ``rings`` moves from it."""
+    out = mask.copy()
+    for _ in range(rings):
+        nxt = out.copy()
+        for v in range(out.shape[0]):
+            if out[v]:
+                mv = moves[v]
+                for k in range(8):
+                    if (mv >> k) & 1:
+                        t = v + dy[k] * nx + dx[k]
+                        if region[t]:
+                            nxt[t] = True
+        out = nxt
+    return out
+
+
+def _length(cells, nx: int) -> float:
+    """Length (cells) of a path of flat cell indices joined by moves."""
+    c = np.asarray(cells, dtype=np.int64)
+    diagonal = (np.diff(c % nx) != 0) & (np.diff(c // nx) != 0)
+    return float(np.count_nonzero(~diagonal) + math.sqrt(2.0) * np.count_nonzero(diagonal))
+
+
+def _join(order, subset, cells, local, moves, nx, region):
+    """Flat cells of the path that visits ``subset[order]`` joined by shortest paths through
+    ``cells``, or through the whole region where those do not join two of them."""
+    out = [int(cells[subset[order[0]]])]
+    whole = None
+    for a, b in zip(order[:-1], order[1:]):
+        ca, cb = int(cells[subset[a]]), int(cells[subset[b]])
+        if _is_move(ca, cb, moves, nx):
+            out.append(cb)
+            continue
+        leg = _shortest_path(cells, local, moves, nx, _DX, _DY, _LEN, int(subset[a]), int(subset[b]))
+        if len(leg):
+            out.extend(int(cells[v]) for v in leg[1:])
+            continue
+        if whole is None:
+            every = np.flatnonzero(region).astype(np.int64)
+            at = np.full(region.shape[0], -1, dtype=np.int64)
+            at[every] = np.arange(len(every))
+            whole = (every, at)
+        every, at = whole
+        leg = _shortest_path(every, at, moves, nx, _DX, _DY, _LEN, int(at[ca]), int(at[cb]))
+        out.extend(int(every[v]) for v in leg[1:])
+    return np.array(out, dtype=np.int64)
+
+
+#: Consecutive first visits improved together when a region is above MAX_CELLS cells.
+WINDOW = 3000
+#: Exact distances between a window's cells up to this many cells apart; beyond, a lower bound.
+WINDOW_RADIUS = 8.0
+#: Rings of cells around a window that its shortest paths may also use.
+WINDOW_RINGS = 1
+
+
+def _improve_in_windows(path, region, moves, nx, kicks, out_of_time):
+    """The path with its order of first visits improved a window of :data:`WINDOW` consecutive
+    cells at a time: each window an open path from its first cell to the next window's first
+    cell (both kept), on distances through the window's cells, the cells the path walks between
+    them and :data:`WINDOW_RINGS` rings around them (exact up to :data:`WINDOW_RADIUS`, a lower
+    bound beyond); 2-opt, Or-opt and kicks as for a whole region. A window's new stretch replaces
+    the path's own only when it is shorter. Returns (path, stats)."""
+    first_at = {}
+    for t, v in enumerate(path.tolist()):
+        first_at.setdefault(v, t)
+    first = np.fromiter(first_at.keys(), dtype=np.int64)
+    at = np.fromiter(first_at.values(), dtype=np.int64)
+    out = [int(first[0])]
+    stats = {"passes": 0, "moves": 0, "kicks": 0, "windows": 0, "windows_kept": 0}
+    n = len(first)
+    lo = 0
+    while lo < n - 1:
+        hi = min(lo + WINDOW, n - 1)
+        if stats["windows"] and out_of_time():
+            # the rest as the path had it
+            out.extend(int(v) for v in path[at[lo] + 1 :])
+            break
+        stats["windows"] += 1
+        mask = np.zeros(region.shape[0], dtype=np.bool_)
+        mask[first[lo : hi + 1]] = True
+        mask[path[at[lo] : at[hi] + 1]] = True
+        mask = _grow_mask(mask, region, moves, nx, _DX, _DY, WINDOW_RINGS)
+        cells = np.flatnonzero(mask).astype(np.int64)
+        local = np.full(region.shape[0], -1, dtype=np.int64)
+        local[cells] = np.arange(len(cells))
+        subset = local[first[lo : hi + 1]]
+        dist = _subset_distances(subset, cells, local, moves, nx, _DX, _DY, _LEN, float(WINDOW_RADIUS))
+        if hi < n - 1:
+            # the window's last cell stays last: each path edge at it costs `big` more
+            big = np.float32(4.0 * float(np.max(dist[np.isfinite(dist)])) + 10.0)
+            dist[-1, :] += big
+            dist[:, -1] += big
+            dist[-1, -1] = 0.0
+        near = _nearest(dist, NEIGHBOURS)
+        order = np.arange(len(subset), dtype=np.int64)
+        passes, applied = _improve_order(order, dist, near, MAX_PASSES)
+        rng = np.random.default_rng(len(subset) + lo)
+        best, best_cost = order.copy(), _cost(order, dist)
+        budget = min(kicks, KICK_WORK // len(first))  # the whole region's budget, in each window
+        done = 0
+        while done < budget and len(best) >= 8:
+            done += 1
+            a, b, c = np.sort(rng.choice(np.arange(1, len(best) - 1), size=3, replace=False))
+            trial = np.concatenate([best[:a], best[b:c], best[a:b], best[c:]])
+            p2, a2 = _improve_order(trial, dist, near, MAX_PASSES)
+            passes, applied = passes + p2, applied + a2
+            cost = _cost(trial, dist)
+            if cost < best_cost - 1e-6:
+                best, best_cost = trial, cost
+        stats["passes"] += int(passes)
+        stats["moves"] += int(applied)
+        stats["kicks"] += done
+        # the window's new stretch, kept only when shorter than the path's own stretch
+        old = path[at[lo] : at[hi] + 1]
+        stretch = _join(best, subset, cells, local, moves, nx, region)
+        if _length(stretch, nx) < _length(old, nx) - 1e-9:
+            out.extend(int(v) for v in stretch[1:])
+            stats["windows_kept"] += 1
+        else:
+            out.extend(int(v) for v in old[1:])
+        lo = hi
+    return np.array(out, dtype=np.int64), stats
 
 
 __all__ = ["improve_paths", "MAX_CELLS"]
