@@ -203,6 +203,36 @@ def test_windows_improve_large_regions_legally_and_never_worse(seed, weight, win
     assert record["windows"] >= 1 and record["kept"] == (not np.array_equal(path, greedy))
 
 
+def test_a_time_limit_ends_the_windows_after_the_first():
+    region, moves, n, start = _region(7, n=30, p=0.1)
+    greedy = _greedy(region, moves, n, start)
+    old = (I.MAX_CELLS, I.WINDOW)
+    I.MAX_CELLS, I.WINDOW = 20, 40
+    try:
+        _, path, record = I.improve_paths([greedy], moves, n, region, 0.0, time_limit=1e-9)
+    finally:
+        I.MAX_CELLS, I.WINDOW = old
+    assert record["stopped"] == "time limit" and record["windows"] == 1
+    assert set(path.tolist()) == set(np.flatnonzero(region).tolist())
+    _legal(path.tolist(), region, moves, n)
+
+
+def test_large_regions_run_one_weight_per_heuristic_under_the_improved_planner(monkeypatch):
+    """The arena at 0.2 m: with the size limit below its regions, the improved
+    planner tries the 10 heuristics at the lowest weight, the greedy planner still all 55."""
+    from covcli.plan import improve
+
+    mm = movement_map(load_map(ARENA), cell_size=0.2)
+    d = divide(mm, [tuple(p) for p in mm.start_sets["good"]])
+    monkeypatch.setattr(improve, "MAX_CELLS", 50)
+    improved = plan(d, planner="improved")
+    for r in improved.robots:
+        assert len(r.candidates) == 10 and {c.weight for c in r.candidates} == {0.1}
+        assert r.improvement.method.startswith("2-opt + or-opt in windows") and r.improvement.windows >= 1
+    greedy = plan(d, planner="greedy")
+    assert all(len(r.candidates) == 55 for r in greedy.robots)
+
+
 def test_windows_shorten_a_large_region():
     region, moves, n, start = _region(11, n=40, p=0.15)
     greedy = _greedy(region, moves, n, start)
