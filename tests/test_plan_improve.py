@@ -285,3 +285,13 @@ def test_a_time_limit_ends_the_improvement_early_and_says_so():
     for bad in (0, -1.0, float("nan")):
         with pytest.raises(CovcliError, match="time limit must be a positive number"):
             plan(d, planner="improved", time_limit=bad)
+
+
+def test_robots_improved_in_threads_give_the_same_plan():
+    from covcli import _jit
+
+    mm = movement_map(load_map(ARENA), cell_size=0.2)
+    d = divide(mm, [tuple(p) for p in mm.start_sets["good"]])
+    with _jit.mode("compiled"):
+        one, two = (to_text(plan(d, planner="improved", jobs=j)) for j in (1, 2))
+    assert one == two

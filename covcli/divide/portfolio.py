@@ -17,7 +17,8 @@ Table 3.2 by itself. When it stalls instead, :class:`Finisher` takes over:
    matrices (iteration 1 of the offset update), the nearest to fair first; then the Voronoi
    division with the move lengths perturbed by other seeds (``restarts`` of them); all within a
    total work bound (``FINISH_WORK``), except that small problems (``SMALL_PROBLEM``) always try
-   every listed start. The fairest result is kept (ties: the first).
+   every listed start and the lanes to centres have a bound of their own. The fairest result is
+   kept (ties: the first).
 
 Every step is recorded (:class:`Step`), with what it started from, and the artefact names the
 starting division that won. ``--no-repair`` switches all of this off: the report's loop alone.
@@ -46,6 +47,9 @@ FINISH_WORK = 120
 #: Below this many cells x robots every listed starting division gets its balance whatever the
 #: work bound says (each balance keeps its own bound): a fraction of a second there.
 SMALL_PROBLEM = 200_000
+#: The lanes to centred territories (robots side by side): a start with a work bound of its own,
+#: outside FINISH_WORK, so that adding it cannot keep a start that used to win from being tried.
+CENTRED = "lanes to centres"
 
 
 @dataclass
@@ -94,7 +98,7 @@ class Finisher:
         work_left = FINISH_WORK * cells
         small = cells * p.n_robots <= SMALL_PROBLEM
         for name, start, e0, listed in self._starts(candidate, params):
-            always = small and listed
+            always = (small and listed) or name == CENTRED
             if work_left <= 0 and not always:
                 break
             a = join_strays(start, p.moves, p.nx, p.starts)
@@ -102,7 +106,8 @@ class Finisher:
                 continue
             result = balance(a, p.moves, p.nx, p.starts, p.targets, e0, aim,
                              max_work=MAX_WORK if always else min(MAX_WORK, work_left / cells))  # fmt: skip
-            work_left -= max(result.work, cells)  # a start costs at least one pass over the cells
+            if name != CENTRED:  # (its own budget: it never crowds out the starts it came after)
+                work_left -= max(result.work, cells)  # a start costs at least one pass over the cells
             steps.append(Step("balance", name, result.transfers, result.moved, result.spread))
             if not p.regions(result.assignment)[1]:
                 continue  # never seen; the balance keeps regions connected, but only such results count
@@ -140,8 +145,8 @@ class Finisher:
             others.append(("lanes", laned, self.e0))
         if _side_by_side(p.starts, p.nx):
             centred = lane_division(p.free, p.moves, p.nx, p.starts, p.targets, centred=True)
-            if centred is not None:
-                others.append(("lanes to centres", centred, self.e0))
+            if centred is not None and (laned is None or not np.array_equal(centred, laned)):
+                others.append((CENTRED, centred, self.e0))
         times = travel_times(p.free, p.moves, p.nx, p.starts)
         powered, _steps = power_division(times, p.candidates, p.starts, p.targets)
         others.append(("power", powered, times))

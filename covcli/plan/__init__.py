@@ -187,7 +187,9 @@ def region_mission_times(
     step = division.grid.cell_size
     out = {}
     improved = (
-        _improve_all(subset, a, m, paths, float(speed), float(turn_rate)) if planner == "improved" else None
+        _improve_all(subset, a, m, paths, float(speed), float(turn_rate), kicks=kicks)
+        if planner == "improved"
+        else None
     )
     for r in subset.robots:
         runs = paths[r.index]
@@ -202,6 +204,9 @@ def region_mission_times(
 
 #: Greedy candidates (best first by the report's rule) that the improved planner starts from.
 IMPROVE_FROM = 5
+#: Robots improved at once at most (threads): each may hold a distance matrix of 4 N^2 bytes, up
+#: to 100 MB (covcli.plan.improve.MAX_CELLS), or a window's of 36 MB.
+IMPROVE_THREADS = 4
 
 
 def _improve_all(
@@ -244,10 +249,11 @@ def _improve_all(
         for robot in division.robots:  # (interpreted kernels gain nothing from threads)
             done(*improve(robot))
     else:
-        # robots in threads: the kernels release the GIL, and each path depends on its robot alone
+        # robots in threads: the kernels release the GIL, and each path depends on its robot alone;
+        # at most IMPROVE_THREADS, each may hold a distance matrix of up to 100 MB
         from concurrent.futures import as_completed
 
-        with ThreadPoolExecutor(max_workers=jobs) as pool:
+        with ThreadPoolExecutor(max_workers=min(jobs, IMPROVE_THREADS)) as pool:
             for future in as_completed([pool.submit(improve, robot) for robot in division.robots]):
                 done(*future.result())
     return {r.index: out[r.index] for r in division.robots}

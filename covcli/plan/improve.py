@@ -284,6 +284,8 @@ def _expand(order, cells, local, moves, nx, dist):
             out.append(int(cells[b]))
             continue
         leg = _shortest_path(cells, local, moves, nx, _DX, _DY, _LEN, int(a), int(b))
+        if not len(leg):
+            raise ValueError(f"no path from cell {int(cells[a])} to cell {int(cells[b])} in the region")
         out.extend(int(cells[v]) for v in leg[1:])
     return np.array(out, dtype=np.int64)
 
@@ -304,7 +306,8 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
     (:func:`mission_time`) among those no longer than the first path - or the first path itself
     when none is quicker: never longer, never slower, with or without turning time. ``moves`` are
     the flat allowed moves, ``region`` the flat mask of the robot's cells. Regions above
-    :data:`MAX_CELLS` cells are left as they are (the record says so). ``kicks`` bounds the kicks of
+    :data:`MAX_CELLS` cells have the first path improved a window at a time
+    (:func:`_improve_in_windows`; the record says how many windows). ``kicks`` bounds the kicks of
     the iterated local search (fewer on large regions, see :data:`KICK_WORK`; 0 for a quick estimate).
     ``time_limit`` (seconds, optional) ends the improvement once that much time has passed, after
     the first candidate's local search at the least (anytime: the best path so far is kept, and
@@ -338,8 +341,22 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
     if len(cells) > MAX_CELLS:
         # too large for one distance matrix: the first candidate, a window of its order at a time
         record["method"] = f"2-opt + or-opt in windows of {WINDOW} cells"
+
+        def robot_time(stretch, before):
+            from covcli.plan.greedy import candidate_stats
+
+            lead = [] if before is None else [before]
+            cells_ = np.concatenate([lead, stretch]).astype(np.int64)
+            # entered from `before`: the turn at the stretch's first cell belongs to it; the move
+            # into it (measured from heading 0 here) is the same for both stretches
+            _n, _revisits, length, _action, _turns, turning = candidate_stats(
+                cells_, int(nx), heading_deg if before is None else 0.0
+            )
+            return mission_time({"length_m": length * cell_size, "turning_deg": math.degrees(turning)}, speed,
+                                turn_rate)  # fmt: skip
+
         new, stats = _improve_in_windows(paths[0], region, np.ascontiguousarray(moves, dtype=np.uint8), int(nx),
-                                         kicks, out_of_time)  # fmt: skip
+                                         kicks, out_of_time, robot_time)  # fmt: skip
         record.update(tried=1, **stats)
         m, t = measure(new)
         if m["length_m"] <= base["length_m"] + 1e-9 and t < base_time - 1e-9:
@@ -497,6 +514,8 @@ def _join(order, subset, cells, local, moves, nx, region):
             whole = (every, at)
         every, at = whole
         leg = _shortest_path(every, at, moves, nx, _DX, _DY, _LEN, int(at[ca]), int(at[cb]))
+        if not len(leg):
+            raise ValueError(f"no path from cell {ca} to cell {cb} in the region")
         out.extend(int(every[v]) for v in leg[1:])
     return np.array(out, dtype=np.int64)
 
@@ -509,13 +528,15 @@ WINDOW_RADIUS = 8.0
 WINDOW_RINGS = 1
 
 
-def _improve_in_windows(path, region, moves, nx, kicks, out_of_time):
+def _improve_in_windows(path, region, moves, nx, kicks, out_of_time, robot_time):
     """The path with its order of first visits improved a window of :data:`WINDOW` consecutive
     cells at a time: each window an open path from its first cell to the next window's first
     cell (both kept), on distances through the window's cells, the cells the path walks between
     them and :data:`WINDOW_RINGS` rings around them (exact up to :data:`WINDOW_RADIUS`, a lower
     bound beyond); 2-opt, Or-opt and kicks as for a whole region. A window's new stretch replaces
-    the path's own only when it is shorter. Returns (path, stats)."""
+    the path's own only when it is no longer and quicker: ``robot_time(cells, before)``, the
+    seconds of a stretch entered from cell ``before`` (None at the start). Returns (path, stats):
+    passes and moves of the kept windows, kicks of all."""
     first_at = {}
     for t, v in enumerate(path.tolist()):
         first_at.setdefault(v, t)
@@ -543,7 +564,7 @@ def _improve_in_windows(path, region, moves, nx, kicks, out_of_time):
         dist = _subset_distances(subset, cells, local, moves, nx, _DX, _DY, _LEN, float(WINDOW_RADIUS))
         if hi < n - 1:
             # the window's last cell stays last: each path edge at it costs `big` more
-            big = np.float32(4.0 * float(np.max(dist[np.isfinite(dist)])) + 10.0)
+            big = np.float32(4.0 * float(dist.max()) + 10.0)  # (every entry is finite: a bound at worst)
             dist[-1, :] += big
             dist[:, -1] += big
             dist[-1, -1] = 0.0
@@ -554,7 +575,7 @@ def _improve_in_windows(path, region, moves, nx, kicks, out_of_time):
         best, best_cost = order.copy(), _cost(order, dist)
         budget = min(kicks, KICK_WORK // len(first))  # the whole region's budget, in each window
         done = 0
-        while done < budget and len(best) >= 8:
+        while done < budget and len(best) >= 8 and not out_of_time():
             done += 1
             a, b, c = np.sort(rng.choice(np.arange(1, len(best) - 1), size=3, replace=False))
             trial = np.concatenate([best[:a], best[b:c], best[a:b], best[c:]])
@@ -563,17 +584,20 @@ def _improve_in_windows(path, region, moves, nx, kicks, out_of_time):
             cost = _cost(trial, dist)
             if cost < best_cost - 1e-6:
                 best, best_cost = trial, cost
-        stats["passes"] += int(passes)
-        stats["moves"] += int(applied)
-        stats["kicks"] += done
-        # the window's new stretch, kept only when shorter than the path's own stretch
+        # the window's new stretch, kept only when no longer than the path's own stretch and
+        # quicker for the robot (arriving with the heading the path has so far)
         old = path[at[lo] : at[hi] + 1]
         stretch = _join(best, subset, cells, local, moves, nx, region)
-        if _length(stretch, nx) < _length(old, nx) - 1e-9:
+        before = out[-2] if len(out) > 1 else None
+        length_new, length_old = _length(stretch, nx), _length(old, nx)
+        if length_new <= length_old + 1e-9 and robot_time(stretch, before) < robot_time(old, before) - 1e-9:
             out.extend(int(v) for v in stretch[1:])
             stats["windows_kept"] += 1
+            stats["passes"] += int(passes)
+            stats["moves"] += int(applied)
         else:
             out.extend(int(v) for v in old[1:])
+        stats["kicks"] += done
         lo = hi
     return np.array(out, dtype=np.int64), stats
 
