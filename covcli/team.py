@@ -157,8 +157,11 @@ def balance_with_planner(
     progress: Callable[[str], None] | None = None,
 ) -> DivisionV1:
     """:func:`balance_times` with the times of a covcli planner (covcli.plan.region_mission_times):
-    greedy's own, or the improved planner's estimated without its kicks (about 5 x quicker) with
-    the full planner as the final check. STC is balanced with greedy's times."""
+    greedy's own, or the improved planner's, kicks included. (Until session 9 the improved
+    planner was meant to be estimated without its kicks, but a bug ran them anyway; with the bug
+    fixed, the estimates without kicks gave slower missions on 5 of the 7 arena experiments
+    whose result changed, e.g. cs2 206.0 -> 212.0 s, and a quicker one on 1, so the kicks stay.)
+    The full planner is also the final check. STC is balanced with greedy's times."""
     from covcli.plan import region_mission_times
 
     timing = planner if planner in ("greedy", "improved") else "greedy"
@@ -171,8 +174,7 @@ def balance_with_planner(
         return region_times
 
     improved = timing == "improved"
-    return balance_times(movemap, divide, times(0 if improved else None), speed, turn_rate,
-                         timing + (" (no kicks)" if improved else ""), shares=shares, progress=progress,
+    return balance_times(movemap, divide, times(None), speed, turn_rate, timing, shares=shares, progress=progress,
                          full_times=times(None) if improved else None)  # fmt: skip
 
 

@@ -27,7 +27,8 @@ from covcli.artefacts import (
 from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, OPPOSITE, GridGeometry
 
 #: Bumped whenever the division of the same inputs changes (part of the `run` cache key).
-STAGE_VERSION = 4  # 4: no diagonal steps out of a start past a neighbouring start (docks)
+# 4: no diagonal steps out of a start past a neighbouring start (docks); 5: lanes to centres
+STAGE_VERSION = 5
 
 __all__ = [
     "divide",
