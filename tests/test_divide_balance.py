@@ -644,12 +644,11 @@ def test_lanes_are_disjoint_and_as_many_and_short_as_possible(seed, ny, nx, dens
     assert len(ends) == found and total == want_total
 
 
-def plain_nearest_source(usable, moves, nx, sources):
-    """Label of the source fewest moves away (ties: the lowest source index), -1 where none."""
-    best = np.full(usable.size, np.inf)
-    label = np.full(usable.size, -1)
+def plain_hops(usable, moves, nx, sources):
+    """Moves from each source to every usable cell (one row per source; inf where unreached)."""
+    out = np.full((len(sources), usable.size), np.inf)
     for i, s in enumerate(sources):
-        hops = np.full(usable.size, np.inf)
+        hops = out[i]
         hops[s] = 0
         queue = deque([int(s)])
         while queue:
@@ -661,10 +660,7 @@ def plain_nearest_source(usable, moves, nx, sources):
                     if usable[t] and hops[t] == np.inf:
                         hops[t] = hops[v] + 1
                         queue.append(t)
-        closer = hops < best
-        best[closer] = hops[closer]
-        label[closer] = i
-    return label, best
+    return out
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -680,11 +676,12 @@ def test_lloyd_kernels_match_plain_versions(case, k):
         return
     sources = np.random.default_rng(case[0] % 997).choice(cells, k, replace=False).astype(np.int64)
     label = _nearest_source(moves, nx, DX, DY, sources, usable)
-    want, hops = plain_nearest_source(usable, moves, nx, sources)
+    hops = plain_hops(usable, moves, nx, sources)
+    nearest = hops.min(axis=0)
     # the fewest moves agree; on a tie the kernel's wave may come from any of the nearest sources
-    assert np.array_equal(label >= 0, want >= 0)
+    assert np.array_equal(label >= 0, np.isfinite(nearest))
     for v in np.flatnonzero(label >= 0):
-        assert hops[v] == plain_nearest_source(usable, moves, nx, sources[label[v] : label[v] + 1])[1][v]
+        assert hops[label[v], v] == nearest[v]
     edge = _edge_cells(moves, nx, DX, DY, _AXES, label, usable)
     for v in np.flatnonzero(usable):
         y, x = divmod(int(v), nx)

@@ -50,35 +50,10 @@ _LEN = np.where(DIAGONAL, math.sqrt(2.0), 1.0)
 # same kernel interpreted (covcli._jit), would otherwise round the Python float to float32.
 
 
-@kernel(nogil=True)
 def _region_distances(cells, local, moves, nx, dx, dy, length):
     """dist[i, j]: shortest path length from cells[i] to cells[j] over the moves (inf if none)."""
-    n = cells.shape[0]
-    dist = np.full((n, n), np.inf, dtype=np.float32)
-    best = np.empty(n, dtype=np.float64)
-    hd = np.empty(8 * n + 8, dtype=np.float64)
-    hv = np.empty(8 * n + 8, dtype=np.int64)
-    for s in range(n):
-        best[:] = np.inf
-        best[s] = 0.0
-        size = heap_push(hd, hv, 0, 0.0, s)
-        while size > 0:
-            d, i, size = heap_pop(hd, hv, size)
-            if d > best[i]:
-                continue
-            v = cells[i]
-            m = moves[v]
-            for k in range(8):
-                if (m >> k) & 1:
-                    j = local[v + dy[k] * nx + dx[k]]
-                    if j >= 0:
-                        nd = d + length[k]
-                        if nd < best[j] - 1e-12:
-                            best[j] = nd
-                            size = heap_push(hd, hv, size, nd, j)
-        for j in range(n):
-            dist[s, j] = best[j]
-    return dist
+    return _subset_distances(np.arange(cells.shape[0], dtype=np.int64), cells, local, moves, nx, dx, dy, length,
+                             np.inf)  # fmt: skip
 
 
 @kernel(nogil=True)
@@ -276,11 +251,13 @@ def _shortest_path(cells, local, moves, nx, dx, dy, length, a, b):
     return out
 
 
-def _expand(order, cells, local, moves, nx, dist):
-    """Flat cells of the path that visits ``order`` (local indices) joined by shortest paths."""
+def _expand(order, cells, local, moves, nx, dist=None):
+    """Flat cells of the path that visits ``order`` (local indices) joined by shortest paths
+    through ``cells``; ``dist`` (their distances, optional) spares the move test of far pairs."""
     out = [int(cells[order[0]])]
     for a, b in zip(order[:-1], order[1:]):
-        if dist[a, b] <= math.sqrt(2.0) + 1e-6 and _is_move(cells[a], cells[b], moves, nx):
+        near = dist is None or dist[a, b] <= math.sqrt(2.0) + 1e-6
+        if near and _is_move(cells[a], cells[b], moves, nx):
             out.append(int(cells[b]))
             continue
         leg = _shortest_path(cells, local, moves, nx, _DX, _DY, _LEN, int(a), int(b))
@@ -342,9 +319,9 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
         # too large for one distance matrix: the first candidate, a window of its order at a time
         record["method"] = f"2-opt + or-opt in windows of {WINDOW} cells"
 
-        def robot_time(stretch, before):
-            from covcli.plan.greedy import candidate_stats
+        from covcli.plan.greedy import candidate_stats
 
+        def robot_time(stretch, before):
             lead = [] if before is None else [before]
             cells_ = np.concatenate([lead, stretch]).astype(np.int64)
             # entered from `before`: the turn at the stretch's first cell belongs to it; the move
@@ -417,18 +394,19 @@ def _subset_distances(subset, cells, local, moves, nx, dx, dy, length, radius):
     """dist[i, j]: shortest path length from cells[subset[i]] to cells[subset[j]] over the moves
     through ``cells`` when it is at most ``radius``; otherwise a lower bound of it, the larger of
     ``radius`` and the octile distance (each search ends at ``radius``, which keeps the work
-    near each cell)."""
+    near each cell). With ``radius`` inf: every distance exact, inf where there is no path."""
     m = subset.shape[0]
     n = cells.shape[0]
-    dist = np.empty((m, m), dtype=np.float32)
-    sq = math.sqrt(2.0) - 1.0
-    for i in range(m):
-        xi = cells[subset[i]] % nx
-        yi = cells[subset[i]] // nx
-        for j in range(m):
-            ddx = abs(cells[subset[j]] % nx - xi)
-            ddy = abs(cells[subset[j]] // nx - yi)
-            dist[i, j] = max(radius, max(ddx, ddy) + sq * min(ddx, ddy))
+    dist = np.full((m, m), np.inf, dtype=np.float32)  # an infinite radius: exact, inf if none
+    if radius < np.inf:
+        sq = math.sqrt(2.0) - 1.0
+        for i in range(m):
+            xi = cells[subset[i]] % nx
+            yi = cells[subset[i]] // nx
+            for j in range(m):
+                ddx = abs(cells[subset[j]] % nx - xi)
+                ddy = abs(cells[subset[j]] // nx - yi)
+                dist[i, j] = max(radius, max(ddx, ddy) + sq * min(ddx, ddy))
     best = np.full(n, np.inf)
     slot = np.full(n, -1, dtype=np.int64)
     for i in range(m):
@@ -491,33 +469,6 @@ def _length(cells, nx: int) -> float:
     c = np.asarray(cells, dtype=np.int64)
     diagonal = (np.diff(c % nx) != 0) & (np.diff(c // nx) != 0)
     return float(np.count_nonzero(~diagonal) + math.sqrt(2.0) * np.count_nonzero(diagonal))
-
-
-def _join(order, subset, cells, local, moves, nx, region):
-    """Flat cells of the path that visits ``subset[order]`` joined by shortest paths through
-    ``cells``, or through the whole region where those do not join two of them."""
-    out = [int(cells[subset[order[0]]])]
-    whole = None
-    for a, b in zip(order[:-1], order[1:]):
-        ca, cb = int(cells[subset[a]]), int(cells[subset[b]])
-        if _is_move(ca, cb, moves, nx):
-            out.append(cb)
-            continue
-        leg = _shortest_path(cells, local, moves, nx, _DX, _DY, _LEN, int(subset[a]), int(subset[b]))
-        if len(leg):
-            out.extend(int(cells[v]) for v in leg[1:])
-            continue
-        if whole is None:
-            every = np.flatnonzero(region).astype(np.int64)
-            at = np.full(region.shape[0], -1, dtype=np.int64)
-            at[every] = np.arange(len(every))
-            whole = (every, at)
-        every, at = whole
-        leg = _shortest_path(every, at, moves, nx, _DX, _DY, _LEN, int(at[ca]), int(at[cb]))
-        if not len(leg):
-            raise ValueError(f"no path from cell {ca} to cell {cb} in the region")
-        out.extend(int(every[v]) for v in leg[1:])
-    return np.array(out, dtype=np.int64)
 
 
 #: Consecutive first visits improved together when a region is above MAX_CELLS cells.
@@ -587,7 +538,9 @@ def _improve_in_windows(path, region, moves, nx, kicks, out_of_time, robot_time)
         # the window's new stretch, kept only when no longer than the path's own stretch and
         # quicker for the robot (arriving with the heading the path has so far)
         old = path[at[lo] : at[hi] + 1]
-        stretch = _join(best, subset, cells, local, moves, nx, region)
+        stretch = _expand(
+            subset[best], cells, local, moves, nx
+        )  # (the cells join: they hold the path's walk)
         before = out[-2] if len(out) > 1 else None
         length_new, length_old = _length(stretch, nx), _length(old, nx)
         if length_new <= length_old + 1e-9 and robot_time(stretch, before) < robot_time(old, before) - 1e-9:
