@@ -83,17 +83,15 @@ class BalanceResult:
 @kernel
 def _creates_crossing(assign, moves, nx, dx, dy, cross, x, dst):
     """Would giving cell x to region dst make a 2 x 2 square of two crossing region diagonals?"""
-    cx = x % nx
-    cy = x // nx
     m = moves[x]
     for k in range(4, 8):  # the diagonal moves
         if not (m >> k) & 1:
             continue
-        q = (cy + dy[k]) * nx + (cx + dx[k])
+        q = x + dy[k] * nx + dx[k]
         if assign[q] != dst:
             continue
-        h = cy * nx + (cx + dx[k])
-        v = (cy + dy[k]) * nx + cx
+        h = x + dx[k]
+        v = x + dy[k] * nx
         r = assign[h]
         if r >= 0 and r != dst and assign[v] == r and (moves[h] >> cross[k]) & 1:
             return True
@@ -103,11 +101,9 @@ def _creates_crossing(assign, moves, nx, dx, dy, cross, x, dst):
 @kernel
 def _touches(assign, moves, nx, dx, dy, x, region):
     """Has cell x a legal move into a cell of ``region``?"""
-    cx = x % nx
-    cy = x // nx
     m = moves[x]
     for k in range(8):  # noqa: SIM110 (numba: no generator expressions)
-        if (m >> k) & 1 and assign[(cy + dy[k]) * nx + (cx + dx[k])] == region:
+        if (m >> k) & 1 and assign[x + dy[k] * nx + dx[k]] == region:
             return True
     return False
 
@@ -118,8 +114,6 @@ def _shape_key(assign, moves, nx, dx, dy, x, src, dst, base):
     first) plus SHAPE per side neighbour of src, minus SHAPE per side neighbour of dst, and a
     penalty when x touches dst only across a corner. Cells that stick out of src into dst go
     first, so the border moves as a smooth front instead of growing one-cell tentacles."""
-    cx = x % nx
-    cy = x // nx
     m = moves[x]
     own = 0
     other = 0
@@ -127,7 +121,7 @@ def _shape_key(assign, moves, nx, dx, dy, x, src, dst, base):
         if dx[k] != 0 and dy[k] != 0:
             continue  # side neighbours only
         if (m >> k) & 1:
-            r = assign[(cy + dy[k]) * nx + (cx + dx[k])]
+            r = assign[x + dy[k] * nx + dx[k]]
             if r == src:
                 own += 1
             elif r == dst:
@@ -157,11 +151,9 @@ def _build_tree(
         v = order[qh]
         qh += 1
         m = moves[v]
-        vx = v % nx
-        vy = v // nx
         for k in range(8):
             if (m >> k) & 1:
-                t = (vy + dy[k]) * nx + (vx + dx[k])
+                t = v + dy[k] * nx + dx[k]
                 if depth[t] >= 0 or assign[t] != src:
                     continue
                 if diagonal[k] and kernels.crossing_blocked(assign, moves, nx, dx, dy, v, k):
@@ -177,11 +169,9 @@ def _build_tree(
         best = -1
         best_key = -np.inf
         m = moves[v]
-        vx = v % nx
-        vy = v // nx
         for k in range(8):
             if (m >> k) & 1:
-                u = (vy + dy[k]) * nx + (vx + dx[k])
+                u = v + dy[k] * nx + dx[k]
                 if assign[u] != src or depth[u] != depth[v] - 1:
                     continue
                 if diagonal[k] and kernels.crossing_blocked(assign, moves, nx, dx, dy, v, k):
@@ -219,7 +209,7 @@ def _keeps_region_joined(assign, moves, nx, dx, dy, step, x, src, radius):
     tail = 0
     for k in range(8):
         if (m >> k) & 1:
-            t = (cy + dy[k]) * nx + (cx + dx[k])
+            t = x + dy[k] * nx + dx[k]
             if assign[t] == src:
                 need += 1
                 if tail == 0:
@@ -254,7 +244,7 @@ def _keeps_region_joined(assign, moves, nx, dx, dy, step, x, src, radius):
             tail += 1
     for k in range(8):
         if (m >> k) & 1:
-            t = (cy + dy[k]) * nx + (cx + dx[k])
+            t = x + dy[k] * nx + dx[k]
             if assign[t] == src and not seen[(dy[k] + radius) * w + (dx[k] + radius)]:
                 return False
     _ = ny
@@ -305,11 +295,9 @@ def _peel_simple(
             continue
         moved += 1
         m = moves[x]
-        xx = x % nx
-        xy = x // nx
         for k in range(8):  # src's cells beside x now touch dst, and x's leaving may free others
             if (m >> k) & 1:
-                t = (xy + dy[k]) * nx + (xx + dx[k])
+                t = x + dy[k] * nx + dx[k]
                 if assign[t] == src and not is_start[t]:
                     size = heap_push(
                         heap_k, heap_v, size, _shape_key(assign, moves, nx, dx, dy, t, src, dst, key[t]), t
@@ -394,11 +382,9 @@ def _peel_tree(assign, moves, nx, dx, dy, diagonal, cross, src, dst, start, want
                 heap_k, heap_v, size, _shape_key(assign, moves, nx, dx, dy, p, src, dst, key[p]), p
             )
         m = moves[x]
-        xx = x % nx
-        xy = x // nx
         for k in range(8):  # leaves beside x now touch dst
             if (m >> k) & 1:
-                t = (xy + dy[k]) * nx + (xx + dx[k])
+                t = x + dy[k] * nx + dx[k]
                 if assign[t] == src and nchild[t] == 0 and not is_start[t] and depth[t] > 0:
                     size = heap_push(
                         heap_k, heap_v, size, _shape_key(assign, moves, nx, dx, dy, t, src, dst, key[t]), t
@@ -425,11 +411,9 @@ def _add_border(assign, moves, nx, dx, dy, src, cand, n_cand, v, head, sib, whol
     while len(todo) > 0:
         u = todo.pop()
         m = moves[u]
-        ux = u % nx
-        uy = u // nx
         for k in range(8):
             if (m >> k) & 1:
-                t = (uy + dy[k]) * nx + (ux + dx[k])
+                t = u + dy[k] * nx + dx[k]
                 if assign[t] == src and n_cand < cand.shape[0]:
                     cand[n_cand] = t
                     n_cand += 1
@@ -528,18 +512,16 @@ def _transfer(assign, moves, nx, dx, dy, diagonal, cross, step, src, dst, start,
 @kernel
 def _has_crossing_square(assign, moves, nx, dx, dy, cross, x):
     """Is x in a 2 x 2 square of two crossing region diagonals?"""
-    cx = x % nx
-    cy = x // nx
     m = moves[x]
     ax = assign[x]
     for k in range(4, 8):
         if not (m >> k) & 1:
             continue
-        q = (cy + dy[k]) * nx + (cx + dx[k])
+        q = x + dy[k] * nx + dx[k]
         if assign[q] != ax:
             continue
-        h = cy * nx + (cx + dx[k])
-        v = (cy + dy[k]) * nx + cx
+        h = x + dx[k]
+        v = x + dy[k] * nx
         r = assign[h]
         if r >= 0 and r != ax and assign[v] == r and (moves[h] >> cross[k]) & 1:
             return True
@@ -609,14 +591,12 @@ def _recombine(assign, moves, nx, dx, dy, diagonal, src, dst, s_src, s_dst, want
             order[m] = v
             m += 1
             mv = moves[v]
-            vx = v % nx
-            vy = v // nx
             for k in range(8):
                 if not (mv >> k) & 1:
                     continue
                 if axes_only and diagonal[k]:
                     continue
-                t = (vy + dy[k]) * nx + (vx + dx[k])
+                t = v + dy[k] * nx + dx[k]
                 if in_tree[t] or (assign[t] != src and assign[t] != dst):
                     continue
                 # push with a random weight
@@ -690,11 +670,9 @@ def region_adjacency(assign, moves, nx, dx, dy, n_robots):
         if r < 0:
             continue
         m = moves[v]
-        x = v % nx
-        y = v // nx
         for k in range(8):
             if (m >> k) & 1:
-                o = assign[(y + dy[k]) * nx + (x + dx[k])]
+                o = assign[v + dy[k] * nx + dx[k]]
                 if o >= 0 and o != r:
                     adj[r, o] += 1
     return adj
@@ -714,11 +692,9 @@ def _join_strays(assign, moves, nx, dx, dy, diagonal, starts, usable):
                 continue
             stray = True
             m = moves[v]
-            x = v % nx
-            y = v // nx
             for k in range(8):
                 if (m >> k) & 1:
-                    t = (y + dy[k]) * nx + (x + dx[k])
+                    t = v + dy[k] * nx + dx[k]
                     if reached[t] and assign[t] != assign[v]:
                         assign[v] = assign[t]
                         changed = True

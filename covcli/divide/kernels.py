@@ -48,11 +48,9 @@ def geodesic_distances(moves, nx, dx, dy, weights, sources, passable):
         m = moves[v]
         if m == 0:
             continue
-        x = v % nx
-        y = v // nx
         for k in range(8):
             if (m >> k) & 1:
-                t = (y + dy[k]) * nx + (x + dx[k])
+                t = v + dy[k] * nx + dx[k]
                 if passable[t] and not done[t]:
                     nd = d + weights[v, k]
                     if nd < dist[t]:
@@ -61,17 +59,15 @@ def geodesic_distances(moves, nx, dx, dy, weights, sources, passable):
     return dist
 
 
-@kernel
+@kernel(inline="always")  # a few operations, called per diagonal edge of every search
 def crossing_blocked(assign, moves, nx, dx, dy, a, k):
     """True when diagonal move k from cell a must not count as a connection (report 3.2.2).
 
     The two other cells of the 2 x 2 square belong to one other region and are joined by the
     opposite diagonal: two robots could cross at the square's centre.
     """
-    x = a % nx
-    y = a // nx
-    b = y * nx + (x + dx[k])  # beside a, below or above d
-    c = (y + dy[k]) * nx + x
+    b = a + dx[k]  # beside a, below or above d
+    c = a + dy[k] * nx
     rb = assign[b]
     if rb < 0 or rb != assign[c] or rb == assign[a]:
         return False
@@ -212,11 +208,9 @@ def _reach_within_regions(assign, moves, nx, dx, dy, diagonal, seeds):
         head += 1
         robot = assign[v]
         m = moves[v]
-        x = v % nx
-        y = v // nx
         for k in range(8):
             if (m >> k) & 1:
-                t = (y + dy[k]) * nx + (x + dx[k])
+                t = v + dy[k] * nx + dx[k]
                 if seen[t] or assign[t] != robot:
                     continue
                 if diagonal[k] and crossing_blocked(assign, moves, nx, dx, dy, v, k):
@@ -236,11 +230,9 @@ def boundary_counts(assign, moves, nx, dx, dy, n_robots):
         if r < 0:
             continue
         m = moves[v]
-        x = v % nx
-        y = v // nx
         for k in range(8):
             if (m >> k) & 1:
-                o = assign[(y + dy[k]) * nx + (x + dx[k])]
+                o = assign[v + dy[k] * nx + dx[k]]
                 if o >= 0 and o != r:
                     counts[r] += 1.0
                     break
@@ -265,11 +257,9 @@ def bfs_hops(moves, nx, dx, dy, sources, passable):
         v = queue[head]
         head += 1
         m = moves[v]
-        x = v % nx
-        y = v // nx
         for k in range(8):
             if (m >> k) & 1:
-                t = (y + dy[k]) * nx + (x + dx[k])
+                t = v + dy[k] * nx + dx[k]
                 if passable[t] and dist[t] == INF:
                     dist[t] = dist[v] + 1.0
                     queue[tail] = t
@@ -287,11 +277,9 @@ def region_moves(assign, moves, nx, dx, dy, diagonal):
         if r < 0:
             continue
         m = moves[v]
-        x = v % nx
-        y = v // nx
         keep = 0
         for k in range(8):
-            if (m >> k) & 1 and assign[(y + dy[k]) * nx + (x + dx[k])] == r:
+            if (m >> k) & 1 and assign[v + dy[k] * nx + dx[k]] == r:
                 if diagonal[k] and crossing_blocked(assign, moves, nx, dx, dy, v, k):
                     continue
                 keep |= 1 << k
