@@ -227,7 +227,9 @@ class DivisionMetrics(_Strict):
     )
     bound: DivisionBound | None = None
     strategy: str | None = Field(
-        default=None, description="how the result came about: darp, darp + repair, or '<start> + balance'"
+        default=None,
+        description="how the result came about: darp, darp + repair, '<start> + balance', or '<start> + balance + "
+        "re-split + balance'",
     )
     steps: list[DivisionStep] | None = None
 

@@ -29,6 +29,7 @@ from covcli.divide.growth import balanced_growth
 from covcli.divide.lanes import lane_division
 from covcli.divide.metrics import size_spread
 from covcli.divide.power import _AXES, _fast_marching, power_division, travel_times
+from covcli.divide.resplit import resplit_pair, resplit_rounds
 from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, MOVE_NAMES
 from covcli.maps import MapModel, RasterObstacles, load_map
 from covcli.movemap import movement_map
@@ -786,3 +787,77 @@ def test_bottleneck_bound_on_a_room_with_a_narrow_door():
     d = divide(mm, [(x + 0.5, y + 0.5, 0.0) for x, y in corners])
     assert d.metrics.bound.cell_difference == pytest.approx(b.spread)
     assert d.metrics.cell_difference >= b.spread - 1e-9
+
+
+# ------------------------------------------------------------------------------ re-split
+
+
+def _joined(cells, moves, nx):
+    """Are the cells joined by legal moves among themselves (no crossing rule)?"""
+    mask = np.zeros(moves.size, bool)
+    mask[list(cells)] = True
+    return len(cells) > 0 and len(plain_components(mask, moves, nx)) == 1
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 2**31), st.integers(2, 5), st.integers(2, 6), st.floats(0.0, 0.35))
+def test_resplit_gives_joined_parts_and_any_size_of_a_two_connected_union(seed, ny, nx, density):
+    """Both parts of a re-split are joined and hold their own start, for every size asked for;
+    where the union stays joined without any one of its cells (checked by removing each), every
+    size from 1 to n - 1 comes out exactly (Gyori-Lovasz for two parts)."""
+    mm = random_map(seed, ny, nx, density)
+    usable, moves = largest_component(mm)
+    cells = [int(c) for c in np.flatnonzero(usable)]
+    if len(cells) < 3:
+        return
+    rng = np.random.default_rng(seed)
+    s, t = (int(c) for c in rng.choice(cells, 2, replace=False))
+    a = np.where(usable, 0, -1).astype(np.int64)
+    a[t] = 1
+    two_connected = all(len(plain_components(usable, moves, nx, removed=(v,))) == 1 for v in cells)
+    for want in range(1, len(cells)):
+        b, got = resplit_pair(a, moves, nx, np.array([s, t]), 0, 1, want)
+        part = [c for c in cells if b[c] == 0]
+        other = [c for c in cells if b[c] == 1]
+        assert len(part) == got and len(part) + len(other) == len(cells)
+        assert b[s] == 0 and b[t] == 1 and np.array_equal(b < 0, ~usable)
+        assert _joined(part, moves, nx) and _joined(other, moves, nx)
+        if two_connected:
+            assert got == want
+
+
+@settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(small_maps, st.integers(2, 6))
+def test_resplit_rounds_keep_every_invariant_and_make_it_fairer(case, n_robots):
+    found = case_with_starts(case, n_robots)
+    if found is None:
+        return
+    mm, usable, moves, starts = found
+    nx = mm.grid.nx
+    a, _e0 = voronoi_start(mm, usable, moves, starts)
+    if a is None:
+        return
+    targets = np.full(n_robots, usable.sum() / n_robots)
+    before = np.bincount(a[a >= 0], minlength=n_robots)
+    b, kept, moved = resplit_rounds(a, moves, nx, starts, targets, 0.0)
+    assert np.array_equal(b >= 0, usable), "cells appeared or vanished"
+    assert np.array_equal(b[starts], np.arange(n_robots)), "a start changed hands"
+    assert all_connected(b, moves, nx, starts)
+    after = np.bincount(b[b >= 0], minlength=n_robots)
+    if kept:
+        assert np.sum((after - targets) ** 2) < np.sum((before - targets) ** 2) - 1e-9
+    else:
+        assert np.array_equal(a, b)
+    assert moved == np.count_nonzero(a != b) or moved >= np.count_nonzero(a != b)
+
+
+def test_resplit_makes_a_dock_of_sixteen_nearly_fair(shared_maps):
+    """LS-MCPP terrain_small with 16 robots in a row (bench_divide_maps.py's dock, seed 1): the
+    balances end 7 cells apart; re-splitting pairs of regions and balancing again, 2."""
+    mm = movement_map(load_map(shared_maps / "ls-mcpp" / "terrain_small.map"), cell_size=1.0, robot_radius=0.25)
+    starts = [(2.5 + i, 10.5, 90.0) for i in range(16)]
+    m = divide(mm, starts, ignore_unreachable=True).metrics
+    assert m.cell_difference <= 2 and m.strategy.endswith(" + re-split + balance")
+    names = [step.name for step in m.steps]
+    assert "re-split" in names and names[-1] == "balance"
+    assert divide(mm, starts, params=DarpParams(repair=False), ignore_unreachable=True).metrics.steps[-1].name == "darp"

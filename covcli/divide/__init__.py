@@ -2,7 +2,8 @@
 
 :func:`divide` validates the robots' starts and shares against a movement map, runs the loop of
 ``darp.py`` and returns a ``covcli.division`` artefact. ``metrics.py`` holds the fairness measures,
-``balance.py``, ``bound.py`` and ``portfolio.py`` covcli's steps after the iterations (a balance of the cells, the bound on fairness, restarts), ``kernels.py`` the numba searches.
+``balance.py``, ``resplit.py``, ``bound.py`` and ``portfolio.py`` covcli's steps after the iterations (a balance
+of the cells, re-splits of pairs of regions, the bound on fairness, restarts), ``kernels.py`` the numba searches.
 """
 
 from __future__ import annotations
@@ -27,8 +28,9 @@ from covcli.artefacts import (
 from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, OPPOSITE, GridGeometry
 
 #: Bumped whenever the division of the same inputs changes (part of the `run` cache key).
-# 4: no diagonal steps out of a start past a neighbouring start (docks); 5: lanes to centres
-STAGE_VERSION = 5
+# 4: no diagonal steps out of a start past a neighbouring start (docks); 5: lanes to centres;
+# 6: re-split pairs of regions when the balances end unfair
+STAGE_VERSION = 6
 
 __all__ = [
     "divide",

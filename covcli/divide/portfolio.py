@@ -18,7 +18,11 @@ Table 3.2 by itself. When it stalls instead, :class:`Finisher` takes over:
    division with the move lengths perturbed by other seeds (``restarts`` of them); all within a
    total work bound (``FINISH_WORK``), except that small problems (``SMALL_PROBLEM``) always try
    every listed start and the lanes to centres have a bound of their own. The fairest result is
-   kept (ties: the first).
+   kept (ties: the first);
+5. **re-split** (resplit.py) when that result still misses the aim: pairs of adjacent regions
+   split again along an st-ordering of their union, any size the union allows, then the balance
+   again; repeated (``RESPLIT_PASSES``) while the division gets fairer. The strategy then ends
+   in "+ re-split + balance".
 
 Every step is recorded (:class:`Step`), with what it started from, and the artefact names the
 starting division that won. ``--no-repair`` switches all of this off: the report's loop alone.
@@ -38,6 +42,7 @@ from covcli.divide.lanes import lane_division
 from covcli.divide.metrics import size_spread
 from covcli.divide.power import power_division, travel_times
 from covcli.divide.repair import repair_sizes
+from covcli.divide.resplit import resplit_rounds
 
 #: Work all the balances of one division may spend, in passes over the cells (a balance's own
 #: bound is covcli.divide.balance.MAX_WORK): three balances that use all theirs, more when they
@@ -50,6 +55,9 @@ SMALL_PROBLEM = 200_000
 #: The lanes to centred territories (robots side by side): a start with a work bound of its own,
 #: outside FINISH_WORK, so that adding it cannot keep a start that used to win from being tried.
 CENTRED = "lanes to centres"
+#: Passes of re-split then balance on the fairest result when it misses the aim (each pass
+#: only while the one before made the division fairer).
+RESPLIT_PASSES = 4
 
 
 @dataclass
@@ -117,19 +125,43 @@ class Finisher:
                 round(float(np.sum((sizes - p.targets) ** 2)), 6),
             )  # ties: the first
             if best is None or score < best[0]:
-                best = (score, result.assignment, name, result.moved)
+                best = (score, result.assignment, name, result.moved, e0)
             if result.spread <= aim + 1e-9:
                 break
         if best is None:  # no starting division could be made connected (not seen in practice)
             return DarpResult(candidate, np.zeros(p.n_robots), iterations, False, math.nan, self.plan[-1], False,
                               bound=self.bound, steps=steps)  # fmt: skip
-        a = best[1]
+        a, moved, strategy = best[1], best[3], f"{best[2]} + balance"
+        if best[0][0] > aim + 1e-9:
+            a, moved, strategy = self._resplit(a, best[0], best[4], aim, steps, moved, strategy)
         reached, connected = p.regions(a)
         sizes = np.bincount(a[a >= 0], minlength=p.n_robots).astype(float)
         spread = size_spread(sizes, p.targets)
         return DarpResult(a, sizes, iterations, connected, spread, self._stage_for(spread), True,
-                          repaired_cells=best[3], steps=steps, strategy=f"{best[2]} + balance",
-                          bound=self.bound)  # fmt: skip
+                          repaired_cells=moved, steps=steps, strategy=strategy, bound=self.bound)  # fmt: skip
+
+    def _resplit(self, a, score, e0, aim, steps, moved, strategy):
+        """Re-split pairs of regions (resplit.py) of the fairest result, then balance it again;
+        repeated while that makes the division fairer. Each pass is two steps of the artefact."""
+        p = self.p
+        for _ in range(RESPLIT_PASSES):
+            b, kept, cells = resplit_rounds(a, p.moves, p.nx, p.starts, p.targets, aim)
+            if kept == 0:
+                break
+            steps.append(Step("re-split", "balance", kept, cells, self._spread(b)))
+            result = balance(b, p.moves, p.nx, p.starts, p.targets, e0, aim, max_work=MAX_WORK)
+            steps.append(Step("balance", "re-split", result.transfers, result.moved, result.spread))
+            if not p.regions(result.assignment)[1]:
+                break  # never seen (both steps keep every region joined), but only such results count
+            sizes = np.bincount(result.assignment[result.assignment >= 0], minlength=p.n_robots)
+            new = (round(result.spread, 9), round(float(np.sum((sizes - p.targets) ** 2)), 6))
+            if new >= score:
+                break
+            a, score, moved = result.assignment, new, moved + cells + result.moved
+            strategy = f"{strategy.removesuffix(' + re-split + balance')} + re-split + balance"
+            if score[0] <= aim + 1e-9:
+                break
+        return a, moved, strategy
 
     def _starts(self, candidate, params):
         """(name, assignment, distances that order the balance's cells, listed): the loop's
