@@ -279,6 +279,10 @@ def test_a_time_limit_ends_the_improvement_early_and_says_so():
     limited = plan(d, planner="improved", time_limit=1e-9)
     assert limited.params["time_limit"] == 1e-9
     assert all(r.improvement.stopped == "time limit" and r.improvement.kicks == 0 for r in limited.robots)
+    # the greedy candidates are bounded too: each robot ran its first one only, and says so
+    full_plan = plan(d, planner="improved")
+    assert all(len(r.candidates) == 1 for r in limited.robots) and len(full_plan.robots[0].candidates) == 55
+    assert [r.candidates[0] for r in limited.robots] == [r.candidates[0] for r in full_plan.robots]
     text = to_text(plan(d, planner="improved"))
     assert "time_limit" not in text and '"stopped"' not in text
     assert parse_artefact(to_text(limited), "limited plan").robots[0].improvement.stopped == "time limit"

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 from collections import deque
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -114,8 +115,10 @@ def plan(
     stage's ``speed`` and ``max_turn_rate``). ``progress(step, done, total)``, if given, hears
     of each greedy candidate finished (step "candidates") and each robot's path improved
     ("improving"); it does not change the result. ``time_limit`` (seconds per robot, improved
-    planner) ends each robot's improvement early, keeping the best path found so far; a plan
-    made with it depends on the machine's speed (its robots' records say where it stopped).
+    planner) bounds the greedy candidates (once it has passed, only each robot's first one still
+    starts; the plan lists those that ran) and ends each robot's improvement early, keeping the
+    best path found so far; a plan made with it depends on the machine's speed (its robots'
+    records say where it stopped).
     """
     from covcli.plan.heuristics import candidates
 
@@ -135,7 +138,14 @@ def plan(
         raise CovcliError("jobs must be >= 1")
     _jit.expect(expected_work(int((a >= 0).sum()), planner, len(pairs)))
     tried = _candidates_per_robot(division, a, pairs, planner)
-    paths = _greedy_all(division, a, moves, tried, jobs or os.cpu_count() or 1, progress)
+    # a time limit bounds the greedy candidates too: after it only each robot's first one starts
+    deadline = None if planner != "improved" or time_limit is None else time.perf_counter() + time_limit
+    if planner == "improved":
+        check_time_limit(time_limit)
+    paths = _greedy_all(division, a, moves, tried, jobs or os.cpu_count() or 1, progress, deadline)
+    if deadline is not None:  # the candidates a robot ran, in their order
+        tried = {r: [c for c, run in zip(tried[r], paths[r]) if run is not None] for r in tried}
+        paths = {r: [run for run in paths[r] if run is not None] for r in paths}
     params = {
         "heuristics": list(dict.fromkeys(h for h, _ in pairs)),
         "weights": sorted({w for _, w in pairs}),
@@ -145,7 +155,6 @@ def plan(
         for name, value in (("speed", speed), ("turn rate", turn_rate)):
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise CovcliError(f"{name} must be a positive number, got {value!r}")
-        check_time_limit(time_limit)
         improved = _improve_all(division, a, moves, paths, float(speed), float(turn_rate), progress=progress,
                                 time_limit=time_limit, jobs=jobs or os.cpu_count() or 1)  # fmt: skip
         params = {**params, "speed": float(speed), "turn_rate": float(turn_rate)}
@@ -277,9 +286,11 @@ def _candidates_per_robot(division, a, pairs, planner: str) -> dict[int, list]:
     return {r.index: few if big and sizes[r.index] > MAX_CELLS else pairs for r in division.robots}
 
 
-def _greedy_all(division, a, moves, pairs, jobs, progress=None):
+def _greedy_all(division, a, moves, pairs, jobs, progress=None, deadline=None):
     """Run every candidate of each robot (``pairs``: robot -> its candidates; in threads: the
-    kernel releases the GIL); robot -> [(path, stats)] in the order of its candidates."""
+    kernel releases the GIL); robot -> [(path, stats)] in the order of its candidates. After the
+    ``deadline`` (time.perf_counter()), only each robot's first candidate still runs; the others
+    that had not started are None."""
     from covcli.plan.greedy import candidate_stats, plan_path
     from covcli.plan.heuristics import heuristic_field
 
@@ -299,6 +310,8 @@ def _greedy_all(division, a, moves, pairs, jobs, progress=None):
 
     def run(task):
         index, order, region, start, heading, field, w = task
+        if deadline is not None and order > 0 and time.perf_counter() > deadline:
+            return index, order, None, None
         path = plan_path(flat_moves, nx, region, start, heading, field, w)
         return index, order, path, candidate_stats(path, nx, heading)
 
@@ -323,7 +336,7 @@ def _greedy_all(division, a, moves, pairs, jobs, progress=None):
                     progress("candidates", len(results), len(tasks))
     per_robot: dict[int, list] = {r.index: [None] * len(pairs[r.index]) for r in division.robots}
     for index, order, path, stats in results:
-        per_robot[index][order] = (path, stats)
+        per_robot[index][order] = None if path is None else (path, stats)
     return per_robot
 
 
