@@ -839,7 +839,8 @@ def test_resplit_rounds_keep_every_invariant_and_make_it_fairer(case, n_robots):
         return
     targets = np.full(n_robots, usable.sum() / n_robots)
     before = np.bincount(a[a >= 0], minlength=n_robots)
-    b, kept, moved = resplit_rounds(a, moves, nx, starts, targets, 0.0)
+    b, kept, moved, work = resplit_rounds(a, moves, nx, starts, targets, 0.0)
+    assert work >= 0
     assert np.array_equal(b >= 0, usable), "cells appeared or vanished"
     assert np.array_equal(b[starts], np.arange(n_robots)), "a start changed hands"
     assert all_connected(b, moves, nx, starts)
@@ -854,10 +855,15 @@ def test_resplit_rounds_keep_every_invariant_and_make_it_fairer(case, n_robots):
 def test_resplit_makes_a_dock_of_sixteen_nearly_fair(shared_maps):
     """LS-MCPP terrain_small with 16 robots in a row (bench_divide_maps.py's dock, seed 1): the
     balances end 7 cells apart; re-splitting pairs of regions and balancing again, 2."""
-    mm = movement_map(load_map(shared_maps / "ls-mcpp" / "terrain_small.map"), cell_size=1.0, robot_radius=0.25)
+    mm = movement_map(
+        load_map(shared_maps / "ls-mcpp" / "terrain_small.map"), cell_size=1.0, robot_radius=0.25
+    )
     starts = [(2.5 + i, 10.5, 90.0) for i in range(16)]
     m = divide(mm, starts, ignore_unreachable=True).metrics
     assert m.cell_difference <= 2 and m.strategy.endswith(" + re-split + balance")
     names = [step.name for step in m.steps]
     assert "re-split" in names and names[-1] == "balance"
-    assert divide(mm, starts, params=DarpParams(repair=False), ignore_unreachable=True).metrics.steps[-1].name == "darp"
+    assert (
+        divide(mm, starts, params=DarpParams(repair=False), ignore_unreachable=True).metrics.steps[-1].name
+        == "darp"
+    )

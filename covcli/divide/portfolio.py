@@ -42,7 +42,7 @@ from covcli.divide.lanes import lane_division
 from covcli.divide.metrics import size_spread
 from covcli.divide.power import power_division, travel_times
 from covcli.divide.repair import repair_sizes
-from covcli.divide.resplit import resplit_rounds
+from covcli.divide.resplit import RESPLIT_WORK, resplit_rounds
 
 #: Work all the balances of one division may spend, in passes over the cells (a balance's own
 #: bound is covcli.divide.balance.MAX_WORK): three balances that use all theirs, more when they
@@ -56,8 +56,12 @@ SMALL_PROBLEM = 200_000
 #: outside FINISH_WORK, so that adding it cannot keep a start that used to win from being tried.
 CENTRED = "lanes to centres"
 #: Passes of re-split then balance on the fairest result when it misses the aim (each pass
-#: only while the one before made the division fairer).
+#: only while the one before made the division fairer). Each pass has the re-split's and the
+#: balance's own work bounds; all of them together at most RESPLIT_CELLS cells visited (about
+#: 10 s here: it keeps the worst case of the division grid, a 512 x 512 map with 32 robots side
+#: by side, under a minute; smaller maps never reach it).
 RESPLIT_PASSES = 4
+RESPLIT_CELLS = 30_000_000
 
 
 @dataclass
@@ -144,12 +148,20 @@ class Finisher:
         """Re-split pairs of regions (resplit.py) of the fairest result, then balance it again;
         repeated while that makes the division fairer. Each pass is two steps of the artefact."""
         p = self.p
+        n_cells = max(int(np.count_nonzero(p.free)), 1)
+        work_left = RESPLIT_CELLS
         for _ in range(RESPLIT_PASSES):
-            b, kept, cells = resplit_rounds(a, p.moves, p.nx, p.starts, p.targets, aim)
+            if work_left <= 0:
+                break
+            b, kept, cells, work = resplit_rounds(a, p.moves, p.nx, p.starts, p.targets, aim,
+                                                  max_work=min(RESPLIT_WORK, work_left / n_cells))  # fmt: skip
+            work_left -= max(work, n_cells)
             if kept == 0:
                 break
             steps.append(Step("re-split", "balance", kept, cells, self._spread(b)))
-            result = balance(b, p.moves, p.nx, p.starts, p.targets, e0, aim, max_work=MAX_WORK)
+            result = balance(b, p.moves, p.nx, p.starts, p.targets, e0, aim,
+                             max_work=min(MAX_WORK, max(work_left, n_cells) / n_cells))  # fmt: skip
+            work_left -= max(result.work, n_cells)
             steps.append(Step("balance", "re-split", result.transfers, result.moved, result.spread))
             if not p.regions(result.assignment)[1]:
                 break  # never seen (both steps keep every region joined), but only such results count

@@ -41,9 +41,8 @@ from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY
 _DX = MOVE_DX.astype(np.int64)
 _DY = MOVE_DY.astype(np.int64)
 _DIAGONAL = DIAGONAL.astype(np.bool_)
-#: Work the re-split rounds of one division may spend, in passes over the union cells of the
-#: pairs they try (each try costs about two passes over its union): deterministic, and a few
-#: seconds at most on a 512 x 512 map.
+#: Work one call of the re-split rounds may spend by default, in passes over the cells (each
+#: try costs two passes over its pair's union): deterministic, like the balance's bound.
 RESPLIT_WORK = 60
 
 
@@ -191,44 +190,83 @@ def _st_split(assign, moves, nx, dx, dy, diagonal, cells, i, j, s, t, want, axes
     return best_size
 
 
-def resplit_pair(assignment, moves, nx, starts, i, j, want):
-    """A copy of the flat ``assignment`` in which regions i and j are split again, i's part as
-    near ``want`` cells as the union allows (module docstring), and i's new size; None when the
-    union is not joined. Only these two regions are checked: the caller checks the others."""
-    a = np.ascontiguousarray(assignment, dtype=np.int64)
-    cells = np.flatnonzero((a == i) | (a == j)).astype(np.int64)
-    s, t = int(starts[i]), int(starts[j])
+def _split_labels(a, moves, nx, cells, i, j, s, t, want, scratch):
+    """(labels of ``cells``, i's size) of the re-split of regions i and j (their cells), from the
+    moves along the axes or all legal moves, whichever gets nearer ``want``; None when the
+    union is not joined. ``scratch`` holds two work arrays of the assignment's size."""
     best = None
-    for axes_only in (True, False):
-        out = a.copy()
+    for axes_only, out in ((True, scratch[0]), (False, scratch[1])):
         got = _st_split(a, moves, nx, _DX, _DY, _DIAGONAL, cells, i, j, s, t, int(want), axes_only, out)
         if got >= 0 and (best is None or abs(got - want) < abs(best[1] - want)):
-            best = (out, int(got))
+            best = (out[cells].copy(), int(got))
         if best is not None and best[1] == want:
             break
     return best
 
 
+@kernel
+def _regions_beside(assign, nx, cells, n_robots):
+    """Regions with a cell among the eight cells around any of ``cells`` (the regions a new
+    split of those cells can affect: the crossing rule looks at 2 x 2 squares)."""
+    n = assign.shape[0]
+    ny = n // nx
+    mark = np.zeros(n_robots, dtype=np.bool_)
+    for c in range(cells.shape[0]):
+        v = cells[c]
+        x = v % nx
+        y = v // nx
+        for oy in range(-1, 2):
+            for ox in range(-1, 2):
+                tx = x + ox
+                ty = y + oy
+                if 0 <= tx < nx and 0 <= ty < ny:
+                    r = assign[ty * nx + tx]
+                    if r >= 0:
+                        mark[r] = True
+    return mark
+
+
+def resplit_pair(assignment, moves, nx, starts, i, j, want):
+    """A copy of the flat ``assignment`` in which regions i and j are split again, i's part as
+    near ``want`` cells as the union allows (module docstring), and i's new size; None when the
+    union is not joined. Only these two regions are checked: the caller checks the others."""
+    a = np.ascontiguousarray(assignment, dtype=np.int64)
+    moves = np.ascontiguousarray(moves, dtype=np.uint8)
+    cells = np.flatnonzero((a == i) | (a == j)).astype(np.int64)
+    scratch = (np.empty_like(a), np.empty_like(a))
+    found = _split_labels(a, moves, nx, cells, i, j, int(starts[i]), int(starts[j]), want, scratch)
+    if found is None:
+        return None
+    b = a.copy()
+    b[cells] = found[0]
+    return b, found[1]
+
+
 def resplit_rounds(assignment, moves, nx, starts, targets, allowed, max_work=None):
     """Re-split the most unequal adjacent pair that can be made more equal, again and again,
     while the size spread is above ``allowed`` and the work bound lasts. Each kept re-split lowers
-    the sum of squared deviations from the targets and leaves every region joined to its start.
-    Returns (assignment, re-splits kept, cells moved)."""
+    the sum of squared deviations from the targets and leaves every region joined to its start
+    (checked on the two regions and those beside them: a try costs about its pair's cells, not
+    the map's). Returns (assignment, re-splits kept, cells moved, work spent: cells visited)."""
     a = np.ascontiguousarray(assignment, dtype=np.int64).copy()
     moves = np.ascontiguousarray(moves, dtype=np.uint8)
     starts = np.asarray(starts, dtype=np.int64)
     targets = np.asarray(targets, dtype=float)
     k = len(starts)
     sizes = np.bincount(a[a >= 0], minlength=k).astype(float)
-    budget = (RESPLIT_WORK if max_work is None else max_work) * max(int(sizes.sum()), 1)
+    budget = allowance = int((RESPLIT_WORK if max_work is None else max_work) * max(int(sizes.sum()), 1))
+    order = np.argsort(a, kind="stable")
+    ends = np.searchsorted(a[order], np.arange(k + 1))
+    cells_of = [order[ends[r] : ends[r + 1]].astype(np.int64) for r in range(k)]
+    scratch = (np.empty_like(a), np.empty_like(a))
     kept = 0
     moved = 0
     tried: set = set()  # (pair, sizes) already tried without success
+    adj = region_adjacency(a, moves, nx, _DX, _DY, k)
     while budget > 0:
         dev = sizes - targets
         if dev.max() - dev.min() <= allowed + 1e-9:
             break
-        adj = region_adjacency(a, moves, nx, _DX, _DY, k)
         pairs = sorted(
             ((abs(dev[p] - dev[q]), p, q) for p in range(k) for q in range(p + 1, k)
              if adj[p, q] + adj[q, p] > 0 and abs(dev[p] - dev[q]) > 1 + 1e-9),
@@ -238,26 +276,42 @@ def resplit_rounds(assignment, moves, nx, starts, targets, allowed, max_work=Non
         done = False
         for _gap, p, q in pairs:
             key = (p, q, sizes[p], sizes[q])
-            if key in tried:
+            if key in tried or budget <= 0:
                 continue
             tried.add(key)
             want = int(round((sizes[p] + sizes[q] + targets[p] - targets[q]) / 2.0))
-            budget -= 2 * int(sizes[p] + sizes[q])
-            result = resplit_pair(a, moves, nx, starts, p, q, want)
-            if result is None:
+            cells = np.concatenate([cells_of[p], cells_of[q]])
+            budget -= 2 * len(cells)
+            found = _split_labels(a, moves, nx, cells, p, q, int(starts[p]), int(starts[q]), want, scratch)
+            if found is None:
                 continue
-            b = result[0]
-            new_sizes = np.bincount(b[b >= 0], minlength=k).astype(float)
+            labels, got = found
+            new_sizes = sizes.copy()
+            new_sizes[p], new_sizes[q] = got, len(cells) - got
             if float(np.sum((new_sizes - targets) ** 2)) >= before - 1e-9:
                 continue
-            reached = kernels.reached_from_starts(b, moves, nx, _DX, _DY, _DIAGONAL, starts)
-            if np.count_nonzero(reached) != np.count_nonzero(b >= 0):
+            old = a[cells].copy()
+            a[cells] = labels
+            joined = True
+            for r in np.flatnonzero(
+                _regions_beside(a, nx, cells, k) | (np.arange(k) == p) | (np.arange(k) == q)
+            ):
+                budget -= int(new_sizes[r])
+                reached = kernels.region_reached(a, moves, nx, _DX, _DY, _DIAGONAL, int(r), int(starts[r]))
+                if np.count_nonzero(reached) != int(new_sizes[r]):
+                    joined = False
+                    break
+            if not joined:
+                a[cells] = old
                 continue
-            moved += int(np.count_nonzero(b != a))
-            a, sizes = b, new_sizes
+            moved += int(np.count_nonzero(old != labels))
+            sizes = new_sizes
+            cells_of[p], cells_of[q] = cells[labels == p], cells[labels == q]
+            adj = region_adjacency(a, moves, nx, _DX, _DY, k)
+            budget -= len(a)
             kept += 1
             done = True
             break
         if not done:
             break
-    return a, kept, moved
+    return a, kept, moved, allowance - max(budget, 0)
