@@ -867,3 +867,24 @@ def test_resplit_makes_a_dock_of_sixteen_nearly_fair(shared_maps):
         divide(mm, starts, params=DarpParams(repair=False), ignore_unreachable=True).metrics.steps[-1].name
         == "darp"
     )
+
+
+@settings(max_examples=40, deadline=None)
+@given(small_maps, st.integers(1, 5), st.integers(0, 2**31))
+def test_regions_beside_match_a_plain_look_around(case, n_robots, seed):
+    from covcli.divide.resplit import _regions_beside
+
+    mm = random_map(*case)
+    usable = np.array(mm.free, bool).ravel()
+    nx, ny = mm.grid.nx, mm.grid.ny
+    rng = np.random.default_rng(seed)
+    a = np.where(usable, rng.integers(0, n_robots, usable.size), -1).astype(np.int64)
+    cells = np.flatnonzero(rng.random(usable.size) < 0.2).astype(np.int64)
+    plain = np.zeros(n_robots, bool)
+    for v in cells:
+        y, x = divmod(int(v), nx)
+        for ty in range(max(y - 1, 0), min(y + 2, ny)):
+            for tx in range(max(x - 1, 0), min(x + 2, nx)):
+                if a[ty * nx + tx] >= 0:
+                    plain[a[ty * nx + tx]] = True
+    assert np.array_equal(_regions_beside(a, nx, cells, n_robots), plain)
