@@ -122,7 +122,9 @@ def _st_split(assign, moves, nx, dx, dy, diagonal, cells, i, j, s, t, want, axes
     # hanging parts: a child c of w (not t) whose subtree reaches nothing above w; at s, every
     # child but t. root[v] is the cell of the order that carries v.
     root = np.empty(n, dtype=np.int64)
-    weight = np.zeros(n, dtype=np.int64)
+    weight = np.empty(n, dtype=np.int64)
+    for c in range(count):  # (only the union's entries are read: a try costs its cells)
+        weight[cells[c]] = 0
     root[s] = s
     for c in range(1, count):
         v = order[c]
@@ -138,7 +140,9 @@ def _st_split(assign, moves, nx, dx, dy, diagonal, cells, i, j, s, t, want, axes
     # Tarjan's st-numbering of the cells that carry themselves: a list, s first and t last
     after = np.empty(n, dtype=np.int64)
     before = np.empty(n, dtype=np.int64)
-    sign = np.zeros(n, dtype=np.int8)
+    sign = np.empty(n, dtype=np.int8)
+    for c in range(count):  # (only the union's entries are read: a try costs its cells)
+        sign[cells[c]] = 0
     after[s] = t
     before[s] = -1
     after[t] = -1
@@ -177,7 +181,9 @@ def _st_split(assign, moves, nx, dx, dy, diagonal, cells, i, j, s, t, want, axes
             best_size = total
         v = after[v]
     # i's part: the prefix up to best_end, with what hangs from it
-    side = np.zeros(n, dtype=np.int8)
+    side = np.empty(n, dtype=np.int8)
+    for c in range(count):  # (only the union's entries are read: a try costs its cells)
+        side[cells[c]] = 0
     v = s
     while True:
         side[v] = 1
