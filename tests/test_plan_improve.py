@@ -8,6 +8,7 @@ import json
 import math
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
@@ -121,10 +122,25 @@ def test_improved_paths_cover_the_same_cells_legally_and_are_never_worse(seed, w
     assert record["kept"] == (t_after < t_before - 1e-9)
 
 
+def plain_order_cost(order, dist, xy, heading, tw):
+    """Length of an order of cells plus tw per radian of turning between its straight legs,
+    the first measured from the heading (radians)."""
+    order = [int(v) for v in order]
+    length = sum(float(dist[a, b]) for a, b in zip(order[:-1], order[1:]))
+    turning, before = 0.0, (math.cos(heading), math.sin(heading))
+    for a, b in zip(order[:-1], order[1:]):
+        leg = (xy[b][0] - xy[a][0], xy[b][1] - xy[a][1])
+        cross, dot = before[0] * leg[1] - before[1] * leg[0], before[0] * leg[0] + before[1] * leg[1]
+        turning += abs(math.atan2(cross, dot))
+        before = leg
+    return length + tw * turning
+
+
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
-@given(st.integers(0, 10_000))
-def test_the_improved_order_is_no_longer_than_the_greedy_and_no_shorter_than_the_optimum(seed):
-    """Brute force on regions of at most 7 cells: optimum <= improved order <= greedy's order."""
+@given(st.integers(0, 10_000), st.sampled_from([0.0, 0.1, 0.5, 2.0]))
+def test_the_improved_order_is_no_dearer_than_the_greedy_and_no_cheaper_than_the_optimum(seed, tw):
+    """Brute force on regions of at most 7 cells: optimum <= improved order <= greedy's order,
+    in length (tw = 0) and in length plus turning (the robot's time in cell lengths)."""
     region, moves, n, start = _region(seed, n=4, p=0.45)
     cells = np.flatnonzero(region).astype(np.int64)
     assume(3 <= len(cells) <= 7)
@@ -133,14 +149,65 @@ def test_the_improved_order_is_no_longer_than_the_greedy_and_no_shorter_than_the
     dist = I._region_distances(cells, local, moves, n, I._DX, I._DY, I._LEN)
     greedy = _greedy(region, moves, n, start)
     first = local[np.array(list(dict.fromkeys(int(v) for v in greedy)), dtype=np.int64)]
-    before = I._cost(first, dist)
+    xy = np.stack([cells % n, cells // n], axis=1).astype(float)
+    h0 = np.array([1.0, 0.0])
+    before = plain_order_cost(first, dist, xy, 0.0, tw)
+    assert I._cost(first, dist, xy, h0, tw) == pytest.approx(before)
     order = first.copy()
-    I._improve_order(order, dist, I._nearest(dist, I.NEIGHBOURS), I.MAX_PASSES)
+    I._improve_order(order, dist, I._nearest(dist, I.NEIGHBOURS), I.MAX_PASSES, xy, h0, tw, np.ones(len(order), bool))
     assert sorted(order.tolist()) == list(range(len(cells))) and order[0] == first[0]
-    after = I._cost(order, dist)
+    after = plain_order_cost(order, dist, xy, 0.0, tw)
     rest = [v for v in range(len(cells)) if v != first[0]]
-    optimum = min(I._cost(np.array([first[0], *p]), dist) for p in itertools.permutations(rest))
+    optimum = min(plain_order_cost([first[0], *p], dist, xy, 0.0, tw) for p in itertools.permutations(rest))
     assert optimum - 1e-6 <= after <= before + 1e-6
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2**31), st.integers(4, 12), st.data())
+def test_turn_deltas_of_the_moves_match_a_plain_recount(seed, m, data):
+    """The turning a 2-opt reversal or an Or-opt move adds, as the kernels count it from the cells
+    whose neighbours change, equals the whole order's turning after minus before."""
+    rng = np.random.default_rng(seed)
+    if data.draw(st.booleans()):
+        xy = rng.integers(0, 6, size=(m, 2)).astype(float)
+        xy[:, 0] += np.arange(m) * 7  # distinct cells, long legs
+    else:  # distinct cells of a 4 x 4 box: many legs are single moves (the kernels' table of turns)
+        box = rng.choice(16, size=m, replace=False)
+        xy = np.stack([box % 4, box // 4], axis=1).astype(float)
+    heading = float(rng.uniform(-math.pi, math.pi))
+    h0 = np.array([math.cos(heading), math.sin(heading)])
+    zero = np.zeros((m, m), dtype=np.float32)
+    order = rng.permutation(m).astype(np.int64)
+    pos = np.empty(m, dtype=np.int64)
+    pos[order] = np.arange(m)
+
+    def turning(o):
+        return plain_order_cost(o, zero, xy, heading, 1.0)
+
+    lo = data.draw(st.integers(1, m - 2))
+    hi = data.draw(st.integers(lo + 1, m - 1))
+    reversed_ = np.concatenate([order[:lo], order[lo : hi + 1][::-1], order[hi + 1 :]])
+    assert I._reversal_turns(order, lo, hi, xy, h0) == pytest.approx(
+        turning(reversed_) - turning(order), abs=1e-9
+    )
+    length = data.draw(st.integers(1, min(3, m - 2)))
+    i = data.draw(st.integers(1, m - length))
+    outside = [t for t in range(m) if not (i - 1 <= t < i + length)]
+    t = data.draw(st.sampled_from(outside))
+    rev = data.draw(st.booleans())
+    run = list(order[i : i + length])[::-1] if rev else list(order[i : i + length])
+    rest = [int(v) for q, v in enumerate(order) if not (i <= q < i + length)]
+    at = rest.index(int(order[t]))
+    moved = rest[: at + 1] + [int(v) for v in run] + rest[at + 1 :]
+    assert I._or_turns(order, pos, i, length, t, rev, xy, h0) == pytest.approx(
+        turning(moved) - turning(order), abs=1e-9
+    )
+    if t not in (i - 2, i + length):  # the Or-opt's quick count: removal, then insertion
+        tv = np.zeros(m)
+        for x in range(m):
+            I._turn_here(order, pos, tv, xy, h0, x)
+        quick = I._removal_turns(order, tv, i, length, xy, h0) + I._insert_turns(order, tv, i, length, t, rev, xy, h0, np.inf)
+        assert quick == pytest.approx(turning(moved) - turning(order), abs=1e-9)
 
 
 def test_the_improved_planner_on_the_arena_beats_greedy_and_its_artefact_reads():

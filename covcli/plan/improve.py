@@ -10,8 +10,12 @@ an open travelling-salesman path from the start cell under the region's shortest
    (Dijkstra from each cell, numba; an N x N float32 matrix, hence :data:`MAX_CELLS`);
 2. :func:`_improve_order` - 2-opt (reverse a stretch of the order) and Or-opt (move a run of 1-3
    cells elsewhere, also reversed), trying for each cell only its :data:`NEIGHBOURS` nearest
-   cells as new neighbours, first improvement, until no move shortens the order or the work
-   bound is spent;
+   cells as new neighbours, first improvement, until no move makes the order cheaper or the
+   work bound is spent. The price of an order is the robot's time in cell lengths: its length
+   plus its turning at the robot's turn rate (:func:`_turning`; legs as straight lines between
+   cell centres, exact for the single moves most legs are). A move changes the turns at a few
+   cells only (:func:`_reversal_turns`, :func:`_or_turns`), so its price is known in constant
+   time; the windows of large regions count length only;
 3. :func:`_expand` - consecutive cells joined again by a shortest path (Dijkstra).
 
 :func:`improve_paths` keeps a result only if it is no longer than the greedy path and quicker
@@ -44,6 +48,12 @@ KICK_WORK = 200_000
 _DX = MOVE_DX.astype(np.int64)
 _DY = MOVE_DY.astype(np.int64)
 _LEN = np.where(DIAGONAL, math.sqrt(2.0), 1.0)
+#: _UNIT_TURN[ax + 1, ay + 1, bx + 1, by + 1]: the turning between two single moves (a table:
+#: most legs of an order are single moves, and the local search prices many turns)
+_UNIT_TURN = np.zeros((3, 3, 3, 3))
+for _a in np.ndindex(3, 3, 3, 3):
+    _ax, _ay, _bx, _by = (c - 1 for c in _a)
+    _UNIT_TURN[_a] = abs(math.atan2(_ax * _by - _ay * _bx, _ax * _bx + _ay * _by))
 
 # The distance matrix is float32. Where its values meet a Python float (eps, a sum) the kernels
 # convert them with float(): numba compares and sums them as doubles anyway, and numpy, running the
@@ -81,12 +91,56 @@ def _nearest(dist, k):
     return out
 
 
+@kernel(inline="always")
+def _turn(xy, h0, u, v, w):
+    """Turning (radians) at cell v between the legs u -> v and v -> w, taken as the straight
+    lines between cell centres (exact for single moves, which most legs are); u = -1: arriving
+    with the start heading ``h0``; w = -1: the path ends at v."""
+    if w < 0:
+        return 0.0
+    bx = xy[w, 0] - xy[v, 0]
+    by = xy[w, 1] - xy[v, 1]
+    if u < 0:
+        ax = h0[0]
+        ay = h0[1]
+    else:
+        ax = xy[v, 0] - xy[u, 0]
+        ay = xy[v, 1] - xy[u, 1]
+        if abs(ax) <= 1.0 and abs(ay) <= 1.0 and abs(bx) <= 1.0 and abs(by) <= 1.0:
+            return _UNIT_TURN[int(ax) + 1, int(ay) + 1, int(bx) + 1, int(by) + 1]  # single moves
+    return _angle(ax, ay, bx, by)
+
+
+@kernel(inline="always")
+def _angle(ax, ay, bx, by):
+    """Unsigned angle (radians) from direction (ax, ay) to (bx, by)."""
+    return abs(math.atan2(ax * by - ay * bx, ax * bx + ay * by))
+
+
 @kernel
-def _cost(order, dist):
+def _turn_here(order, pos, tv, xy, h0, x):
+    """tv[x] = the turning at cell x between its neighbours in the order now."""
+    t = pos[x]
+    tv[x] = _turn(xy, h0, _at(order, t - 1), x, _at(order, t + 1))
+
+
+@kernel
+def _cost(order, dist, xy, h0, tw):
+    """Length of the order plus ``tw`` per radian of turning (the robot's time in cell lengths)."""
     c = 0.0
-    for t in range(order.shape[0] - 1):
+    n = order.shape[0]
+    for t in range(n - 1):
         c += float(dist[order[t], order[t + 1]])  # float(): a double sum, compiled or not
+    if tw > 0.0:
+        for t in range(n - 1):
+            c += tw * _turn(xy, h0, order[t - 1] if t > 0 else -1, order[t], order[t + 1])
     return c
+
+
+@kernel(inline="always")
+def _at(order, t):
+    """The cell at position t of the order, -1 outside it."""
+    return order[t] if 0 <= t < order.shape[0] else -1
 
 
 @kernel
@@ -100,42 +154,179 @@ def _reverse(order, pos, i, j):
 
 
 @kernel
-def _two_opt(order, pos, dist, near, eps):
-    """One pass of 2-opt moves; returns how many were applied."""
+def _reversal_turns(order, lo, hi, xy, h0):
+    """Turning added (radians, negative when saved) by reversing order[lo .. hi] (1 <= lo < hi):
+    only the turns at its two ends and at the cells just outside it change."""
+    u = _at(order, lo - 2)
+    p = order[lo - 1]
+    b = order[lo]
+    b2 = order[lo + 1]
+    c = order[hi]
+    cj = order[hi - 1]
+    e = _at(order, hi + 1)
+    ee = _at(order, hi + 2)
+    turned = _turn(xy, h0, u, p, c) + _turn(xy, h0, p, c, cj) + _turn(xy, h0, b2, b, e)
+    turned -= _turn(xy, h0, u, p, b) + _turn(xy, h0, p, b, b2) + _turn(xy, h0, cj, c, e)
+    if e >= 0:
+        turned += _turn(xy, h0, b, e, ee) - _turn(xy, h0, c, e, ee)
+    return turned
+
+
+@kernel
+def _two_opt(order, pos, dist, near, eps, xy, h0, tw, tv, active, touched):
+    """One pass of 2-opt moves; returns how many were applied. With ``tw`` > 0 a move must also
+    pay for the turning it adds at the four cells whose neighbours change (the stretch reversed
+    turns by the same angles backwards); it can save at most the turning those four have now
+    (``tv``, kept per cell), so only moves within that of a gain are priced."""
     n = order.shape[0]
     applied = 0
+    # a new edge (a, c) no shorter than (a, b) cannot shorten the order; priced with turning, one
+    # as long can pay (grids have many orders of one length)
+    slack = -eps if tw == 0.0 else eps
     for i in range(n - 1):
         a = order[i]
+        if not active[a]:
+            continue
         b = order[i + 1]
         dab = dist[a, b]
         for q in range(near.shape[1]):
             c = near[a, q]
             dac = dist[a, c]
-            if float(dac) >= float(dab) - eps:  # float(): compared as doubles, compiled or not
+            if float(dac) >= float(dab) + slack:  # float(): compared as doubles, compiled or not
                 break  # neighbours come nearest first: no later one can help
             j = pos[c]
+            lo = -1
             if j > i + 1:  # new edges (a, c) and (b, after c): reverse order[i+1 .. j]
-                delta = dac - dab
-                if j + 1 < n:
-                    e = order[j + 1]
-                    delta += dist[b, e] - dist[c, e]
-                if float(delta) < -eps:
-                    _reverse(order, pos, i + 1, j)
-                    applied += 1
-                    break
-            elif j < i and j >= 0:  # new edges (c, a) and (after c, b): reverse order[j+1 .. i]
+                e = _at(order, j + 1)
+                raw = dac - dab
+                if e >= 0:
+                    raw += dist[b, e] - dist[c, e]
+                delta = float(raw)  # (summed as the distances are, compiled or not)
+                lo, hi = i + 1, j
+                if tw > 0.0:
+                    saving = tv[a] + tv[b] + tv[c] + (tv[e] if e >= 0 else 0.0)
+                    if delta - tw * saving >= -eps:
+                        continue
+                    delta += tw * _reversal_turns(order, lo, hi, xy, h0)
+            elif j + 1 < i and j >= 0:  # new edges (c, a) and (after c, b): reverse order[j+1 .. i]
                 f = order[j + 1]
-                delta = dac + dist[f, b] - dist[c, f] - dab
-                if float(delta) < -eps:
-                    _reverse(order, pos, j + 1, i)
-                    applied += 1
-                    break
+                delta = float(dac + dist[f, b] - dist[c, f] - dab)  # (as before turning counted)
+                lo, hi = j + 1, i
+                if tw > 0.0:
+                    if delta - tw * (tv[c] + tv[f] + tv[a] + tv[b]) >= -eps:
+                        continue
+                    delta += tw * _reversal_turns(order, lo, hi, xy, h0)
+            if lo >= 0 and delta < -eps:
+                _reverse(order, pos, lo, hi)
+                for t in (lo - 1, lo, hi, hi + 1):  # the cells whose neighbours changed
+                    if 0 <= t < n:
+                        active[order[t]] = True
+                        touched[order[t]] = True
+                        if tw > 0.0:
+                            _turn_here(order, pos, tv, xy, h0, order[t])
+                applied += 1
+                break
     return applied
 
 
 @kernel
-def _or_opt(order, pos, dist, near, eps, scratch):
-    """One pass of Or-opt moves (runs of 1-3 cells, never the start); returns how many were applied."""
+def _or_turns(order, pos, i, length, t, rev, xy, h0):
+    """Turning added (radians, negative when saved) by moving the run order[i .. i+length-1]
+    (reversed if ``rev``) between order[t] and order[t+1]: the sum over the cells whose
+    neighbours change (the run's inner cells turn by the same angles either way)."""
+    first = order[i + length - 1] if rev else order[i]
+    last = order[i] if rev else order[i + length - 1]
+    second = -1  # first's new next, and last's new previous, inside a run of 2 or 3
+    before_last = -1
+    if length >= 2:
+        second = order[i + length - 2] if rev else order[i + 1]
+        before_last = order[i + 1] if rev else order[i + length - 2]
+    p = order[i - 1]
+    nxt = _at(order, i + length)
+    c = order[t]
+    d = _at(order, t + 1)
+    cells = (p, nxt, first, last, c, d)
+    total = 0.0
+    for q in range(6):
+        x = cells[q]
+        if x < 0:
+            continue
+        repeated = False
+        for r in range(q):
+            if cells[r] == x:
+                repeated = True
+        if repeated:
+            continue
+        old_prev = _at(order, pos[x] - 1)
+        old_next = _at(order, pos[x] + 1)
+        if x == first:
+            prev = c
+            nxt_x = d if length == 1 else second
+        elif x == last:
+            prev = before_last
+            nxt_x = d
+        else:
+            prev = old_prev
+            nxt_x = old_next
+            if x == p:
+                nxt_x = nxt
+            if x == nxt:
+                prev = p
+            if x == c:
+                nxt_x = first
+            if x == d:
+                prev = last
+        total += _turn(xy, h0, prev, x, nxt_x) - _turn(xy, h0, old_prev, x, old_next)
+    return total
+
+
+@kernel(inline="always")
+def _removal_turns(order, tv, i, length, xy, h0):
+    """The part of an Or-opt move's turning (radians added) that does not depend on where the
+    run order[i .. i+length-1] goes: p = order[i-1] and the cell after the run become neighbours,
+    and the run's two ends lose the turns they have now (``tv``)."""
+    p = order[i - 1]
+    after = _at(order, i + length)
+    turned = _turn(xy, h0, _at(order, i - 2), p, after) - tv[p] - tv[order[i]]
+    if length > 1:
+        turned -= tv[order[i + length - 1]]
+    if after >= 0:
+        turned += _turn(xy, h0, p, after, _at(order, i + length + 1)) - tv[after]
+    return turned
+
+
+@kernel(inline="always")
+def _insert_turns(order, tv, i, length, t, rev, xy, h0, limit):
+    """The rest of it when the run goes between order[t] and order[t+1] (reversed if ``rev``),
+    for t not beside the gap (t != i - 2, i + length): order[t] and order[t+1] turn towards the
+    run, whose ends turn anew (its inner cell turns by the same angle either way). Stops early
+    with a partial sum of at least ``limit`` once the rest (new turns, never negative) cannot
+    bring it below."""
+    c = order[t]
+    d = _at(order, t + 1)
+    first = order[i + length - 1] if rev else order[i]
+    last = order[i] if rev else order[i + length - 1]
+    turned = _turn(xy, h0, _at(order, t - 1), c, first) - tv[c]
+    if d >= 0:
+        turned -= tv[d]
+    if turned >= limit:
+        return turned
+    if d >= 0:
+        turned += _turn(xy, h0, last, d, _at(order, t + 2))
+    if length == 1:
+        return turned + _turn(xy, h0, c, first, d)
+    second = order[i + length - 2] if rev else order[i + 1]
+    before_last = order[i + 1] if rev else order[i + length - 2]
+    return turned + _turn(xy, h0, c, first, second) + _turn(xy, h0, before_last, last, d)
+
+
+@kernel
+def _or_opt(order, pos, dist, near, eps, scratch, xy, h0, tw, tv, active, touched):
+    """One pass of Or-opt moves (runs of 1-3 cells, never the start); returns how many were
+    applied. With ``tw`` > 0 a move also pays for the turning it adds, from the turns at the
+    six cells whose neighbours change (:func:`_removal_turns` once per run, then
+    :func:`_insert_turns`; :func:`_or_turns` beside the gap); a move whose length change minus
+    all the turning those cells have now (``tv``) cannot beat the best is not priced."""
     n = order.shape[0]
     applied = 0
     for length in range(1, 4):
@@ -148,9 +339,16 @@ def _or_opt(order, pos, dist, near, eps, scratch):
             if i + length < n:
                 nxt = order[i + length]
                 gain += dist[s1, nxt] - dist[p, nxt]
+            nxt_cell = _at(order, i + length)
+            if not (active[s0] or active[s1] or active[p] or (nxt_cell >= 0 and active[nxt_cell])):
+                i += 1
+                continue
             best = -eps
             where = -1
             flip = False
+            # turning: the run's removal changes it at p and the next cell whatever the insertion
+            # (except beside the gap, priced in full there), and the run's ends lose theirs
+            removal = _removal_turns(order, tv, i, length, xy, h0) if tw > 0.0 else 0.0
             for end in range(2):
                 anchor = s0 if end == 0 else s1
                 for q in range(near.shape[1]):
@@ -167,8 +365,19 @@ def _or_opt(order, pos, dist, near, eps, scratch):
                         add = dist[c, first]
                         if d_next >= 0:
                             add += dist[last, d_next] - dist[c, d_next]
-                        if float(add - gain) < best:
-                            best = float(add - gain)
+                        delta = float(add - gain)
+                        if tw > 0.0:
+                            # at best the new turns are straight: no dearer than `best`, skip
+                            if delta + tw * (removal - tv[c] - (tv[d_next] if d_next >= 0 else 0.0)) >= best:
+                                continue
+                            if t == i - 2 or t == i + length:  # beside the gap: p's or nxt's turn
+                                turned = _or_turns(order, pos, i, length, t, rev == 1, xy, h0)
+                            else:
+                                limit = (best - delta) / tw - removal
+                                turned = removal + _insert_turns(order, tv, i, length, t, rev == 1, xy, h0, limit)
+                            delta += tw * turned
+                        if delta < best:
+                            best = delta
                             where = t
                             flip = rev == 1
             if where >= 0:
@@ -183,31 +392,53 @@ def _or_opt(order, pos, dist, near, eps, scratch):
                         for r in range(length):
                             scratch[m] = order[i + length - 1 - r] if flip else order[i + r]
                             m += 1
+                c_old = order[where]
+                d_old = _at(order, where + 1)
                 for t in range(n):
                     order[t] = scratch[t]
                     pos[order[t]] = t
+                for x in (p, nxt_cell, s0, s1, c_old, d_old):  # the cells whose neighbours changed
+                    if x >= 0:
+                        active[x] = True
+                        touched[x] = True
+                        if tw > 0.0:
+                            _turn_here(order, pos, tv, xy, h0, x)
                 applied += 1
             i += 1
     return applied
 
 
 @kernel(nogil=True)
-def _improve_order(order, dist, near, max_passes):
-    """2-opt and Or-opt passes until neither shortens the order; returns (passes, moves applied)."""
+def _improve_order(order, dist, near, max_passes, xy, h0, tw, active):
+    """2-opt and Or-opt passes until neither makes the order cheaper (length, plus ``tw`` per
+    radian of turning at the cells ``xy``, arriving with heading ``h0``); returns (passes, moves
+    applied). Only the cells marked ``active`` are tried in the first pass (all of them from a
+    new order, those beside a kick's cuts after one); a pass tries again only the cells whose
+    neighbours changed in the pass before (don't-look bits: a cell with no improving move stays
+    quiet until its surroundings change). ``active`` is used up."""
     n = order.shape[0]
     pos = np.empty(n, dtype=np.int64)
     for t in range(n):
         pos[order[t]] = t
     scratch = np.empty(n, dtype=np.int64)
+    tv = np.zeros(n)  # the turning at each cell now
+    if tw > 0.0:
+        for t in range(n):
+            _turn_here(order, pos, tv, xy, h0, order[t])
+    touched = np.zeros(n, dtype=np.bool_)
     eps = 1e-6
     moves = 0
     passes = 0
     while passes < max_passes:
         passes += 1
-        got = _two_opt(order, pos, dist, near, eps) + _or_opt(order, pos, dist, near, eps, scratch)
+        got = _two_opt(order, pos, dist, near, eps, xy, h0, tw, tv, active, touched)
+        got += _or_opt(order, pos, dist, near, eps, scratch, xy, h0, tw, tv, active, touched)
         moves += got
         if got == 0:
             break
+        for v in range(n):
+            active[v] = touched[v]
+            touched[v] = False
     return passes, moves
 
 
@@ -345,6 +576,7 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
     flat_moves = np.ascontiguousarray(moves, dtype=np.uint8)
     dist = _region_distances(cells, local, flat_moves, int(nx), _DX, _DY, _LEN)
     near = _nearest(dist, NEIGHBOURS)
+    xy, h0, tw = _turning(cells, int(nx), heading_deg, cell_size, speed, turn_rate)
     winner, winner_time, winner_order = paths[0], base_time, None
 
     def consider(order, index, passes, applied) -> None:
@@ -363,14 +595,14 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
             break
         first = list(dict.fromkeys(int(v) for v in path))  # the order of first visits
         order = local[np.array(first, dtype=np.int64)]
-        passes, applied = _improve_order(order, dist, near, MAX_PASSES)
+        passes, applied = _improve_order(order, dist, near, MAX_PASSES, xy, h0, tw, np.ones(len(order), np.bool_))
         record["tried"] += 1
         consider(order, index, passes, applied)
     if winner_order is not None:
         # iterated local search from the kept order: a random segment swap, local search again;
         # the kicked order is kept when it is shorter (then judged by the robot's time as above)
         rng = np.random.default_rng(len(cells))
-        best, best_cost = winner_order.copy(), _cost(winner_order, dist)
+        best, best_cost = winner_order.copy(), _cost(winner_order, dist, xy, h0, tw)
         budget, kicks = kicks, 0
         while kicks < min(budget, KICK_WORK // len(best)) and len(best) >= 8:
             if out_of_time():  # also when the candidates above ran out of it
@@ -378,8 +610,8 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
             kicks += 1
             a, b, c = np.sort(rng.choice(np.arange(1, len(best)), size=3, replace=False))
             trial = np.concatenate([best[:a], best[b:c], best[a:b], best[c:]])
-            passes, applied = _improve_order(trial, dist, near, MAX_PASSES)
-            cost = _cost(trial, dist)
+            passes, applied = _improve_order(trial, dist, near, MAX_PASSES, xy, h0, tw, _kicked(trial, a, b, c))
+            cost = _cost(trial, dist, xy, h0, tw)
             if cost < best_cost - 1e-6:
                 best, best_cost = trial, cost
                 consider(
@@ -464,6 +696,29 @@ def _grow_mask(mask, region, moves, nx, dx, dy, rings):
     return out
 
 
+def _kicked(trial, a: int, b: int, c: int) -> np.ndarray:
+    """The cells beside the three new joins of a kick (best[:a] + best[b:c] + best[a:b] + best[c:]),
+    as the first cells the local search tries."""
+    active = np.zeros(len(trial), dtype=np.bool_)
+    for t in (a - 1, a, a + c - b - 1, a + c - b, c - 1, c):
+        if 0 <= t < len(trial):
+            active[trial[t]] = True
+    return active
+
+
+def _turning(cells, nx: int, heading_deg: float, cell_size: float, speed: float, turn_rate: float):
+    """(xy, h0, tw) of the turn-aware local search: the cells' centres (n x 2, in cells), the
+    start heading as a unit vector, and the robot's seconds per radian of turning in cell lengths
+    of travel (its mission time, :func:`covcli.plan.metrics.mission_time`, over seconds per cell)."""
+    xy = np.empty((len(cells), 2))
+    xy[:, 0] = cells % nx
+    xy[:, 1] = cells // nx
+    h = math.radians(heading_deg)
+    h0 = np.array([math.cos(h), math.sin(h)])
+    tw = math.degrees(1.0) / turn_rate / (cell_size / speed)
+    return xy, h0, float(tw)
+
+
 def _length(cells, nx: int) -> float:
     """Length (cells) of a path of flat cell indices joined by moves."""
     c = np.asarray(cells, dtype=np.int64)
@@ -521,18 +776,20 @@ def _improve_in_windows(path, region, moves, nx, kicks, out_of_time, robot_time)
             dist[-1, -1] = 0.0
         near = _nearest(dist, NEIGHBOURS)
         order = np.arange(len(subset), dtype=np.int64)
-        passes, applied = _improve_order(order, dist, near, MAX_PASSES)
+        # windows count length only; the robot's turning judges each window's stretch below
+        xy, h0, tw = np.zeros((len(subset), 2)), np.array([1.0, 0.0]), 0.0
+        passes, applied = _improve_order(order, dist, near, MAX_PASSES, xy, h0, tw, np.ones(len(order), np.bool_))
         rng = np.random.default_rng(len(subset) + lo)
-        best, best_cost = order.copy(), _cost(order, dist)
+        best, best_cost = order.copy(), _cost(order, dist, xy, h0, tw)
         budget = min(kicks, KICK_WORK // len(first))  # the whole region's budget, in each window
         done = 0
         while done < budget and len(best) >= 8 and not out_of_time():
             done += 1
             a, b, c = np.sort(rng.choice(np.arange(1, len(best) - 1), size=3, replace=False))
             trial = np.concatenate([best[:a], best[b:c], best[a:b], best[c:]])
-            p2, a2 = _improve_order(trial, dist, near, MAX_PASSES)
+            p2, a2 = _improve_order(trial, dist, near, MAX_PASSES, xy, h0, tw, _kicked(trial, a, b, c))
             passes, applied = passes + p2, applied + a2
-            cost = _cost(trial, dist)
+            cost = _cost(trial, dist, xy, h0, tw)
             if cost < best_cost - 1e-6:
                 best, best_cost = trial, cost
         # the window's new stretch, kept only when no longer than the path's own stretch and
