@@ -8,9 +8,12 @@ Reference: the open path from the robot's start cell through every cell of the r
 finds on the region's shortest-path metric closure (the exact all-pairs distances of
 covcli.plan.improve, diagonal sqrt 2; a dummy city joined to the start at 0 and to every other
 city at one large constant makes the tour an open path from the start), expanded back to moves
-by shortest paths. Per region: cells; length (cells), revisits, turns and eq. 4.3 action cost of
-greedy (``--planner greedy``), improved (``--planner improved``) and LKH; seconds of each.
-Summary: median and worst of length / LKH for greedy and improved, and of LKH / (cells - 1).
+by shortest paths. Per region: cells; length (cells), turns, eq. 4.3 action cost and mission
+time (the trajectory stage's robot: 0.1 m/s, turning in place at 90 degrees/s; what the improved
+planner optimises, while LKH optimises length alone) of greedy (``--planner greedy``), improved
+(``--planner improved``) and LKH; seconds of each. Summary: median and worst of length / LKH
+for greedy and improved, and of LKH / (cells - 1); the same for action cost and mission time;
+the regions where improved is more than 5 % longer than LKH, and its mission time there.
 
 ``elkai`` is a development dependency (``pip install -e '.[dev]'``). Run:
 ``.venv/bin/python benchmarks/bench_plan_quality.py [--max-regions N]``.
@@ -59,12 +62,14 @@ def main() -> None:
     from covcli.movemap import movement_map
     from covcli.plan import improve as I
     from covcli.plan import plan
-    from covcli.plan.metrics import path_metrics
+    from covcli.plan.metrics import mission_time, path_metrics
+
+    speed, turn_rate = 0.1, 90.0  # covcli.plan.plan's defaults, the trajectory stage's robot
 
     limit = int(sys.argv[sys.argv.index("--max-regions") + 1]) if "--max-regions" in sys.argv else 10**9
     rows = []
     print(f"{'region':40} {'cells':>5} | {'greedy':>7} {'improved':>8} {'LKH':>7} | {'turns g/i/L':>13} | "
-          f"{'action g/i/L':>20} | {'s g':>5} {'s i':>5} {'s L':>5}")  # fmt: skip
+          f"{'action g/i/L':>20} | {'mission s g/i/L':>20} | {'s g':>5} {'s i':>5} {'s L':>5}")  # fmt: skip
     for name, path, cell, radius in map_specs((0.1, 0.2, 0.4)):
         mm = movement_map(load_map(path), cell_size=cell, robot_radius=radius)
         for k in (1, 2, 4, 8):
@@ -97,17 +102,21 @@ def main() -> None:
                 order = lkh_path(dist, start)
                 ref = I._expand(order, cells, local, moves, nx, dist)
                 t4 = time.perf_counter()
-                lm = path_metrics(ref, nx, 1.0, robot.pose[2])
                 step = d.grid.cell_size
+                lm = path_metrics(ref, nx, 1.0, robot.pose[2])
+                lkh_time = mission_time({"length_m": lm["length_m"] * step, "turning_deg": lm["turning_deg"]}, speed,
+                                        turn_rate)  # fmt: skip
+                times = tuple(mission_time(m.metrics.model_dump(), speed, turn_rate) for m in (g, i)) + (lkh_time,)
                 row = {"region": f"{name}, {k} robots, robot {robot.index}", "cells": robot.cells,
                        "g": g.metrics.length_m / step, "i": i.metrics.length_m / step, "L": lm["length_m"],
                        "turns": (g.metrics.turns, i.metrics.turns, lm["turns"]),
-                       "action": (g.metrics.action_cost, i.metrics.action_cost, lm["action_cost"]),
+                       "action": (g.metrics.action_cost, i.metrics.action_cost, lm["action_cost"]), "time": times,
                        "s": ((t1 - t0) / len(d.robots), (t2 - t1) / len(d.robots), t4 - t3)}  # fmt: skip
                 rows.append(row)
                 t, ac, s = row["turns"], row["action"], row["s"]
                 print(f"{row['region']:40} {row['cells']:5d} | {row['g']:7.1f} {row['i']:8.1f} {row['L']:7.1f} | "
                       f"{t[0]:4d}/{t[1]:4d}/{t[2]:4d} | {ac[0]:6.0f}/{ac[1]:6.0f}/{ac[2]:6.0f} | "
+                      f"{times[0]:6.0f}/{times[1]:6.0f}/{times[2]:6.0f} | "
                       f"{s[0]:5.2f} {s[1]:5.2f} {s[2]:5.2f}", flush=True)  # fmt: skip
 
     print()
@@ -117,6 +126,11 @@ def main() -> None:
     print("LKH length / (cells - 1): " + spread([r["L"] / max(r["cells"] - 1, 1) for r in rows]))
     print("action cost / LKH's: greedy " + spread([r["action"][0] / r["action"][2] for r in rows])
           + "; improved " + spread([r["action"][1] / r["action"][2] for r in rows]))  # fmt: skip
+    print("mission time / LKH's: greedy " + spread([r["time"][0] / r["time"][2] for r in rows])
+          + "; improved " + spread([r["time"][1] / r["time"][2] for r in rows]))  # fmt: skip
+    long = [r for r in rows if r["i"] > 1.05 * r["L"]]
+    print(f"improved more than 5 % longer than LKH: {len(long)} regions"
+          + (f"; its mission time there / LKH's: {spread([r['time'][1] / r['time'][2] for r in long])}" if long else ""))  # fmt: skip
 
 
 if __name__ == "__main__":

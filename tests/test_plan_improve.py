@@ -366,3 +366,18 @@ def test_robots_improved_in_threads_give_the_same_plan():
     with _jit.mode("compiled"):
         one, two = (to_text(plan(d, planner="improved", jobs=j)) for j in (1, 2))
     assert one == two
+
+
+def test_an_order_that_skips_cells_of_the_region_is_improved_within_its_arrays():
+    """A greedy path that cannot reach a cell of its region (the plan refuses it afterwards) gives
+    an order without that cell: the local search's per-cell arrays still span the whole region
+    (they once had the order's length, and a compiled kernel wrote past them)."""
+    rng = np.random.default_rng(3)
+    xy = np.stack([np.arange(9) % 3, np.arange(9) // 3], axis=1).astype(float)
+    dist = np.abs(xy[:, None, :] - xy[None, :, :]).sum(axis=2).astype(np.float32)
+    order = np.concatenate(([0], rng.permutation(np.arange(1, 8)))).astype(np.int64)  # cell 8 left out
+    near = I._nearest(dist, I.NEIGHBOURS)
+    before = I._cost(order, dist, xy, np.array([1.0, 0.0]), 0.5)
+    I._improve_order(order, dist, near, I.MAX_PASSES, xy, np.array([1.0, 0.0]), 0.5, np.ones(9, bool))
+    assert sorted(order.tolist()) == list(range(8)) and order[0] == 0
+    assert I._cost(order, dist, xy, np.array([1.0, 0.0]), 0.5) <= before + 1e-9

@@ -33,8 +33,9 @@ from covcli.grid import MOVE_DX, MOVE_DY
 
 #: Bumped whenever the plan of the same inputs changes (part of the `run` cache key).
 # 2: least-turning escapes; 3: lower bounds in metres in the team metrics; 4: STC sub-cells may
-# touch obstacles; 5: regions above 5,000 cells improved in windows
-STAGE_VERSION = 5
+# touch obstacles; 5: regions above 5,000 cells improved in windows; 6: the local search prices
+# turning (robot time), with don't-look bits
+STAGE_VERSION = 6
 
 #: The planners: the report's greedy one, greedy + 2-opt/Or-opt improvement, spanning-tree coverage.
 PLANNERS = ("greedy", "improved", "stc")

@@ -354,7 +354,7 @@ def _or_opt(order, pos, dist, near, eps, scratch, xy, h0, tw, tv, active, touche
                 for q in range(near.shape[1]):
                     c = near[anchor, q]
                     t = pos[c]
-                    if i - 1 <= t < i + length:  # inside the run, or where it already is
+                    if t < 0 or i - 1 <= t < i + length:  # not in the order; inside the run, or where it is
                         continue
                     # insert between order[t] and order[t+1] (or after the last cell); t + 1 is
                     # never in the run, since t != i - 1
@@ -417,15 +417,16 @@ def _improve_order(order, dist, near, max_passes, xy, h0, tw, active):
     neighbours changed in the pass before (don't-look bits: a cell with no improving move stays
     quiet until its surroundings change). ``active`` is used up."""
     n = order.shape[0]
-    pos = np.empty(n, dtype=np.int64)
+    cells = dist.shape[0]  # (an order may skip cells of the region: those it cannot reach)
+    pos = np.full(cells, -1, dtype=np.int64)  # -1: not in the order (the moves skip such cells)
     for t in range(n):
         pos[order[t]] = t
     scratch = np.empty(n, dtype=np.int64)
-    tv = np.zeros(n)  # the turning at each cell now
+    tv = np.zeros(cells)  # the turning at each cell now
     if tw > 0.0:
         for t in range(n):
             _turn_here(order, pos, tv, xy, h0, order[t])
-    touched = np.zeros(n, dtype=np.bool_)
+    touched = np.zeros(cells, dtype=np.bool_)
     eps = 1e-6
     moves = 0
     passes = 0
@@ -436,7 +437,7 @@ def _improve_order(order, dist, near, max_passes, xy, h0, tw, active):
         moves += got
         if got == 0:
             break
-        for v in range(n):
+        for v in range(cells):
             active[v] = touched[v]
             touched[v] = False
     return passes, moves
@@ -538,7 +539,7 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
 
     paths = [np.ascontiguousarray(p, dtype=np.int64) for p in paths]
     base, base_time = measure(paths[0])
-    record = {"method": "2-opt + or-opt", "tried": 0, "from_candidate": 0, "passes": 0, "moves": 0,
+    record = {"method": "2-opt + or-opt (length + turning)", "tried": 0, "from_candidate": 0, "passes": 0, "moves": 0,
               "mission_time_before": base_time, "mission_time_after": base_time,
               "action_cost_before": base["action_cost"], "action_cost_after": base["action_cost"], "kept": False}  # fmt: skip
     best = 0
@@ -595,7 +596,7 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
             break
         first = list(dict.fromkeys(int(v) for v in path))  # the order of first visits
         order = local[np.array(first, dtype=np.int64)]
-        passes, applied = _improve_order(order, dist, near, MAX_PASSES, xy, h0, tw, np.ones(len(order), np.bool_))
+        passes, applied = _improve_order(order, dist, near, MAX_PASSES, xy, h0, tw, np.ones(len(dist), np.bool_))
         record["tried"] += 1
         consider(order, index, passes, applied)
     if winner_order is not None:
@@ -610,7 +611,7 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
             kicks += 1
             a, b, c = np.sort(rng.choice(np.arange(1, len(best)), size=3, replace=False))
             trial = np.concatenate([best[:a], best[b:c], best[a:b], best[c:]])
-            passes, applied = _improve_order(trial, dist, near, MAX_PASSES, xy, h0, tw, _kicked(trial, a, b, c))
+            passes, applied = _improve_order(trial, dist, near, MAX_PASSES, xy, h0, tw, _kicked(trial, a, b, c, len(dist)))
             cost = _cost(trial, dist, xy, h0, tw)
             if cost < best_cost - 1e-6:
                 best, best_cost = trial, cost
@@ -696,10 +697,10 @@ def _grow_mask(mask, region, moves, nx, dx, dy, rings):
     return out
 
 
-def _kicked(trial, a: int, b: int, c: int) -> np.ndarray:
+def _kicked(trial, a: int, b: int, c: int, cells: int) -> np.ndarray:
     """The cells beside the three new joins of a kick (best[:a] + best[b:c] + best[a:b] + best[c:]),
-    as the first cells the local search tries."""
-    active = np.zeros(len(trial), dtype=np.bool_)
+    as the first cells the local search tries (flags for ``cells`` cells)."""
+    active = np.zeros(cells, dtype=np.bool_)
     for t in (a - 1, a, a + c - b - 1, a + c - b, c - 1, c):
         if 0 <= t < len(trial):
             active[trial[t]] = True
@@ -778,7 +779,7 @@ def _improve_in_windows(path, region, moves, nx, kicks, out_of_time, robot_time)
         order = np.arange(len(subset), dtype=np.int64)
         # windows count length only; the robot's turning judges each window's stretch below
         xy, h0, tw = np.zeros((len(subset), 2)), np.array([1.0, 0.0]), 0.0
-        passes, applied = _improve_order(order, dist, near, MAX_PASSES, xy, h0, tw, np.ones(len(order), np.bool_))
+        passes, applied = _improve_order(order, dist, near, MAX_PASSES, xy, h0, tw, np.ones(len(dist), np.bool_))
         rng = np.random.default_rng(len(subset) + lo)
         best, best_cost = order.copy(), _cost(order, dist, xy, h0, tw)
         budget = min(kicks, KICK_WORK // len(first))  # the whole region's budget, in each window
@@ -787,7 +788,7 @@ def _improve_in_windows(path, region, moves, nx, kicks, out_of_time, robot_time)
             done += 1
             a, b, c = np.sort(rng.choice(np.arange(1, len(best) - 1), size=3, replace=False))
             trial = np.concatenate([best[:a], best[b:c], best[a:b], best[c:]])
-            p2, a2 = _improve_order(trial, dist, near, MAX_PASSES, xy, h0, tw, _kicked(trial, a, b, c))
+            p2, a2 = _improve_order(trial, dist, near, MAX_PASSES, xy, h0, tw, _kicked(trial, a, b, c, len(dist)))
             passes, applied = passes + p2, applied + a2
             cost = _cost(trial, dist, xy, h0, tw)
             if cost < best_cost - 1e-6:
