@@ -106,7 +106,9 @@ def main() -> None:
                 lm = path_metrics(ref, nx, 1.0, robot.pose[2])
                 lkh_time = mission_time({"length_m": lm["length_m"] * step, "turning_deg": lm["turning_deg"]}, speed,
                                         turn_rate)  # fmt: skip
-                times = tuple(mission_time(m.metrics.model_dump(), speed, turn_rate) for m in (g, i)) + (lkh_time,)
+                times = tuple(mission_time(m.metrics.model_dump(), speed, turn_rate) for m in (g, i)) + (
+                    lkh_time,
+                )
                 row = {"region": f"{name}, {k} robots, robot {robot.index}", "cells": robot.cells,
                        "g": g.metrics.length_m / step, "i": i.metrics.length_m / step, "L": lm["length_m"],
                        "turns": (g.metrics.turns, i.metrics.turns, lm["turns"]),

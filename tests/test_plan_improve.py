@@ -154,7 +154,9 @@ def test_the_improved_order_is_no_dearer_than_the_greedy_and_no_cheaper_than_the
     before = plain_order_cost(first, dist, xy, 0.0, tw)
     assert I._cost(first, dist, xy, h0, tw) == pytest.approx(before)
     order = first.copy()
-    I._improve_order(order, dist, I._nearest(dist, I.NEIGHBOURS), I.MAX_PASSES, xy, h0, tw, np.ones(len(order), bool))
+    I._improve_order(
+        order, dist, I._nearest(dist, I.NEIGHBOURS), I.MAX_PASSES, xy, h0, tw, np.ones(len(order), bool)
+    )
     assert sorted(order.tolist()) == list(range(len(cells))) and order[0] == first[0]
     after = plain_order_cost(order, dist, xy, 0.0, tw)
     rest = [v for v in range(len(cells)) if v != first[0]]
@@ -206,7 +208,9 @@ def test_turn_deltas_of_the_moves_match_a_plain_recount(seed, m, data):
         tv = np.zeros(m)
         for x in range(m):
             I._turn_here(order, pos, tv, xy, h0, x)
-        quick = I._removal_turns(order, tv, i, length, xy, h0) + I._insert_turns(order, tv, i, length, t, rev, xy, h0, np.inf)
+        quick = I._removal_turns(order, tv, i, length, xy, h0) + I._insert_turns(
+            order, tv, i, length, t, rev, xy, h0, np.inf
+        )
         assert quick == pytest.approx(turning(moved) - turning(order), abs=1e-9)
 
 

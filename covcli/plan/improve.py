@@ -374,7 +374,9 @@ def _or_opt(order, pos, dist, near, eps, scratch, xy, h0, tw, tv, active, touche
                                 turned = _or_turns(order, pos, i, length, t, rev == 1, xy, h0)
                             else:
                                 limit = (best - delta) / tw - removal
-                                turned = removal + _insert_turns(order, tv, i, length, t, rev == 1, xy, h0, limit)
+                                turned = removal + _insert_turns(
+                                    order, tv, i, length, t, rev == 1, xy, h0, limit
+                                )
                             delta += tw * turned
                         if delta < best:
                             best = delta
@@ -596,7 +598,9 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
             break
         first = list(dict.fromkeys(int(v) for v in path))  # the order of first visits
         order = local[np.array(first, dtype=np.int64)]
-        passes, applied = _improve_order(order, dist, near, MAX_PASSES, xy, h0, tw, np.ones(len(dist), np.bool_))
+        passes, applied = _improve_order(
+            order, dist, near, MAX_PASSES, xy, h0, tw, np.ones(len(dist), np.bool_)
+        )
         record["tried"] += 1
         consider(order, index, passes, applied)
     if winner_order is not None:
@@ -611,7 +615,9 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
             kicks += 1
             a, b, c = np.sort(rng.choice(np.arange(1, len(best)), size=3, replace=False))
             trial = np.concatenate([best[:a], best[b:c], best[a:b], best[c:]])
-            passes, applied = _improve_order(trial, dist, near, MAX_PASSES, xy, h0, tw, _kicked(trial, a, b, c, len(dist)))
+            passes, applied = _improve_order(
+                trial, dist, near, MAX_PASSES, xy, h0, tw, _kicked(trial, a, b, c, len(dist))
+            )
             cost = _cost(trial, dist, xy, h0, tw)
             if cost < best_cost - 1e-6:
                 best, best_cost = trial, cost
@@ -779,7 +785,9 @@ def _improve_in_windows(path, region, moves, nx, kicks, out_of_time, robot_time)
         order = np.arange(len(subset), dtype=np.int64)
         # windows count length only; the robot's turning judges each window's stretch below
         xy, h0, tw = np.zeros((len(subset), 2)), np.array([1.0, 0.0]), 0.0
-        passes, applied = _improve_order(order, dist, near, MAX_PASSES, xy, h0, tw, np.ones(len(dist), np.bool_))
+        passes, applied = _improve_order(
+            order, dist, near, MAX_PASSES, xy, h0, tw, np.ones(len(dist), np.bool_)
+        )
         rng = np.random.default_rng(len(subset) + lo)
         best, best_cost = order.copy(), _cost(order, dist, xy, h0, tw)
         budget = min(kicks, KICK_WORK // len(first))  # the whole region's budget, in each window
@@ -788,7 +796,9 @@ def _improve_in_windows(path, region, moves, nx, kicks, out_of_time, robot_time)
             done += 1
             a, b, c = np.sort(rng.choice(np.arange(1, len(best) - 1), size=3, replace=False))
             trial = np.concatenate([best[:a], best[b:c], best[a:b], best[c:]])
-            p2, a2 = _improve_order(trial, dist, near, MAX_PASSES, xy, h0, tw, _kicked(trial, a, b, c, len(dist)))
+            p2, a2 = _improve_order(
+                trial, dist, near, MAX_PASSES, xy, h0, tw, _kicked(trial, a, b, c, len(dist))
+            )
             passes, applied = passes + p2, applied + a2
             cost = _cost(trial, dist, xy, h0, tw)
             if cost < best_cost - 1e-6:
