@@ -137,8 +137,8 @@ def plain_order_cost(order, dist, xy, heading, tw):
 
 
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
-@given(st.integers(0, 10_000), st.sampled_from([0.0, 0.1, 0.5, 2.0]))
-def test_the_improved_order_is_no_dearer_than_the_greedy_and_no_cheaper_than_the_optimum(seed, tw):
+@given(st.integers(0, 10_000), st.sampled_from([0.0, 0.1, 0.5, 2.0]), st.booleans())
+def test_the_improved_order_is_no_dearer_than_the_greedy_and_no_cheaper_than_the_optimum(seed, tw, quiet):
     """Brute force on regions of at most 7 cells: optimum <= improved order <= greedy's order,
     in length (tw = 0) and in length plus turning (the robot's time in cell lengths)."""
     region, moves, n, start = _region(seed, n=4, p=0.45)
@@ -155,7 +155,15 @@ def test_the_improved_order_is_no_dearer_than_the_greedy_and_no_cheaper_than_the
     assert I._cost(first, dist, xy, h0, tw) == pytest.approx(before)
     order = first.copy()
     I._improve_order(
-        order, dist, I._nearest(dist, I.NEIGHBOURS), I.MAX_PASSES, xy, h0, tw, np.ones(len(order), bool)
+        order,
+        dist,
+        I._nearest(dist, I.NEIGHBOURS),
+        I.MAX_PASSES,
+        xy,
+        h0,
+        tw,
+        np.ones(len(order), bool),
+        quiet,  # (don't-look bits, as after a kick)
     )
     assert sorted(order.tolist()) == list(range(len(cells))) and order[0] == first[0]
     after = plain_order_cost(order, dist, xy, 0.0, tw)
@@ -382,6 +390,6 @@ def test_an_order_that_skips_cells_of_the_region_is_improved_within_its_arrays()
     order = np.concatenate(([0], rng.permutation(np.arange(1, 8)))).astype(np.int64)  # cell 8 left out
     near = I._nearest(dist, I.NEIGHBOURS)
     before = I._cost(order, dist, xy, np.array([1.0, 0.0]), 0.5)
-    I._improve_order(order, dist, near, I.MAX_PASSES, xy, np.array([1.0, 0.0]), 0.5, np.ones(9, bool))
+    I._improve_order(order, dist, near, I.MAX_PASSES, xy, np.array([1.0, 0.0]), 0.5, np.ones(9, bool), True)
     assert sorted(order.tolist()) == list(range(8)) and order[0] == 0
     assert I._cost(order, dist, xy, np.array([1.0, 0.0]), 0.5) <= before + 1e-9

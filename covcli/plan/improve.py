@@ -411,13 +411,14 @@ def _or_opt(order, pos, dist, near, eps, scratch, xy, h0, tw, tv, active, touche
 
 
 @kernel(nogil=True)
-def _improve_order(order, dist, near, max_passes, xy, h0, tw, active):
+def _improve_order(order, dist, near, max_passes, xy, h0, tw, active, quiet):
     """2-opt and Or-opt passes until neither makes the order cheaper (length, plus ``tw`` per
     radian of turning at the cells ``xy``, arriving with heading ``h0``); returns (passes, moves
-    applied). Only the cells marked ``active`` are tried in the first pass (all of them from a
-    new order, those beside a kick's cuts after one); a pass tries again only the cells whose
+    applied). ``active`` has one flag per cell of ``dist``: the cells tried. With ``quiet``
+    (after a kick: the cells beside its cuts) a pass after the first tries only the cells whose
     neighbours changed in the pass before (don't-look bits: a cell with no improving move stays
-    quiet until its surroundings change). ``active`` is used up."""
+    quiet until its surroundings change), and ``active`` is used up; without, every pass tries
+    every marked cell."""
     n = order.shape[0]
     cells = dist.shape[0]  # (an order may skip cells of the region: those it cannot reach)
     pos = np.full(cells, -1, dtype=np.int64)  # -1: not in the order (the moves skip such cells)
@@ -439,9 +440,10 @@ def _improve_order(order, dist, near, max_passes, xy, h0, tw, active):
         moves += got
         if got == 0:
             break
-        for v in range(cells):
-            active[v] = touched[v]
-            touched[v] = False
+        if quiet:
+            for v in range(cells):
+                active[v] = touched[v]
+                touched[v] = False
     return passes, moves
 
 
@@ -599,7 +601,7 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
         first = list(dict.fromkeys(int(v) for v in path))  # the order of first visits
         order = local[np.array(first, dtype=np.int64)]
         passes, applied = _improve_order(
-            order, dist, near, MAX_PASSES, xy, h0, tw, np.ones(len(dist), np.bool_)
+            order, dist, near, MAX_PASSES, xy, h0, tw, np.ones(len(dist), np.bool_), False
         )
         record["tried"] += 1
         consider(order, index, passes, applied)
@@ -616,7 +618,7 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
             a, b, c = np.sort(rng.choice(np.arange(1, len(best)), size=3, replace=False))
             trial = np.concatenate([best[:a], best[b:c], best[a:b], best[c:]])
             passes, applied = _improve_order(
-                trial, dist, near, MAX_PASSES, xy, h0, tw, _kicked(trial, a, b, c, len(dist))
+                trial, dist, near, MAX_PASSES, xy, h0, tw, _kicked(trial, a, b, c, len(dist)), True
             )
             cost = _cost(trial, dist, xy, h0, tw)
             if cost < best_cost - 1e-6:
@@ -786,7 +788,7 @@ def _improve_in_windows(path, region, moves, nx, kicks, out_of_time, robot_time)
         # windows count length only; the robot's turning judges each window's stretch below
         xy, h0, tw = np.zeros((len(subset), 2)), np.array([1.0, 0.0]), 0.0
         passes, applied = _improve_order(
-            order, dist, near, MAX_PASSES, xy, h0, tw, np.ones(len(dist), np.bool_)
+            order, dist, near, MAX_PASSES, xy, h0, tw, np.ones(len(dist), np.bool_), False
         )
         rng = np.random.default_rng(len(subset) + lo)
         best, best_cost = order.copy(), _cost(order, dist, xy, h0, tw)
@@ -797,7 +799,7 @@ def _improve_in_windows(path, region, moves, nx, kicks, out_of_time, robot_time)
             a, b, c = np.sort(rng.choice(np.arange(1, len(best) - 1), size=3, replace=False))
             trial = np.concatenate([best[:a], best[b:c], best[a:b], best[c:]])
             p2, a2 = _improve_order(
-                trial, dist, near, MAX_PASSES, xy, h0, tw, _kicked(trial, a, b, c, len(dist))
+                trial, dist, near, MAX_PASSES, xy, h0, tw, _kicked(trial, a, b, c, len(dist)), True
             )
             passes, applied = passes + p2, applied + a2
             cost = _cost(trial, dist, xy, h0, tw)
