@@ -15,7 +15,9 @@ an open travelling-salesman path from the start cell under the region's shortest
    plus its turning at the robot's turn rate (:func:`_turning`; legs as straight lines between
    cell centres, exact for the single moves most legs are). A move changes the turns at a few
    cells only (:func:`_reversal_turns`, :func:`_or_turns`), so its price is known in constant
-   time; the windows of large regions count length only;
+   time; the windows of large regions count length only. After a kick of the iterated local
+   search only the cells beside the kick's joins are tried, then those whose neighbours changed
+   (don't-look bits);
 3. :func:`_expand` - consecutive cells joined again by a shortest path (Dijkstra).
 
 :func:`improve_paths` keeps a result only if it is no longer than the greedy path and quicker
