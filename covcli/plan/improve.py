@@ -337,14 +337,13 @@ def _or_opt(order, pos, dist, near, eps, scratch, xy, h0, tw, tv, active, touche
             s0 = order[i]
             s1 = order[i + length - 1]
             p = order[i - 1]
-            gain = dist[p, s0]
-            if i + length < n:
-                nxt = order[i + length]
-                gain += dist[s1, nxt] - dist[p, nxt]
             nxt_cell = _at(order, i + length)
             if not (active[s0] or active[s1] or active[p] or (nxt_cell >= 0 and active[nxt_cell])):
                 i += 1
                 continue
+            gain = dist[p, s0]
+            if nxt_cell >= 0:
+                gain += dist[s1, nxt_cell] - dist[p, nxt_cell]
             best = -eps
             where = -1
             flip = False
