@@ -8,7 +8,10 @@ BIN := $(VENV)/bin
 setup:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	# compat: a plain path in a .pth file, where the default editable finder costs every process
+	# about 30 ms; setuptools calls the mode transitional, so the default stands in if it goes
+	$(BIN)/python -m pip install --quiet -e '.[dev]' --config-settings editable_mode=compat \
+		|| $(BIN)/python -m pip install --quiet -e '.[dev]'
 	# bytecode now, for shells that set PYTHONDONTWRITEBYTECODE (every command would compile covcli)
 	$(BIN)/python -m compileall -q covcli
 

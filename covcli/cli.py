@@ -16,7 +16,7 @@ import typer
 
 from covcli import CovcliError, __version__
 
-app = typer.Typer(
+_APP_SETTINGS = dict(
     name="covcli",
     help="Multi-robot coverage planning in cluttered environments (movement map, division, paths, trajectories).",
     no_args_is_help=True,
@@ -25,6 +25,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
+app = typer.Typer(**_APP_SETTINGS)
 
 EXIT_ERROR = 1
 EXIT_USAGE = 2
@@ -1223,6 +1224,22 @@ def _on_sigterm(signum, frame) -> None:
     raise _Terminated()
 
 
+def _app_for(args: list[str]) -> typer.Typer:
+    """The app with only the command that ``args`` name, when they name one: typer builds the
+    options of every command it holds on each call (about 15 % of a small command's process, for
+    covcli's 15 commands), and a process runs one. ``covcli``, ``--help``, ``--version``, an
+    unknown command and shell completion get the whole app."""
+    if not args or args[0].startswith("-") or any(k.endswith("_COMPLETE") for k in os.environ):
+        return app
+    named = [c for c in app.registered_commands if c.name == args[0]]
+    if len(named) != 1:
+        return app
+    one = typer.Typer(**_APP_SETTINGS)
+    one.registered_commands = named
+    one.registered_callback = app.registered_callback
+    return one
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: run the app and turn every known error into one line on stderr."""
     import signal
@@ -1249,7 +1266,7 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(code)
 
     try:
-        rc = app(args=args, prog_name="covcli", standalone_mode=False)
+        rc = _app_for(args)(args=args, prog_name="covcli", standalone_mode=False)
     except _Terminated:
         typer.echo("covcli: terminated", err=True)
         stop(143)
@@ -1273,7 +1290,9 @@ def main(argv: list[str] | None = None) -> None:
         if callable(usage) and hasattr(exc, "exit_code"):  # typer/click usage errors
             ctx = getattr(exc, "ctx", None)
             cmd = f" {ctx.info_name}" if ctx is not None and ctx.info_name != "covcli" else ""
-            if usage().strip():  # empty for "no arguments": the help was printed already
+            if type(exc).__name__ == "NoArgsIsHelpError":  # plain `covcli`: its message is the help
+                typer.echo(usage(), err=True)
+            elif usage().strip():
                 typer.echo(f"covcli{cmd}: error: {usage()} (see --help)", err=True)
             sys.exit(exc.exit_code if isinstance(exc.exit_code, int) and exc.exit_code else EXIT_USAGE)
         if os.environ.get("COVCLI_DEBUG"):

@@ -24,6 +24,8 @@ from typing import BinaryIO
 
 import numpy as np
 
+from covcli._arrays import unique
+
 #: Uncompressed bytes of messages per chunk (mcap's Writer default).
 CHUNK_SIZE = 1024 * 1024
 
@@ -172,14 +174,14 @@ class McapFile:
         rows["log_time"] = log_times
         rows["publish_time"] = log_times
         rows["data"] = data
-        for channel in np.unique(channels).tolist():
+        for channel in unique(channels).tolist():
             self._counts[int(channel)] += int(np.count_nonzero(channels == channel))
         per_chunk = max(1, self._chunk_size // record.itemsize)
         for start in range(0, n, per_chunk):
             part = rows[start : start + per_chunk]
             offsets = np.arange(len(part), dtype=np.uint64) * np.uint64(record.itemsize)
             index = {}
-            for channel in np.unique(part["channel"]).tolist():
+            for channel in unique(part["channel"]).tolist():
                 mine = part["channel"] == channel
                 index[int(channel)] = np.stack([part["log_time"][mine], offsets[mine]], axis=1)
             times = part["log_time"]

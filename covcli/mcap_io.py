@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from covcli import CovcliError, __version__
+from covcli._arrays import unique
 from covcli.artefacts import Envelope, PlanV1, check_writable, current_umask, to_text
 
 #: Poses per second of mission time between knots.
@@ -219,7 +220,7 @@ def _pose_rows(ns: np.ndarray, robot: np.ndarray, poses: np.ndarray) -> tuple[np
     places = int(np.clip(15 - len(str(int(biggest))), 0, 9))
     x, y = fixed_numbers(poses[:, 0], places), fixed_numbers(poses[:, 1], places)
     sec, nsec = fixed_numbers(ns // 1_000_000_000, 0), fixed_numbers(ns % 1_000_000_000, 0)
-    names = {int(i): f'"robot_{int(i)}"'.encode() for i in np.unique(robot)}
+    names = {int(i): f'"robot_{int(i)}"'.encode() for i in unique(robot)}
     name_width = max(len(v) for v in names.values())
     table = np.full((max(names) + 1, name_width), ord(" "), dtype=np.uint8)
     for i, v in names.items():
@@ -348,7 +349,7 @@ def pose_times(knots: np.ndarray, rate: float) -> np.ndarray:
     """Times (s) of a robot's poses in the file: every knot, and ``rate`` per second in between."""
     end = float(knots[-1, 0])
     grid = np.arange(int(math.floor(end * rate + 1e-9)) + 1) / rate
-    return np.unique(np.concatenate([knots[:, 0], grid[grid <= end]]))
+    return unique(np.concatenate([knots[:, 0], grid[grid <= end]]))
 
 
 def pose_arrays(traj, rate: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

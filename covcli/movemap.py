@@ -29,6 +29,7 @@ import math
 import numpy as np
 
 from covcli import CovcliError
+from covcli._arrays import unique
 from covcli.artefacts import (
     PRODUCER,
     GridSpec,
@@ -279,7 +280,7 @@ def _vector_free_and_forward(
     # Obstacles: the centre must lie outside every polygon and farther than the radius from its edges.
     blocked = _near(edge_tree, points, reach)
     if poly_tree is not None:
-        blocked[np.unique(poly_tree.query(points, predicate="intersects")[0])] = True
+        blocked[unique(poly_tree.query(points, predicate="intersects")[0])] = True
     # Boundary: the centre must lie inside; as a wall, the whole disk (touching allowed).
     x, y = cx.ravel(), cy.ravel()
     inside = (x >= xmin - tol) & (x <= xmax + tol) & (y >= ymin - tol) & (y <= ymax + tol)
@@ -381,7 +382,7 @@ def count_components(free: np.ndarray, moves: np.ndarray) -> int:
                 break
             parent = nxt
         a, b = a[differ], b[differ]
-    return int(np.unique(parent[free.ravel()]).size)
+    return int(unique(parent[free.ravel()]).size)
 
 
 def _obstacle_spec(map_model: MapModel) -> ObstacleSpec:

@@ -35,6 +35,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from covcli import CovcliError
+from covcli._arrays import unique
 from covcli.artefacts import DivisionStep, DivisionV1, MovemapV1, TimeBalance, TimeBalanceRound
 from covcli.grid import MOVE_DX, MOVE_DY
 
@@ -335,7 +336,7 @@ def _hand_over(movemap, division, times, region_times, budget, say, floor_cells)
                 trial = owner.copy()
                 trial[batch] = taker
                 trial_moves = region_moves(trial.reshape(ny, nx), full).ravel()
-                touched = {slow, taker} | {int(r) for r in np.unique(trial[trial_moves != moves]) if r >= 0}
+                touched = {slow, taker} | {int(r) for r in unique(trial[trial_moves != moves]) if r >= 0}
                 if not all(_connected(trial, trial_moves, nx, r, starts[r]) for r in touched):
                     continue
                 tried += 1

@@ -188,8 +188,9 @@ def test_the_wheel_carries_the_example_maps_and_the_licence(tmp_path):
         f"covcli/maps/bundled/{n}"
         for n in ("jetbot-arena.yaml", "maze.yaml", "office.yaml", "open-room.yaml")
     } <= set(names)
-    meta = next(n for n in names if n.endswith("METADATA"))
-    assert "License: MIT" in zipfile.ZipFile(wheel).read(meta).decode()
+    meta = zipfile.ZipFile(wheel).read(next(n for n in names if n.endswith("METADATA"))).decode()
+    assert "License-Expression: MIT" in meta and "License-File: LICENSE" in meta
+    assert any(n.endswith("licenses/LICENSE") for n in names)
 
 
 def test_diff_exit_codes(run_cli, tmp_path):
@@ -209,6 +210,37 @@ def test_help_shows_brackets_and_choices(run_cli):
     assert "offset|darp" in help_text and "geodesic|euclidean" in help_text
     assert "improved|greedy|stc" in run_cli("plan", "--help").stdout
     assert max(len(line) for line in help_text.splitlines()) <= 100
+
+
+def test_a_command_alone_parses_as_in_the_whole_app(run_cli):
+    """main() hands typer only the command asked for (covcli.cli._app_for): its help, its usage
+    errors and the root's --version are those of the whole app."""
+    import typer
+    from typer.testing import CliRunner
+
+    from covcli.cli import _app_for, app
+
+    runner = CliRunner()
+    for name in [c.name for c in app.registered_commands]:
+        assert _app_for([name, "--help"]) is not app
+        alone = runner.invoke(_app_for([name]), [name, "--help"], prog_name="covcli")
+        whole = runner.invoke(app, [name, "--help"], prog_name="covcli")
+        assert alone.exit_code == whole.exit_code == 0
+        assert alone.output == whole.output, name
+    assert _app_for(["--version"]) is app and _app_for(["nope"]) is app and _app_for([]) is app
+    assert isinstance(_app_for(["plan"]), typer.Typer)
+    missing = run_cli("plan")
+    assert missing.exit_code == 2 and missing.stderr.strip() == (
+        "covcli plan: error: Missing argument 'division_file'. (see --help)"
+    )
+    assert run_cli("nope").stderr.strip() == "covcli: error: No such command 'nope'. (see --help)"
+
+
+def test_covcli_alone_prints_the_help(run_cli):
+    bare = run_cli()
+    assert bare.exit_code == 2
+    assert bare.stderr.startswith("Usage: covcli [OPTIONS] COMMAND") and "error" not in bare.stderr
+    assert "movemap" in bare.stderr and "trajectory" in bare.stderr
 
 
 def test_shell_completion_script():

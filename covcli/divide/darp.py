@@ -53,6 +53,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from covcli import CovcliError
+from covcli._arrays import unique
 from covcli.divide import kernels
 from covcli.divide.metrics import gini, size_spread
 from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, MOVE_LENGTH, OPPOSITE
@@ -209,7 +210,7 @@ class _Problem:
         if connected:
             return out
         stray = assignment[(assignment >= 0) & ~reached]
-        for r in np.unique(stray):
+        for r in unique(stray):
             mine = assignment == r
             out[int(r)] = self.connectivity(mine & reached, mine & ~reached, run)
         return out

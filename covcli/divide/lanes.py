@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from covcli._arrays import unique
 from covcli._heap import heap_pop, heap_push
 from covcli._jit import kernel
 from covcli.divide import kernels
@@ -131,7 +132,7 @@ def centred_territories(usable, moves, nx, starts, k: int, rounds: int = CENTRE_
             members = np.flatnonzero(label == i)
             if members.size:
                 moved[i] = members[np.argmax(depth[members])]  # ties: the lowest cell index
-        if np.array_equal(moved, cells) or len(np.unique(moved)) < k:
+        if np.array_equal(moved, cells) or len(unique(moved)) < k:
             break
         cells = moved
     return cells

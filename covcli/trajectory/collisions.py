@@ -24,6 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from covcli._arrays import unique
+
 #: Distances are compared with this slack: robots of one cell's width in neighbouring cells touch
 #: exactly, which is allowed.
 _EPS = 1e-9
@@ -77,7 +79,7 @@ def positions(knots: np.ndarray, times: np.ndarray) -> np.ndarray:
 def _stretches(a: np.ndarray, b: np.ndarray, since: float):
     """Instants where either robot changes velocity from ``since`` on, and the robots' relative
     position there (b - a). The last instant is where both have stopped for good."""
-    times = np.union1d(a[:, 0], b[:, 0])
+    times = unique(np.concatenate((a[:, 0], b[:, 0])))  # np.union1d, without numpy.ma
     times = times[times > since]
     times = np.concatenate([[since], times])
     rel = positions(b, times) - positions(a, times)
