@@ -1251,6 +1251,10 @@ def main(argv: list[str] | None = None) -> None:
     # pydantic would scan every installed distribution's entry points for plugins on first use
     # (about 15 ms of every command); covcli's models need none
     os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "__all__")
+    # covcli's stages do no large linear algebra (k x k systems at most), and OpenBLAS starting a
+    # thread per core on numpy's import costs every command about 0.1 s of CPU (2 cores), which
+    # parallel Makefile loops pay; the user's own setting wins
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
     def stop(code: int):
         # interrupted, as a process of its own: the exit handlers join a worker pool's manager
