@@ -789,6 +789,85 @@ def test_bottleneck_bound_on_a_room_with_a_narrow_door():
     assert d.metrics.cell_difference >= b.spread - 1e-9
 
 
+def test_a_group_of_starts_in_a_room_bounds_the_arenas_mb1():
+    """The report's mb1 experiment (arena at 0.2 m, six-middle-down): robots 0, 1 and 2 start in
+    the room at the bottom, whose two doors let two of them out, and each that leaves holds its
+    way out of the room; the third keeps at most 26 cells where a fair share is 51. The bound of
+    the whole team saw nothing (0); the group's says 30, and covcli's division is 3 above it."""
+    from .conftest import ARENA
+
+    mm = movement_map(load_map(ARENA), cell_size=0.2)
+    d = divide(mm, load_map(ARENA).start_sets["six-middle-down"])
+    bound = d.metrics.bound
+    assert bound.cell_difference == 30.0 and bound.robots == [0, 1, 2]
+    assert any("starts of robots 0, 1, 2" in r and "2 disjoint ways out" in r for r in bound.reasons)
+    assert d.metrics.cell_difference >= bound.cell_difference
+    assert "no connected division can do better than 30" in unfair_warning(d)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 2**31), st.integers(2, 12), st.integers(2, 12), st.floats(0.0, 0.4), st.integers(1, 4),
+       st.integers(0, 60))  # fmt: skip
+def test_ball_hops_are_whole_layers_of_a_plain_search(seed, ny, nx, density, n_sources, limit):
+    """The bound's limited breadth-first search: every layer it labels is the plain search's
+    whole layer, it goes on until more than ``limit`` cells are done, and nothing beyond."""
+    from covcli.divide.bound import _ball_hops
+
+    mm = random_map(seed, ny, nx, density)
+    usable, moves = largest_component(mm)
+    cells = np.flatnonzero(usable)
+    if cells.size == 0:
+        return
+    rng = np.random.default_rng(seed % 991)
+    sources = np.sort(rng.choice(cells, min(n_sources, cells.size), replace=False)).astype(np.int64)
+    got = _ball_hops(moves, nx, DX, DY, sources, usable, limit)
+    want = np.full(usable.size, np.inf)
+    for s in sources:
+        order = plain_bfs_order(usable, moves, nx, int(s))
+        hops = {int(s): 0}
+        for v in order[1:]:
+            y, x = divmod(v, nx)
+            hops[v] = 1 + min(hops[t] for k in range(8) if (int(moves[v]) >> k) & 1
+                              for t in [(y + int(MOVE_DY[k])) * nx + x + int(MOVE_DX[k])] if t in hops)  # fmt: skip
+        for v, h in hops.items():
+            want[v] = min(want[v], h)
+    labelled = np.isfinite(got)
+    assert np.array_equal(got[labelled], want[labelled])
+    last = got[labelled].max()
+    assert np.array_equal(labelled, want <= last)  # whole layers, none beyond the last
+    if last < want[np.isfinite(want)].max():  # it stopped: more than `limit` cells were done
+        assert np.count_nonzero(want < last) > limit
+    if last >= 1:  # ... and not a layer earlier
+        assert np.count_nonzero(want < last - 1) <= limit
+
+
+def test_ways_out_on_the_balls_box_equal_the_flow_on_the_whole_map():
+    """The bound's flow runs on the ball's bounding box: the same count as on the whole map."""
+    from covcli.divide.bound import _ways_out
+    from covcli.divide.lanes import _lanes
+    from covcli.grid import OPPOSITE
+
+    steps, opposite = np.arange(8, dtype=np.int64), OPPOSITE.astype(np.int64)
+    for seed in range(40):
+        rng = np.random.default_rng(seed)
+        ny, nx = int(rng.integers(4, 16)), int(rng.integers(4, 16))
+        mm = random_map(seed, ny, nx, float(rng.uniform(0.0, 0.35)))
+        usable, moves = largest_component(mm)
+        cells = np.flatnonzero(usable)
+        if cells.size < 6:
+            continue
+        sources = np.sort(rng.choice(cells, 3, replace=False)).astype(np.int64)
+        is_start = np.zeros(usable.size, bool)
+        is_start[sources] = True
+        dist = kernels.bfs_hops(moves, nx, DX, DY, sources, usable)
+        d = int(rng.integers(1, 4))
+        ball, goal = usable & (dist <= d), usable & (dist == d)
+        if not goal.any():
+            continue
+        _nxt, whole = _lanes(moves, nx, DX, DY, steps, opposite, ball, is_start, sources, goal)
+        assert _ways_out(moves, nx, DX, DY, steps, opposite, ball, is_start, sources, goal) == whole
+
+
 # ------------------------------------------------------------------------------ re-split
 
 

@@ -29,8 +29,9 @@ from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, OPPOSITE, GridGeometry
 
 #: Bumped whenever the division of the same inputs changes (part of the `run` cache key).
 # 4: no diagonal steps out of a start past a neighbouring start (docks); 5: lanes to centres;
-# 6: re-split pairs of regions when the balances end unfair
-STAGE_VERSION = 6
+# 6: re-split pairs of regions when the balances end unfair; 7: the bound's bottleneck for groups
+# of robots starting near each other (a higher bound is also a nearer aim for the finisher)
+STAGE_VERSION = 7
 
 __all__ = [
     "divide",

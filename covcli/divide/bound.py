@@ -23,10 +23,13 @@ robot's start cell. Five facts follow, and each gives a bound that no division c
    a passage half blocked by that start is a single cell for everybody else (the report's
    "robot 5 blocks robots 1 to 3").
 
-4. **Bottlenecks.** Of the robots, only as many can have cells further than D moves from the
-   starts as there are vertex-disjoint paths from the starts to those cells that pass no other
-   start (Menger; a maximum flow, covcli.divide.lanes's kernel with every legal move): a dock in
-   a room whose doors are c cells wide lets c robots out, and the others share the room.
+4. **Bottlenecks.** Of a group of robots, only as many can have cells further than D moves from
+   the group's starts as there are vertex-disjoint paths from those starts to those cells that
+   pass no other start (Menger; a maximum flow, covcli.divide.lanes's kernel with every legal
+   move), and each of them holds at least D cells within the ball on its way out: a dock in a
+   room whose doors are c cells wide lets c robots out, and the others share what is left of the
+   room. The groups are the whole team and robots that start near each other (three robots in a
+   room of the arena with two doors: one of them keeps part of the room).
 5. **Robots fenced in by starts with one way out.** When the only free neighbour of several
    robots' start cells is the same cell, all but one of them keep just their start cell.
 
@@ -443,10 +446,21 @@ def spread_bound(usable, moves, nx, dx, dy, starts, targets) -> SpreadBound:
             )
             named.update(fenced[1])
         if spread_neck > max(spread_relax, spread_cut, spread_piece, spread_fenced) + 1e-9:
-            reasons.append(
-                f"within {neck[0]} moves of the starts there are {neck[1]} cells, and only {neck[2]} of the "
-                f"{n_robots} robots can have cells further away ({neck[2]} disjoint ways out), so the others share those cells"
+            d, inside, out, group = neck
+            whose = (
+                "the starts"
+                if len(group) == n_robots
+                else f"the starts of robots {', '.join(map(str, group))}"
             )
+            of = f"the {n_robots} robots" if len(group) == n_robots else f"these {len(group)} robots"
+            ways = "way" if out == 1 else "ways"
+            reasons.append(
+                f"within {d} moves of {whose} there are {inside} cells (other robots' starts aside), and only {out} "
+                f"of {of} can have cells further away ({out} disjoint {ways} out, each taking {d} of those cells), "
+                "so the others share what is left"
+            )
+            if len(group) < n_robots:
+                named.update(group)
         if spread_cut > spread_relax + 1e-9 and spread_cut >= spread_piece - 1e-9:
             y, x = divmod(v_big, nx)
             reasons.append(
@@ -462,70 +476,172 @@ def spread_bound(usable, moves, nx, dx, dy, starts, targets) -> SpreadBound:
 #: The bottleneck search runs while robots x cells of the balls, summed over the distances tried,
 #: stays below this (each distance is one maximum flow of up to one search of the ball per robot).
 NECK_WORK = 20_000_000
-#: ... and tries at most this many distances.
+#: ... and tries at most this many distances for the whole team, and for each group of robots.
 NECK_TRIES = 8
+NECK_GROUP_TRIES = 4
+#: Groups of robots starting near each other: each robot with its nearest 1 .. NECK_GROUP - 1 others.
+NECK_GROUP = 8
+
+
+@kernel
+def _ball_hops(moves, nx, dx, dy, sources, passable, limit):
+    """Breadth-first number of moves from the nearest source over the legal moves, for the whole
+    layers up to the first one after ``limit`` cells have been reached (inf beyond them)."""
+    n = moves.shape[0]
+    dist = np.full(n, np.inf)
+    queue = np.empty(n, dtype=np.int64)
+    tail = 0
+    for s in sources:
+        if passable[s] and dist[s] == np.inf:
+            dist[s] = 0.0
+            queue[tail] = s
+            tail += 1
+    head = 0
+    layer = 0.0
+    while head < tail:
+        v = queue[head]
+        if dist[v] > layer:  # every cell of the next layer is labelled once this layer is done
+            layer = dist[v]
+            if head > limit:
+                break
+        head += 1
+        m = moves[v]
+        for k in range(8):
+            if (m >> k) & 1:
+                t = v + dy[k] * nx + dx[k]
+                if passable[t] and dist[t] == np.inf:
+                    dist[t] = dist[v] + 1.0
+                    queue[tail] = t
+                    tail += 1
+    return dist
+
+
+def _start_groups(starts, nx: int, n_cells: int) -> list[tuple[int, ...]]:
+    """The whole team, then groups of robots that start near each other (each robot with its
+    nearest few), the most crowded first: the disc around a group holding fewer cells than its
+    robots' shares is where some of them may be unable to get out."""
+    n = len(starts)
+    xy = np.stack([starts % nx, starts // nx], axis=1).astype(float)
+    share = n_cells / n
+    crowd: dict[tuple[int, ...], float] = {}
+    for r in range(n):
+        d2 = ((xy - xy[r]) ** 2).sum(axis=1)
+        order = np.lexsort((np.arange(n), d2))
+        for j in range(2, min(n, NECK_GROUP + 1)):
+            group = tuple(sorted(int(i) for i in order[:j]))
+            value = math.pi * float(d2[order[j - 1]]) / (j * share)
+            crowd[group] = min(crowd.get(group, math.inf), value)
+    return [tuple(range(n))] + sorted(crowd, key=lambda g: (crowd[g], len(g), g))
 
 
 def _bottleneck_bound(usable, moves, nx, dx, dy, starts, targets, total, equal, is_start):
-    """(spread bound, (D, cells within D, robots that can get further)) of fact 4 in the module
-    docstring, for the distances D whose ring of cells is narrow."""
-    from covcli.divide.lanes import _lanes
+    """(spread bound, (D, cells within D, robots that can get further, the group's robots)) of
+    fact 4 in the module docstring, for the whole team and for groups of robots that start near
+    each other, at the distances D whose ring of cells is narrow.
 
+    Within D moves of the group's starts, a robot of the group whose region reaches further holds
+    at least D cells there (one at each distance 0 .. D - 1 on its way out), and the other robots'
+    starts there are theirs; the robots that stay share what is left."""
     n = len(starts)
     best = (-math.inf, None)
     if n < 2:
         return best
-    dist = _hops_from_all(moves, nx, dx, dy, usable, starts)
-    reach = usable & np.isfinite(dist)
-    if not reach.any():
-        return best
-    hops = dist[reach].astype(np.int64)
-    ring = np.bincount(hops)  # cells at each distance: every way out of the ball crosses its ring
-    within = np.cumsum(ring)
-    # try the distances whose ring is narrow (fewer than 4 cells per robot; a cut inside the ball
-    # is narrower still) and the powers of two, the narrowest ring first, and only where the ball
-    # is small enough to matter
-    wanted = {d for d in range(2, len(ring)) if ring[d] < 4 * n} | {
-        2**i for i in range(1, 30) if 2**i < len(ring)
-    }
-    candidates = sorted((int(ring[d]), d) for d in wanted)
     all_moves = np.arange(8, dtype=np.int64)
     opposite = OPPOSITE.astype(np.int64)
     work = 0
-
-    def value_of(inside, out):
-        stay = n - out
-        room = inside - out  # the robots that stay hold at most the cells within D but the others' starts
-        if equal:
-            q = math.floor(room / stay + 1e-9)
-            return math.ceil((total - q) / (n - 1) - 1e-9) - q
-        low = sorted(targets)[:stay]
-        return (sum(low) - room) / stay * n / (n - 1)  # the staying robots' mean shortfall, at least
-
-    tried = 0
-    for _width, d in candidates:
-        inside = int(within[d - 1])
-        if value_of(inside, 1) <= max(best[0], 1.0) + 1e-9:
-            continue  # even if only one robot got out the ball would not bound anything
-        tried += 1
-        work += n * int(within[d])
-        if tried > NECK_TRIES or work > NECK_WORK:
+    biggest = max(targets)
+    for group in _start_groups(starts, nx, total):
+        if work > NECK_WORK:
             break
-        # every way out crosses the ring at distance d: the flow need only look inside the ball
-        ball = reach & (dist <= d)
-        goal = reach & (dist == d)
-        _nxt, out = _lanes(moves, nx, dx, dy, all_moves, opposite, ball, is_start, starts, goal)
-        if n - out >= 1:
-            value = value_of(inside, out)
-            if value > best[0] + 1e-9:
-                best = (value, (d, inside, out))
+        size = len(group)
+        mine = np.asarray(group, dtype=np.int64)
+        sources = starts[mine]
+        others = np.ones(n, dtype=np.bool_)
+        others[mine] = False
+        low_targets = sorted(targets[i] for i in group)
+
+        # the ball need only reach as far as the group's shares (a larger one bounds nothing)
+        limit = int(math.ceil(size * biggest + 1))
+        dist = _ball_hops(moves, nx, dx, dy, sources, usable, limit)
+        reach = usable & np.isfinite(dist)
+        work += int(np.count_nonzero(reach)) + usable.size // 16
+        ring = np.bincount(dist[reach].astype(np.int64))
+        within = np.cumsum(ring)
+        others_at = dist[starts[others]]
+        others_at = others_at[np.isfinite(others_at)].astype(np.int64)
+        others_within = np.cumsum(np.bincount(others_at, minlength=len(ring))[: len(ring)])
+        # the narrow rings, narrowest first: for the team, fewer than 4 cells per robot (a cut
+        # inside the ball is narrower still) and the powers of two; for a smaller group, fewer than
+        # 2 cells per robot (its balls are many, and on open ground wide)
+        if size == n:
+            wanted = {d for d in range(2, len(ring)) if ring[d] < 4 * size} | {
+                2**i for i in range(1, 30) if 2**i < len(ring)
+            }
+        else:
+            wanted = {d for d in range(2, len(ring)) if ring[d] < 2 * size}
+        candidates = sorted((int(ring[d]), d) for d in wanted)
+        tries = 0
+        for _width, d in candidates:
+            inside = int(within[d - 1] - others_within[d - 1])
+            # someone owns the cells beyond the ball: for the whole team, one robot at least leaves
+            least = 1 if size == n and within[d - 1] < total else 0
+            if _neck_value(inside, least, d, low_targets, n, total, equal, least) <= max(best[0], 1.0) + 1e-9:
+                continue  # even if no more robots got out the ball would not bound anything
+            tries += 1
+            work += size * int(within[d])
+            if tries > (NECK_TRIES if size == n else NECK_GROUP_TRIES) or work > NECK_WORK:
+                break
+            # every way out crosses the ring at distance d: the flow need only look inside the ball
+            ball = reach & (dist <= d)
+            goal = reach & (dist == d)
+            out = _ways_out(moves, nx, dx, dy, all_moves, opposite, ball, is_start, sources, goal)
+            if out < size:
+                value = _neck_value(inside, out, d, low_targets, n, total, equal, least)
+                if value > best[0] + 1e-9:
+                    best = (value, (d, inside, out, group))
     return best
 
 
-def _hops_from_all(moves, nx, dx, dy, usable, starts) -> np.ndarray:
-    from covcli.divide import kernels
+def _neck_value(
+    inside: int, out: int, d: int, low_targets: list[float], n: int, total: int, equal: bool, least: int
+) -> float:
+    """Fact 4's bound when ``inside`` cells lie within d - 1 moves of a group's starts (the other
+    robots' starts aside) and at least ``least``, at most ``out`` of its robots get further: the
+    least over how many do. ``low_targets``: the group's targets, smallest first."""
+    size = len(low_targets)
+    value = math.inf
+    for leaving in range(least, min(out, size - 1) + 1):
+        stay = size - leaving
+        room = inside - leaving * d  # each robot that leaves holds d cells of the ball
+        if equal:
+            q = math.floor(room / stay + 1e-9)  # the smallest staying region holds at most q
+            v = math.ceil((total - q) / (n - 1) - 1e-9) - q
+        else:
+            v = (sum(low_targets[:stay]) - room) / stay * n / (n - 1)  # their mean shortfall, at least
+        value = min(value, v)
+    return value
 
-    return kernels.bfs_hops(moves, nx, dx, dy, np.asarray(starts, dtype=np.int64), usable)
+
+def _ways_out(moves, nx, dx, dy, steps, opposite, ball, is_start, sources, goal) -> int:
+    """The number of vertex-disjoint paths from the sources to the goal cells inside the ball
+    (lanes.py's flow), run on the ball's bounding box with a margin of one cell, so that a small
+    ball on a large map costs its own size."""
+    from covcli.divide.lanes import _lanes
+
+    ny = ball.size // nx
+    ys, xs = np.divmod(np.flatnonzero(ball), nx)
+    y0, y1 = max(int(ys.min()) - 1, 0), min(int(ys.max()) + 2, ny)
+    x0, x1 = max(int(xs.min()) - 1, 0), min(int(xs.max()) + 2, nx)
+    width = x1 - x0
+
+    def crop(a):
+        return np.ascontiguousarray(a.reshape(ny, nx)[y0:y1, x0:x1]).ravel()
+
+    local = (sources // nx - y0) * width + (sources % nx - x0)
+    _nxt, out = _lanes(
+        crop(moves), width, dx, dy, steps, opposite, crop(ball), crop(is_start), local, crop(goal)
+    )
+    return int(out)
 
 
 def _robots_in_part(usable, moves, nx, dx, dy, starts, v, without, member) -> list[int]:
