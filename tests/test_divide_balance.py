@@ -811,8 +811,6 @@ def test_a_group_of_starts_in_a_room_bounds_the_arenas_mb1():
 def test_ball_hops_are_whole_layers_of_a_plain_search(seed, ny, nx, density, n_sources, limit):
     """The bound's limited breadth-first search: every layer it labels is the plain search's
     whole layer, it goes on until more than ``limit`` cells are done, and nothing beyond."""
-    from covcli.divide.bound import _ball_hops
-
     mm = random_map(seed, ny, nx, density)
     usable, moves = largest_component(mm)
     cells = np.flatnonzero(usable)
@@ -820,7 +818,7 @@ def test_ball_hops_are_whole_layers_of_a_plain_search(seed, ny, nx, density, n_s
         return
     rng = np.random.default_rng(seed % 991)
     sources = np.sort(rng.choice(cells, min(n_sources, cells.size), replace=False)).astype(np.int64)
-    got = _ball_hops(moves, nx, DX, DY, sources, usable, limit)
+    got = kernels.bfs_hops_within(moves, nx, DX, DY, sources, usable, limit)
     want = np.full(usable.size, np.inf)
     for s in sources:
         order = plain_bfs_order(usable, moves, nx, int(s))

@@ -46,6 +46,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from covcli._jit import kernel
+from covcli.divide import kernels
 from covcli.grid import OPPOSITE
 
 
@@ -483,39 +484,6 @@ NECK_GROUP_TRIES = 4
 NECK_GROUP = 8
 
 
-@kernel
-def _ball_hops(moves, nx, dx, dy, sources, passable, limit):
-    """Breadth-first number of moves from the nearest source over the legal moves, for the whole
-    layers up to the first one after ``limit`` cells have been reached (inf beyond them)."""
-    n = moves.shape[0]
-    dist = np.full(n, np.inf)
-    queue = np.empty(n, dtype=np.int64)
-    tail = 0
-    for s in sources:
-        if passable[s] and dist[s] == np.inf:
-            dist[s] = 0.0
-            queue[tail] = s
-            tail += 1
-    head = 0
-    layer = 0.0
-    while head < tail:
-        v = queue[head]
-        if dist[v] > layer:  # every cell of the next layer is labelled once this layer is done
-            layer = dist[v]
-            if head > limit:
-                break
-        head += 1
-        m = moves[v]
-        for k in range(8):
-            if (m >> k) & 1:
-                t = v + dy[k] * nx + dx[k]
-                if passable[t] and dist[t] == np.inf:
-                    dist[t] = dist[v] + 1.0
-                    queue[tail] = t
-                    tail += 1
-    return dist
-
-
 def _start_groups(starts, nx: int, n_cells: int) -> list[tuple[int, ...]]:
     """The whole team, then groups of robots that start near each other (each robot with its
     nearest few), the most crowded first: the disc around a group holding fewer cells than its
@@ -562,7 +530,7 @@ def _bottleneck_bound(usable, moves, nx, dx, dy, starts, targets, total, equal, 
 
         # the ball need only reach as far as the group's shares (a larger one bounds nothing)
         limit = int(math.ceil(size * biggest + 1))
-        dist = _ball_hops(moves, nx, dx, dy, sources, usable, limit)
+        dist = kernels.bfs_hops_within(moves, nx, dx, dy, sources, usable, limit)
         reach = usable & np.isfinite(dist)
         work += int(np.count_nonzero(reach)) + usable.size // 16
         ring = np.bincount(dist[reach].astype(np.int64))
@@ -732,7 +700,5 @@ def _search(ok, lo: float, hi: float, up: bool) -> float:
 
 
 def _hops_from(moves, nx, dx, dy, usable, starts) -> np.ndarray:
-    from covcli.divide import kernels
-
     d = kernels.bfs_hops(moves, nx, dx, dy, np.asarray(starts, dtype=np.int64), usable)
     return np.where(np.isfinite(d), d, 0).astype(np.int64)

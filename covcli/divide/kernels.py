@@ -243,6 +243,13 @@ def boundary_counts(assign, moves, nx, dx, dy, n_robots):
 def bfs_hops(moves, nx, dx, dy, sources, passable):
     """Breadth-first number of moves from the nearest source cell over the legal moves (the
     report's BFS distances of eq. 3.10); inf where unreached."""
+    return bfs_hops_within(moves, nx, dx, dy, sources, passable, moves.shape[0])
+
+
+@kernel
+def bfs_hops_within(moves, nx, dx, dy, sources, passable, limit):
+    """:func:`bfs_hops` for the whole layers up to the first one after more than ``limit`` cells
+    have been searched (inf beyond them): a ball around the sources at the cost of its size."""
     n = moves.shape[0]
     dist = np.full(n, INF)
     queue = np.empty(n, dtype=np.int64)
@@ -253,8 +260,13 @@ def bfs_hops(moves, nx, dx, dy, sources, passable):
             queue[tail] = s
             tail += 1
     head = 0
+    layer = 0.0
     while head < tail:
         v = queue[head]
+        if dist[v] > layer:  # every cell of the next layer is labelled once this layer is done
+            layer = dist[v]
+            if head > limit:
+                break
         head += 1
         m = moves[v]
         for k in range(8):
