@@ -228,8 +228,8 @@ class DivisionMetrics(_Strict):
     bound: DivisionBound | None = None
     strategy: str | None = Field(
         default=None,
-        description="how the result came about: darp, darp + repair, '<start> + balance', or '<start> + balance + "
-        "re-split + balance'",
+        description="how the result came about: darp, darp + repair, '<start> + balance', then possibly "
+        "' + re-split + balance' and ' + anneal + balance'",
     )
     steps: list[DivisionStep] | None = None
 

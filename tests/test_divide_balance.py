@@ -965,3 +965,91 @@ def test_regions_beside_match_a_plain_look_around(case, n_robots, seed):
                 if a[ty * nx + tx] >= 0:
                     plain[a[ty * nx + tx]] = True
     assert np.array_equal(_regions_beside(a, nx, cells, n_robots), plain)
+
+
+# ------------------------------------------------------------------------------ anneal
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(small_maps, st.integers(2, 5), st.integers(0, 2**31))
+def test_anneals_contiguity_test_matches_a_plain_search(case, n_robots, seed):
+    """_stays_joined (x's neighbours still joined inside their region once x has left it) against
+    a plain search of the whole region under the crossing rule, for every border cell."""
+    from covcli.divide.anneal import _joins, _stays_joined
+
+    found = case_with_starts(case, n_robots)
+    if found is None:
+        return
+    mm, usable, moves, starts = found
+    nx = mm.grid.nx
+    a, _e0 = voronoi_start(mm, usable, moves, starts)
+    if a is None:
+        return
+    moves2d = moves.reshape(-1, nx)
+    mark = np.zeros(a.size, np.int64)
+    queue = np.empty(a.size, np.int64)
+    rng = np.random.default_rng(seed)
+    stamp = 0
+    checked = 0
+    for x in rng.permutation(np.flatnonzero(usable)):
+        x = int(x)
+        if x in set(starts.tolist()):
+            continue
+        y, cx = divmod(x, nx)
+        others = {int(a[(y + MOVE_DY[k]) * nx + cx + MOVE_DX[k]]) for k in range(8) if (int(moves[x]) >> k) & 1}
+        others.discard(int(a[x]))
+        others.discard(-1)
+        for b in sorted(others):
+            own = int(a[x])
+            trial = a.copy()
+            trial[x] = b
+            stamp += 1
+            got = _stays_joined(trial, moves, nx, DX, DY, x, own, stamp, mark, queue, a.size)
+            plain = ref_region_reached(trial, moves2d, own, int(starts[own])).sum() == np.count_nonzero(trial == own)
+            assert got == plain, (x, own, b)
+            joins = _joins(trial, moves, nx, DX, DY, x, b)
+            assert joins == any(
+                (int(moves[x]) >> k) & 1 and trial[(y + MOVE_DY[k]) * nx + cx + MOVE_DX[k]] == b
+                and not ref_crossing(trial, moves2d, nx, x, k)
+                for k in range(8)
+            )
+            checked += 1
+        if checked > 40:
+            break
+
+
+@settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(small_maps, st.integers(2, 6), st.integers(0, 100))
+def test_anneal_keeps_every_invariant_and_never_makes_it_worse(case, n_robots, seed):
+    from covcli.divide.anneal import anneal
+
+    found = case_with_starts(case, n_robots)
+    if found is None:
+        return
+    mm, usable, moves, starts = found
+    nx = mm.grid.nx
+    a, _e0 = voronoi_start(mm, usable, moves, starts)
+    if a is None:
+        return
+    targets = np.full(n_robots, usable.sum() / n_robots)
+    before = np.bincount(a[a >= 0], minlength=n_robots)
+    b, taken = anneal(a, moves, nx, starts, targets, proposals=20 * int(usable.sum()), seed=seed)
+    assert taken >= 0
+    assert np.array_equal(b >= 0, usable), "cells appeared or vanished"
+    assert np.array_equal(b[starts], np.arange(n_robots)), "a start changed hands"
+    assert all_connected(b, moves, nx, starts)
+    after = np.bincount(b[b >= 0], minlength=n_robots)
+    assert size_spread(after, targets) <= size_spread(before, targets) + 1e-9
+
+
+def test_anneal_makes_a_maze_dock_fair(shared_maps):
+    """Moving AI maze-32-32-4 with 4 robots side by side (bench_divide_maps.py's dock, seed 1):
+    every balance and the re-split end 9 cells apart; the anneal, then the balance, 1 (fair)."""
+    mm = movement_map(load_map(shared_maps / "movingai" / "maze-32-32-4.map"), cell_size=1.0, robot_radius=0.25)
+    starts = [(6.5 + i, 19.5, 90.0) for i in range(4)]
+    m = divide(mm, starts).metrics
+    assert m.fair and m.cell_difference <= 1
+    assert m.strategy.endswith(" + anneal + balance")
+    names = [step.name for step in m.steps]
+    assert names[-2:] == ["anneal", "balance"]
+    assert divide(mm, starts, params=DarpParams(repair=False)).metrics.steps[-1].name == "darp"

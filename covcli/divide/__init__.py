@@ -2,8 +2,9 @@
 
 :func:`divide` validates the robots' starts and shares against a movement map, runs the loop of
 ``darp.py`` and returns a ``covcli.division`` artefact. ``metrics.py`` holds the fairness measures,
-``balance.py``, ``resplit.py``, ``bound.py`` and ``portfolio.py`` covcli's steps after the iterations (a balance
-of the cells, re-splits of pairs of regions, the bound on fairness, restarts), ``kernels.py`` the numba searches.
+``balance.py``, ``resplit.py``, ``anneal.py``, ``bound.py`` and ``portfolio.py`` covcli's steps after the
+iterations (a balance of the cells, re-splits of pairs of regions, an annealed flip chain, the bound on fairness,
+restarts), ``kernels.py`` the numba searches.
 """
 
 from __future__ import annotations
@@ -30,8 +31,9 @@ from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, OPPOSITE, GridGeometry
 #: Bumped whenever the division of the same inputs changes (part of the `run` cache key).
 # 4: no diagonal steps out of a start past a neighbouring start (docks); 5: lanes to centres;
 # 6: re-split pairs of regions when the balances end unfair; 7: the bound's bottleneck for groups
-# of robots starting near each other (a higher bound is also a nearer aim for the finisher)
-STAGE_VERSION = 7
+# of robots starting near each other (a higher bound is also a nearer aim for the finisher);
+# 8: the anneal when the result misses the aim and the bound does not prove it unfair
+STAGE_VERSION = 8
 
 __all__ = [
     "divide",

@@ -22,7 +22,13 @@ Table 3.2 by itself. When it stalls instead, :class:`Finisher` takes over:
 5. **re-split** (resplit.py) when that result still misses the aim: pairs of adjacent regions
    split again along an st-ordering of their union, any size the union allows, then the balance
    again; repeated (``RESPLIT_PASSES``) while the division gets fairer. The strategy then ends
-   in "+ re-split + balance".
+   in "+ re-split + balance";
+6. **anneal** (anneal.py) when the result still misses the aim and the bound does not prove
+   that no fair division exists: single boundary cells flipped between regions with uphill
+   steps allowed (a flip chain with simulated annealing), which reshapes regions that no
+   transfer of the balance could change (one-cell lanes side by side), then the balance again.
+   At most ``ANNEAL_PROPOSALS`` proposals per cell and ``ANNEAL_MAX`` in all; kept when fairer.
+   The strategy then ends in "+ anneal + balance".
 
 Every step is recorded (:class:`Step`), with what it started from, and the artefact names the
 starting division that won. ``--no-repair`` switches all of this off: the report's loop alone.
@@ -36,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from covcli.divide import kernels
+from covcli.divide.anneal import anneal
 from covcli.divide.balance import MAX_WORK, balance, join_strays
 from covcli.divide.growth import balanced_growth
 from covcli.divide.lanes import lane_division
@@ -62,6 +69,14 @@ CENTRED = "lanes to centres"
 #: by side, under a minute; smaller maps never reach it).
 RESPLIT_PASSES = 4
 RESPLIT_CELLS = 30_000_000
+#: Proposals of the anneal per free cell, per robot (the borders it draws from grow with the
+#: robots) and in all; about 0.5 us each here. Measured on the docks of 32 robots of den520d,
+#: AR0205SR and random-64-10 % (323 -> 1, 175 -> 0, 41 -> 6-10 cells apart): 300 per cell are
+#: not enough, 1,000 are; the per-robot bound keeps the mazes of 512 x 512 (129,000 cells, 4-16
+#: robots, where it found nothing) within their time.
+ANNEAL_PROPOSALS = 1000
+ANNEAL_PER_ROBOT = 1_000_000
+ANNEAL_MAX = 30_000_000
 
 
 @dataclass
@@ -136,8 +151,11 @@ class Finisher:
             return DarpResult(candidate, np.zeros(p.n_robots), iterations, False, math.nan, self.plan[-1], False,
                               bound=self.bound, steps=steps)  # fmt: skip
         a, moved, strategy = best[1], best[3], f"{best[2]} + balance"
-        if best[0][0] > aim + 1e-9:
-            a, moved, strategy = self._resplit(a, best[0], best[4], aim, steps, moved, strategy)
+        score = best[0]
+        if score[0] > aim + 1e-9:
+            a, score, moved, strategy = self._resplit(a, score, best[4], aim, steps, moved, strategy)
+        if score[0] > aim + 1e-9 and self.bound.spread <= self._fair_limit() + 1e-9:
+            a, score, moved, strategy = self._anneal(a, score, best[4], aim, steps, moved, strategy, params.seed)
         reached, connected = p.regions(a)
         sizes = np.bincount(a[a >= 0], minlength=p.n_robots).astype(float)
         spread = size_spread(sizes, p.targets)
@@ -173,7 +191,26 @@ class Finisher:
             strategy = f"{strategy.removesuffix(' + re-split + balance')} + re-split + balance"
             if score[0] <= aim + 1e-9:
                 break
-        return a, moved, strategy
+        return a, score, moved, strategy
+
+    def _anneal(self, a, score, e0, aim, steps, moved, strategy, seed):
+        """Step 6 of the module docstring: anneal the fairest result, balance it again, and keep
+        that when it is fairer. Two steps of the artefact."""
+        p = self.p
+        n_cells = max(int(np.count_nonzero(p.free)), 1)
+        proposals = min(ANNEAL_PROPOSALS * n_cells, ANNEAL_PER_ROBOT * p.n_robots, ANNEAL_MAX)
+        b, taken = anneal(a, p.moves, p.nx, p.starts, p.targets, proposals=proposals, seed=seed)
+        cells = int(np.count_nonzero(b != a))
+        steps.append(Step("anneal", strategy.rsplit(" + ", 1)[-1], taken, cells, self._spread(b)))
+        result = balance(b, p.moves, p.nx, p.starts, p.targets, e0, aim)
+        steps.append(Step("balance", "anneal", result.transfers, result.moved, result.spread))
+        if not p.regions(result.assignment)[1]:
+            return a, score, moved, strategy  # never seen (both steps keep every region joined)
+        sizes = np.bincount(result.assignment[result.assignment >= 0], minlength=p.n_robots)
+        new = (round(result.spread, 9), round(float(np.sum((sizes - p.targets) ** 2)), 6))
+        if new >= score:
+            return a, score, moved, strategy
+        return result.assignment, new, moved + cells + result.moved, f"{strategy} + anneal + balance"
 
     def _starts(self, candidate, params):
         """(name, assignment, distances that order the balance's cells, listed): the loop's
@@ -217,6 +254,10 @@ class Finisher:
         a = kernels.assign_offsets(e0, np.zeros(p.n_robots), np.ones((1, 1)), False, p.candidates)
         a[p.starts] = np.arange(p.n_robots)
         return a
+
+    def _fair_limit(self) -> float:
+        """Table 3.2's largest finite allowed difference: a division within it is fair."""
+        return max((s.allowed for s in self.plan if not math.isinf(s.allowed)), default=float(self.d0))
 
     def _spread(self, a) -> float:
         sizes = np.bincount(a[a >= 0], minlength=self.p.n_robots)
