@@ -996,7 +996,9 @@ def test_anneals_contiguity_test_matches_a_plain_search(case, n_robots, seed):
         if x in set(starts.tolist()):
             continue
         y, cx = divmod(x, nx)
-        others = {int(a[(y + MOVE_DY[k]) * nx + cx + MOVE_DX[k]]) for k in range(8) if (int(moves[x]) >> k) & 1}
+        others = {
+            int(a[(y + MOVE_DY[k]) * nx + cx + MOVE_DX[k]]) for k in range(8) if (int(moves[x]) >> k) & 1
+        }
         others.discard(int(a[x]))
         others.discard(-1)
         for b in sorted(others):
@@ -1005,11 +1007,14 @@ def test_anneals_contiguity_test_matches_a_plain_search(case, n_robots, seed):
             trial[x] = b
             stamp += 1
             got = _stays_joined(trial, moves, nx, DX, DY, x, own, stamp, mark, queue, a.size)
-            plain = ref_region_reached(trial, moves2d, own, int(starts[own])).sum() == np.count_nonzero(trial == own)
+            plain = ref_region_reached(trial, moves2d, own, int(starts[own])).sum() == np.count_nonzero(
+                trial == own
+            )
             assert got == plain, (x, own, b)
             joins = _joins(trial, moves, nx, DX, DY, x, b)
             assert joins == any(
-                (int(moves[x]) >> k) & 1 and trial[(y + MOVE_DY[k]) * nx + cx + MOVE_DX[k]] == b
+                (int(moves[x]) >> k) & 1
+                and trial[(y + MOVE_DY[k]) * nx + cx + MOVE_DX[k]] == b
                 and not ref_crossing(trial, moves2d, nx, x, k)
                 for k in range(8)
             )
@@ -1045,7 +1050,9 @@ def test_anneal_keeps_every_invariant_and_never_makes_it_worse(case, n_robots, s
 def test_anneal_makes_a_maze_dock_fair(shared_maps):
     """Moving AI maze-32-32-4 with 4 robots side by side (bench_divide_maps.py's dock, seed 1):
     every balance and the re-split end 9 cells apart; the anneal, then the balance, 1 (fair)."""
-    mm = movement_map(load_map(shared_maps / "movingai" / "maze-32-32-4.map"), cell_size=1.0, robot_radius=0.25)
+    mm = movement_map(
+        load_map(shared_maps / "movingai" / "maze-32-32-4.map"), cell_size=1.0, robot_radius=0.25
+    )
     starts = [(6.5 + i, 19.5, 90.0) for i in range(4)]
     m = divide(mm, starts).metrics
     assert m.fair and m.cell_difference <= 1

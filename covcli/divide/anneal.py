@@ -77,12 +77,11 @@ def _stays_joined(assign, moves, nx, dx, dy, x, region, stamp, mark, queue, limi
     for k in range(8):
         if (m >> k) & 1:
             t = x + dy[k] * nx + dx[k]
-            if assign[t] == region:
-                if mark[t] != -stamp:
-                    mark[t] = -stamp  # "a neighbour still to meet"
-                    need += 1
-                    if first < 0:
-                        first = t
+            if assign[t] == region and mark[t] != -stamp:
+                mark[t] = -stamp  # "a neighbour still to meet"
+                need += 1
+                if first < 0:
+                    first = t
     if need <= 1:
         return True
     head = 0

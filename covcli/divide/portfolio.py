@@ -155,7 +155,9 @@ class Finisher:
         if score[0] > aim + 1e-9:
             a, score, moved, strategy = self._resplit(a, score, best[4], aim, steps, moved, strategy)
         if score[0] > aim + 1e-9 and self.bound.spread <= self._fair_limit() + 1e-9:
-            a, score, moved, strategy = self._anneal(a, score, best[4], aim, steps, moved, strategy, params.seed)
+            a, score, moved, strategy = self._anneal(
+                a, score, best[4], aim, steps, moved, strategy, params.seed
+            )
         reached, connected = p.regions(a)
         sizes = np.bincount(a[a >= 0], minlength=p.n_robots).astype(float)
         spread = size_spread(sizes, p.targets)
