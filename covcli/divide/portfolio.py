@@ -23,8 +23,8 @@ Table 3.2 by itself. When it stalls instead, :class:`Finisher` takes over:
    split again along an st-ordering of their union, any size the union allows, then the balance
    again; repeated (``RESPLIT_PASSES``) while the division gets fairer. The strategy then ends
    in "+ re-split + balance";
-6. **anneal** (anneal.py) when the result still misses the aim and the bound does not prove
-   that no fair division exists: single boundary cells flipped between regions with uphill
+6. **anneal** (anneal.py) when the result is still unfair (beyond Table 3.2's largest allowed
+   difference) and the bound does not prove that no fair division exists: single boundary cells flipped between regions with uphill
    steps allowed (a flip chain with simulated annealing), which reshapes regions that no
    transfer of the balance could change (one-cell lanes side by side), then the balance again.
    At most ``ANNEAL_PROPOSALS`` proposals per cell and ``ANNEAL_MAX`` in all; kept when fairer.
@@ -154,7 +154,8 @@ class Finisher:
         score = best[0]
         if score[0] > aim + 1e-9:
             a, score, moved, strategy = self._resplit(a, score, best[4], aim, steps, moved, strategy)
-        if score[0] > aim + 1e-9 and self.bound.spread <= self._fair_limit() + 1e-9:
+        limit = self._fair_limit()
+        if score[0] > max(aim, limit) + 1e-9 and self.bound.spread <= limit + 1e-9:
             a, score, moved, strategy = self._anneal(
                 a, score, best[4], aim, steps, moved, strategy, params.seed
             )
