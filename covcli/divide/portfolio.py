@@ -27,8 +27,9 @@ Table 3.2 by itself. When it stalls instead, :class:`Finisher` takes over:
    difference) and the bound does not prove that no fair division exists: single boundary cells flipped between regions with uphill
    steps allowed (a flip chain with simulated annealing), which reshapes regions that no
    transfer of the balance could change (one-cell lanes side by side), then the balance again.
-   At most ``ANNEAL_PROPOSALS`` proposals per cell and ``ANNEAL_MAX`` in all; kept when fairer.
-   The strategy then ends in "+ anneal + balance".
+   At most ``ANNEAL_PROPOSALS`` proposals per cell, ``ANNEAL_PER_ROBOT`` per robot and
+   ``ANNEAL_MAX`` in all; kept when fairer, and repeated from there (``ANNEAL_PASSES``) while
+   that helps and the division is still unfair. The strategy then ends in "+ anneal + balance".
 
 Every step is recorded (:class:`Step`), with what it started from, and the artefact names the
 starting division that won. ``--no-repair`` switches all of this off: the report's loop alone.
@@ -69,14 +70,17 @@ CENTRED = "lanes to centres"
 #: by side, under a minute; smaller maps never reach it).
 RESPLIT_PASSES = 4
 RESPLIT_CELLS = 30_000_000
-#: Proposals of the anneal per free cell, per robot (the borders it draws from grow with the
-#: robots) and in all; about 0.5 us each here. Measured on the docks of 32 robots of den520d,
-#: AR0205SR and random-64-10 % (323 -> 1, 175 -> 0, 41 -> 6-10 cells apart): 300 per cell are
-#: not enough, 1,000 are; the per-robot bound keeps the mazes of 512 x 512 (129,000 cells, 4-16
-#: robots, where it found nothing) within their time.
-ANNEAL_PROPOSALS = 1000
+#: Proposals of one anneal per free cell and per robot (the borders it draws from grow with
+#: the robots), and of all the passes together; about 0.5 us each here. Measured on the docks
+#: of 32 robots of den520d, AR0205SR and random-64-10 % (323 -> 1, 175 -> 0, 41 -> 4-10 cells
+#: apart): 300 per cell are not enough, 1,000 make the first two fair, 3,000 and a second pass
+#: the third on most seeds; the per-robot bound keeps the mazes of 512 x 512 (129,000 cells,
+#: 4-16 robots, where it finds nothing) within their time.
+ANNEAL_PROPOSALS = 3000
 ANNEAL_PER_ROBOT = 1_000_000
 ANNEAL_MAX = 30_000_000
+#: Anneals at most, each from the result of the one before, while they make it fairer.
+ANNEAL_PASSES = 3
 
 
 @dataclass
@@ -197,23 +201,35 @@ class Finisher:
         return a, score, moved, strategy
 
     def _anneal(self, a, score, e0, aim, steps, moved, strategy, seed):
-        """Step 6 of the module docstring: anneal the fairest result, balance it again, and keep
-        that when it is fairer. Two steps of the artefact."""
+        """Step 6 of the module docstring: anneal the fairest result and balance it again, kept
+        when fairer; again from there (the next seed) while that helps and the division is still
+        unfair, ``ANNEAL_PASSES`` times at most and within ``ANNEAL_MAX`` proposals in all. Two
+        steps of the artefact per pass."""
         p = self.p
         n_cells = max(int(np.count_nonzero(p.free)), 1)
         proposals = min(ANNEAL_PROPOSALS * n_cells, ANNEAL_PER_ROBOT * p.n_robots, ANNEAL_MAX)
-        b, taken = anneal(a, p.moves, p.nx, p.starts, p.targets, proposals=proposals, seed=seed)
-        cells = int(np.count_nonzero(b != a))
-        steps.append(Step("anneal", strategy.rsplit(" + ", 1)[-1], taken, cells, self._spread(b)))
-        result = balance(b, p.moves, p.nx, p.starts, p.targets, e0, aim)
-        steps.append(Step("balance", "anneal", result.transfers, result.moved, result.spread))
-        if not p.regions(result.assignment)[1]:
-            return a, score, moved, strategy  # never seen (both steps keep every region joined)
-        sizes = np.bincount(result.assignment[result.assignment >= 0], minlength=p.n_robots)
-        new = (round(result.spread, 9), round(float(np.sum((sizes - p.targets) ** 2)), 6))
-        if new >= score:
-            return a, score, moved, strategy
-        return result.assignment, new, moved + cells + result.moved, f"{strategy} + anneal + balance"
+        limit = max(aim, self._fair_limit())
+        left = ANNEAL_MAX  # all the passes together
+        for attempt in range(ANNEAL_PASSES):
+            if left < proposals:
+                break
+            left -= proposals
+            b, taken = anneal(a, p.moves, p.nx, p.starts, p.targets, proposals=proposals, seed=seed + attempt)
+            cells = int(np.count_nonzero(b != a))
+            steps.append(Step("anneal", strategy.rsplit(" + ", 1)[-1], taken, cells, self._spread(b)))
+            result = balance(b, p.moves, p.nx, p.starts, p.targets, e0, aim)
+            steps.append(Step("balance", "anneal", result.transfers, result.moved, result.spread))
+            if not p.regions(result.assignment)[1]:
+                break  # never seen (both steps keep every region joined)
+            sizes = np.bincount(result.assignment[result.assignment >= 0], minlength=p.n_robots)
+            new = (round(result.spread, 9), round(float(np.sum((sizes - p.targets) ** 2)), 6))
+            if new >= score:
+                break
+            a, score, moved = result.assignment, new, moved + cells + result.moved
+            strategy = f"{strategy.removesuffix(' + anneal + balance')} + anneal + balance"
+            if score[0] <= limit + 1e-9:
+                break
+        return a, score, moved, strategy
 
     def _starts(self, candidate, params):
         """(name, assignment, distances that order the balance's cells, listed): the loop's
