@@ -11,8 +11,10 @@ This step is a flip chain with simulated annealing, as used for districting with
 1. **Proposal.** A random cell x (never a start) on a border between regions (A, its own)
    and a random move from it; when the move is legal and leads into another region B, x
    would join B.
-2. **Acceptance** on the sum of squared deviations of the sizes from the targets: a move that
-   lowers it is taken, one that raises it by d with probability exp(-d / T). The temperature T
+2. **Acceptance** on an energy: the sum of squared deviations of the sizes from the targets
+   plus ``COMPACTNESS`` x the border length (moves along the axes between two regions; without
+   it the regions come out ragged). A move that lowers the energy is taken, one that raises it
+   by d with probability exp(-d / T). The temperature T
    falls geometrically from ``T_START`` to ``T_END``: at the start, moves that leave two
    regions one cell further apart (d = 2 or 4) come often, so the shapes of the regions change
    at an equal size (a lane gives a cell, takes another back elsewhere); at the end only moves
@@ -23,7 +25,7 @@ This step is a flip chain with simulated annealing, as used for districting with
    inside A from one of x's neighbours in A must reach all the others (usually within a few
    cells; at worst the region). So every region stays joined to its start after every move.
 
-The fairest division seen (size spread, then the sum of squares) is returned. Everything is
+The fairest division seen (size spread, then the energy) is returned. Everything is
 deterministic for a given seed.
 """
 
@@ -45,6 +47,12 @@ _DIAGONAL = DIAGONAL.astype(np.bool_)
 #: between two regions of equal size raises it by 2).
 T_START = 3.0
 T_END = 0.05
+#: Weight of the border length (moves along the axes between two regions) in the energy, beside
+#: the sum of squared deviations: without it the regions come out ragged, and ragged regions
+#: cost their robots turns (bench_team's cell-balanced missions were slower on all 6 cases the
+#: anneal changed). 1.0 left random-64-10 %'s dock of 32 unfair (4 cells apart); 0.5 keeps it
+#: fair and makes rooms-32's dock of 8 a quicker mission than before the anneal.
+COMPACTNESS = 0.5
 #: Cells the contiguity test of one move may search before it refuses the move.
 SEARCH = 256
 #: Proposals per free cell, by default.
@@ -146,7 +154,7 @@ def _set_border(assign, moves, nx, dx, dy, x, border, where, count):
 
 @kernel
 def _anneal(assign, moves, nx, dx, dy, cross, is_start, cells, targets, sizes, proposals, t_start, t_end, seed,
-            best, mark, queue, border, where, limit):  # fmt: skip
+            compactness, best, mark, queue, border, where, limit):  # fmt: skip
     """The loop of the module docstring on ``assign`` (flat, changed in place); the fairest
     division seen goes to ``best``. Proposals come from the cells on a border between regions
     (kept as a set). Returns (its spread, its sum of squares, moves taken)."""
@@ -157,6 +165,7 @@ def _anneal(assign, moves, nx, dx, dy, cross, is_start, cells, targets, sizes, p
     for r in range(n_robots):
         score += dev[r] * dev[r]
     best_spread = dev.max() - dev.min()
+    energy = 0.0  # compactness x the change of the border length so far
     best_score = score
     best[:] = assign
     count = 0
@@ -176,7 +185,19 @@ def _anneal(assign, moves, nx, dx, dy, cross, is_start, cells, targets, sizes, p
         b = assign[x + dy[k] * nx + dx[k]]
         if b < 0 or b == a:
             continue
-        delta = 2.0 * (dev[b] - dev[a]) + 2.0
+        delta_sq = 2.0 * (dev[b] - dev[a]) + 2.0
+        # border length: x's axis neighbours in a stop being a border, those in b become one
+        same_a = 0
+        same_b = 0
+        for j in range(4):
+            if (moves[x] >> j) & 1:
+                r = assign[x + dy[j] * nx + dx[j]]
+                if r == a:
+                    same_a += 1
+                elif r == b:
+                    same_b += 1
+        delta_cut = float(same_a - same_b)
+        delta = delta_sq + compactness * delta_cut
         if delta > 0.0:
             temp = t_start * ratio ** (it / proposals)
             if np.random.random() >= np.exp(-delta / temp):
@@ -193,16 +214,19 @@ def _anneal(assign, moves, nx, dx, dy, cross, is_start, cells, targets, sizes, p
         taken += 1
         dev[a] -= 1.0
         dev[b] += 1.0
-        score += delta
+        score += delta_sq
+        energy += compactness * delta_cut
         count = _set_border(assign, moves, nx, dx, dy, x, border, where, count)
         m = moves[x]
         for j in range(8):
             if (m >> j) & 1:
                 count = _set_border(assign, moves, nx, dx, dy, x + dy[j] * nx + dx[j], border, where, count)
         spread = dev.max() - dev.min()
-        if spread < best_spread - 1e-9 or (spread < best_spread + 1e-9 and score < best_score - 1e-9):
+        if spread < best_spread - 1e-9 or (
+            spread < best_spread + 1e-9 and score + energy < best_score - 1e-9
+        ):
             best_spread = spread
-            best_score = score
+            best_score = score + energy
             best[:] = assign
     return best_spread, best_score, taken
 
@@ -226,5 +250,5 @@ def anneal(assignment, moves, nx, starts, targets, proposals=None, seed=0):
     border = np.empty(a.size, dtype=np.int64)
     where = np.full(a.size, -1, dtype=np.int64)
     _spread, _score, taken = _anneal(a, moves, nx, _DX, _DY, kernels._CROSS, is_start, cells, targets, sizes, n,
-                                     T_START, T_END, seed, best, mark, queue, border, where, SEARCH)  # fmt: skip
+                                     T_START, T_END, seed, COMPACTNESS, best, mark, queue, border, where, SEARCH)  # fmt: skip
     return best, int(taken)
