@@ -190,8 +190,7 @@ class Finisher:
             steps.append(Step("balance", "re-split", result.transfers, result.moved, result.spread))
             if not p.regions(result.assignment)[1]:
                 break  # never seen (both steps keep every region joined), but only such results count
-            sizes = np.bincount(result.assignment[result.assignment >= 0], minlength=p.n_robots)
-            new = (round(result.spread, 9), round(float(np.sum((sizes - p.targets) ** 2)), 6))
+            new = self._score(result)
             if new >= score:
                 break
             a, score, moved = result.assignment, new, moved + cells + result.moved
@@ -221,8 +220,7 @@ class Finisher:
             steps.append(Step("balance", "anneal", result.transfers, result.moved, result.spread))
             if not p.regions(result.assignment)[1]:
                 break  # never seen (both steps keep every region joined)
-            sizes = np.bincount(result.assignment[result.assignment >= 0], minlength=p.n_robots)
-            new = (round(result.spread, 9), round(float(np.sum((sizes - p.targets) ** 2)), 6))
+            new = self._score(result)
             if new >= score:
                 break
             a, score, moved = result.assignment, new, moved + cells + result.moved
@@ -273,6 +271,13 @@ class Finisher:
         a = kernels.assign_offsets(e0, np.zeros(p.n_robots), np.ones((1, 1)), False, p.candidates)
         a[p.starts] = np.arange(p.n_robots)
         return a
+
+    def _score(self, result) -> tuple[float, float]:
+        """What the steps compare (lower is fairer): a balance result's spread, then its sum of
+        squared deviations from the targets."""
+        a = result.assignment
+        sizes = np.bincount(a[a >= 0], minlength=self.p.n_robots)
+        return round(result.spread, 9), round(float(np.sum((sizes - self.p.targets) ** 2)), 6)
 
     def _fair_limit(self) -> float:
         """Table 3.2's largest finite allowed difference: a division within it is fair."""
