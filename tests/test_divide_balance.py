@@ -409,6 +409,64 @@ def test_bound_of_a_sealed_robot_and_of_a_pocket():
     assert b.spread == pytest.approx(10.0)
 
 
+def test_a_robot_coming_in_from_outside_brings_its_way_in():
+    """A part behind one cell (right of cell (1, 1)) holds robot 3; robots 0, 1 and 2 start
+    outside. Only one robot can come in past that cell, and the nearest needs 2 cells of its
+    own to get there: the bound counts them (3 cells, was 2 without), and no connected division
+    does better (exhaustive)."""
+    usable2d = np.array([[1, 1, 1, 1, 1], [0, 1, 0, 0, 0], [0, 1, 1, 1, 1]], bool)
+    usable, moves = largest_component(raster(~usable2d))
+    starts = np.array([0, 2, 3, 13], dtype=np.int64)
+    targets = np.full(4, 2.5)
+    b = spread_bound(usable, moves, 5, DX, DY, starts, targets)
+    assert b.spread == pytest.approx(3.0)
+    assert exhaustive_best_spread(usable, moves, 5, starts, targets) == pytest.approx(3.0)
+    assert any("from outside" in r and "at least 2 cells" in r for r in b.reasons), b.reasons
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 2**31), st.integers(2, 10), st.integers(2, 10), st.floats(0.0, 0.45), st.integers(2, 6))
+def test_the_robots_of_every_part_behind_a_cut_cell_match_a_plain_search(seed, ny, nx, density, n_robots):
+    """bound._piece_members (from the cut search's discovery times) against labelling the map
+    without the cut cell; and every robot's fewest moves to the cut cell against a plain search."""
+    from covcli.divide.bound import _cut_pieces, _hops_at, _piece_members
+
+    usable, moves = largest_component(random_map(seed, ny, nx, density))
+    cells = np.flatnonzero(usable)
+    if cells.size < n_robots + 1:
+        return
+    rng = np.random.default_rng(seed % 1013)
+    starts = np.sort(rng.choice(cells, n_robots, replace=False)).astype(np.int64)
+    is_start = np.zeros(usable.size, bool)
+    is_start[starts] = True
+    target = np.zeros(usable.size)
+    _pocket, pv, _cells, pstarts, _t, pcell, disc, sub, root, n_sub = _cut_pieces(
+        moves, nx, DX, DY, usable, is_start, target, starts
+    )
+    members = _piece_members(pv, pcell, n_sub, disc, sub, root, starts)
+    hops = _hops_at(moves, nx, DX, DY, usable, starts, is_start, pv)
+    for i, v in enumerate(pv):
+        open_cells = usable.copy()
+        open_cells[v] = False
+        label, _count = _label(moves, nx, DX, DY, open_cells)
+        want = np.array([s != v and label[s] == label[pcell[i]] for s in starts])
+        assert np.array_equal(members[i], want) and members[i].sum() == pstarts[i]
+        for r, s in enumerate(starts):
+            passable = usable & ~is_start
+            passable[s] = True
+            seen, queue = {int(s): 0}, deque([int(s)])
+            while queue:
+                u = queue.popleft()
+                y, x = divmod(u, nx)
+                for k in range(8):
+                    if (int(moves[u]) >> k) & 1:
+                        t = (y + int(MOVE_DY[k])) * nx + x + int(MOVE_DX[k])
+                        if passable[t] and t not in seen:
+                            seen[t] = seen[u] + 1
+                            queue.append(t)
+            assert hops[i, r] == seen.get(int(v), math.inf)
+
+
 # ------------------------------------------------------------------------------ balance, growth, power
 
 

@@ -32,8 +32,9 @@ from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, OPPOSITE, GridGeometry
 # 4: no diagonal steps out of a start past a neighbouring start (docks); 5: lanes to centres;
 # 6: re-split pairs of regions when the balances end unfair; 7: the bound's bottleneck for groups
 # of robots starting near each other (a higher bound is also a nearer aim for the finisher);
-# 8: the anneal when the result is unfair and the bound does not prove that it must be
-STAGE_VERSION = 8
+# 8: the anneal when the result is unfair and the bound does not prove that it must be;
+# 9: the bound counts the way in of a robot entering a part behind one cell from outside
+STAGE_VERSION = 9
 
 __all__ = [
     "divide",

@@ -17,9 +17,13 @@ robot's start cell. Five facts follow, and each gives a bound that no division c
    also a path from its start to v. That robot has at least that many cells.
 3. **Parts behind one cell that hold starts.** If removing v cuts off a part P holding m of the
    n starts, then either v's owner is not one of those m robots, and they all stay inside P
-   (their sizes sum to at most |P|), or it is, and they cover P, v and the start-free pockets
-   of v (at least |P| + 1 + pocket(v)) while the other m - 1 stay in P. Whichever holds, whole
-   cells give a least spread. The same is done once per robot with its start taken away, where
+   (their sizes sum to at most |P|) while the owner, the only robot that can come in, brings a
+   way from its start to v (so the m robots and the owner cover at least |P| + 1 + that way's
+   cells, the owner's fewest moves to v), or it is, and they cover P, v and the start-free
+   pockets of v (at least |P| + 1 + pocket(v)) while the other m - 1 stay in P, without the
+   owner's way to v. Whichever holds, whole cells give a least spread (a map of rooms where one
+   door leads to the half of the map with one robot: whoever comes in from the other half pays
+   for the way to that door). The same is done once per robot with its start taken away, where
    a passage half blocked by that start is a single cell for everybody else (the report's
    "robot 5 blocks robots 1 to 3").
 
@@ -99,7 +103,10 @@ def _cut_pieces(moves, nx, dx, dy, usable, is_start, target, roots):
     Returns ``pocket`` (for every cell v, the number of cells that removing v cuts off from all
     starts: the cells of the components of the graph without v that hold no start) and the
     pieces with starts: for each cut cell v and each component of the graph without v that
-    holds at least one start, (v, cells, starts, sum of the starts' targets)."""
+    holds at least one start, (v, cells, starts, sum of the starts' targets, a cell of it); then
+    the search's discovery times, subtree sizes and component roots, and how many pieces come
+    first that are a search subtree (the others are the side of v's parent), for
+    :func:`_piece_members`."""
     n = moves.shape[0]
     disc = np.full(n, -1, dtype=np.int64)
     low = np.zeros(n, dtype=np.int64)
@@ -176,6 +183,7 @@ def _cut_pieces(moves, nx, dx, dy, usable, is_start, target, roots):
                         piece_target[pieces] = sub_target[v]
                         piece_cell[pieces] = v
                         pieces += 1
+    n_subtree = pieces  # pieces from here on are the parent sides ("rest") of their cut cells
     for v in range(n):
         if disc[v] < 0 or comp_root[v] == v or cut_cells[v] == 0:
             continue
@@ -195,7 +203,7 @@ def _cut_pieces(moves, nx, dx, dy, usable, is_start, target, roots):
             piece_cell[pieces] = parent[v]
             pieces += 1
     return (pocket, piece_v[:pieces], piece_cells[:pieces], piece_starts[:pieces], piece_target[:pieces],
-            piece_cell[:pieces])  # fmt: skip
+            piece_cell[:pieces], disc, sub, comp_root, n_subtree)  # fmt: skip
 
 
 @kernel
@@ -345,7 +353,7 @@ def spread_bound(usable, moves, nx, dx, dy, starts, targets) -> SpreadBound:
     # 2. pockets behind one cell
     target_of = np.zeros(usable.size)
     target_of[starts] = targets
-    pocket, pv, pcells, pstarts, ptarget, pcell = _cut_pieces(
+    pocket, pv, pcells, pstarts, ptarget, pcell, disc, sub, comp_root, n_subtree = _cut_pieces(
         moves, nx, dx, dy, usable, is_start, target_of, starts
     )
     hops = _hops_from(moves, nx, dx, dy, usable, starts)
@@ -366,19 +374,24 @@ def spread_bound(usable, moves, nx, dx, dy, starts, targets) -> SpreadBound:
     # 3. parts behind one cell that hold starts (also with one robot's start taken away: a
     # passage half blocked by a start is a single cell for everybody else)
     equal = max(targets) - min(targets) < 1e-9
-    found = _pieces_bound(pv, pcells, pstarts, ptarget, pocket, is_start, total, targets, equal, True)
-    piece = (*found, -1, int(pcell[found[4]]) if found[4] >= 0 else -1)
+    paths = None
+    if n_robots * total <= PIECE_WORK and len(pv):
+        members = _piece_members(pv, pcell, n_subtree, disc, sub, comp_root, starts)
+        paths = (members, _hops_at(moves, nx, dx, dy, usable, starts, is_start, pv))
+    found = _pieces_bound(pv, pcells, pstarts, ptarget, pocket, is_start, total, targets, equal, True, paths)
+    piece = (*found[:5], -1, int(pcell[found[4]]) if found[4] >= 0 else -1, *found[5:])
     if n_robots * total <= PIECE_WORK:
         for r, s_r in enumerate(starts):
             others = is_start.copy()
             others[s_r] = False
             open_cells = usable.copy()
             open_cells[s_r] = False
-            _p, qv, qcells, qstarts, qtarget, qcell = _cut_pieces(moves, nx, dx, dy, open_cells, others, target_of,
-                                                                  np.delete(starts, r))  # fmt: skip
+            _p, qv, qcells, qstarts, qtarget, qcell, *_search_tree = _cut_pieces(
+                moves, nx, dx, dy, open_cells, others, target_of, np.delete(starts, r)
+            )
             found = _pieces_bound(qv, qcells, qstarts, qtarget, _p, others, total, targets, equal, False)
             if found[0] > piece[0] + 1e-9:
-                piece = (*found, r, int(qcell[found[4]]))
+                piece = (*found[:5], r, int(qcell[found[4]]), *found[5:])
     spread_piece = piece[0]
     # 4. robots whose only way out is one cell (their other neighbours are starts): all but one
     # of them keep their start cell alone
@@ -434,10 +447,19 @@ def spread_bound(usable, moves, nx, dx, dy, starts, targets) -> SpreadBound:
             inside = _robots_in_part(usable, moves, nx, dx, dy, starts, piece[1], without, member)
             names = ", ".join(map(str, inside)) if inside else str(piece[2])
             past = f" or past robot {without}'s start" if without >= 0 else ""
-            reasons.append(
-                f"robots {names} start in a part of {size} cells that only the robot owning cell ({x}, {y}) can "
-                f"leave{past}, so they cannot all get their share"
-            )
+            entrant, path = piece[7], piece[8]
+            if entrant:
+                reasons.append(
+                    f"robots {names} start in a part of {size} cells behind cell ({x}, {y}); only one robot "
+                    "from outside can come in, past that cell"
+                    + (f" and with at least {path} cells of its own on the way" if path else " (its start)")
+                    + ", so that robot and those of the part cannot all get their share"
+                )
+            else:
+                reasons.append(
+                    f"robots {names} start in a part of {size} cells that only the robot owning cell ({x}, {y}) "
+                    f"can leave{past}, so they cannot all get their share"
+                )
             named.update(inside)
         if spread_fenced > max(spread_relax, spread_cut, spread_piece) + 1e-9:
             y, x = divmod(fenced[0], nx)
@@ -628,25 +650,56 @@ def _robots_in_part(usable, moves, nx, dx, dy, starts, v, without, member) -> li
 PIECE_WORK = 20_000_000
 
 
-def _pieces_bound(pv, pcells, pstarts, ptarget, pocket, is_start, total, targets, equal, owner_may_enter):
-    """(spread bound, cut cell, robots, cells, index of the piece) of the best piece constraint. For a cut cell v and a
-    part P of the map without v that holds m of the n starts: if v's owner is not one of those
-    m robots, they stay inside P (their sizes sum to at most |P|); if it is, they cover P, v and
-    the start-free parts cut off by v (at least |P| + 1 + pocket(v)) and the other m - 1 stay in
-    P. ``owner_may_enter`` is False when a robot outside (whose start was taken away) can also
-    cover cells of P, which voids the lower sum."""
+def _pieces_bound(pv, pcells, pstarts, ptarget, pocket, is_start, total, targets, equal, owner_may_enter,
+                  paths=None):  # fmt: skip
+    """(spread bound, cut cell, robots, cells, index of the piece, whether the entrant's path
+    decided, that path's cells) of the best piece constraint. For a cut cell v and a part P of
+    the map without v that holds m of the n starts:
+
+    - if v's owner is not one of those m robots, they stay inside P (their sizes sum to at most
+      |P|); and the owner's region holds a path from its start to v outside P, at least d_out
+      cells besides v (d_out: the fewest moves from an outside start to v). Only the owner
+      can join the m robots in P, so together those m + 1 cover P, v and that path: at least
+      |P| + 1 + d_out cells, and the n - m - 1 others share what is left;
+    - if it is, they cover P, v and the start-free parts cut off by v (at least
+      |P| + 1 + pocket(v)), and the other m - 1 stay in P, without the owner's way from its start
+      to v (at least d_in cells of P, the fewest moves from a start in P to v).
+
+    ``paths`` = (members, hops): which robots start in each piece, and every robot's fewest moves
+    to each piece's cut cell (past no other start; inf where it cannot get there); without it
+    d_in = 1 and the entrant's path is not counted. ``owner_may_enter`` is False when a robot
+    outside (whose start was taken away) can also cover cells of P, which voids the lower sums."""
     n = len(targets)
-    best = (-math.inf, -1, 0, 0, -1)
+    best = (-math.inf, -1, 0, 0, -1, False, 0)
     f_max = max(targets)
+    t_arr = np.asarray(targets, dtype=float)
     for i in range(len(pv)):
         v, size, m, big_f = int(pv[i]), int(pcells[i]), int(pstarts[i]), float(ptarget[i])
         if m >= n or m < 1:
             continue
         h = int(pocket[v])
+        d_in, d_out, out_dev = 1, math.inf, math.inf
+        owner_in, owner_out = True, True  # can v's owner be one of P's robots / one from outside?
+        if paths is not None and owner_may_enter:
+            inside, hops = paths[0][i], paths[1][i]
+            h_in, h_out = hops[inside], hops[~inside]
+            owner_in, owner_out = bool(np.isfinite(h_in).any()), bool(np.isfinite(h_out).any())
+            if not (owner_in or owner_out):  # (never: every usable cell is some robot's to reach)
+                owner_in = owner_out = True
+            if owner_in:
+                d_in = max(1, int(h_in.min()))  # a start in P is not v: at least one move
+            if owner_out and n - m - 1 >= 1:
+                d_out = float(h_out.min())
+                out_dev = float((h_out - t_arr[~inside]).min())
+        entrant = -math.inf
         if equal:
             confined = math.ceil((total - size) / (n - m) - 1e-9) - math.floor(size / m + 1e-9)
+            if math.isfinite(d_out) and total - size - 1 - d_out >= 0:
+                entrant = math.ceil((size + 1 + d_out) / (m + 1) - 1e-9) - math.floor(
+                    (total - size - 1 - d_out) / (n - m - 1) + 1e-9
+                )
             if m >= 2 and size >= m:
-                q = math.floor((size - 1) / (m - 1) + 1e-9)
+                q = math.floor((size - d_in) / (m - 1) + 1e-9)
                 all_but_one = math.ceil((total - q) / (n - 1) - 1e-9) - q
             else:
                 all_but_one = -math.inf
@@ -658,16 +711,27 @@ def _pieces_bound(pv, pcells, pstarts, ptarget, pocket, is_start, total, targets
                 covering = -math.inf
         else:
             confined = (big_f - size) * (1.0 / m + 1.0 / (n - m))
+            if math.isfinite(out_dev):
+                # deviations of P's robots and the owner r sum to at least |P| + 1 + d_r - targets
+                entrant = (size + 1 + out_dev - big_f) * (1.0 / (m + 1) + 1.0 / (n - m - 1))
             if m >= 2:
-                x = (big_f - f_max - size + 1) / (m - 1)
+                x = (big_f - f_max - size + d_in) / (m - 1)
                 all_but_one = x * n / (n - 1)
             else:
                 all_but_one = -math.inf
             covering = (size + 1 + h - big_f) * (1.0 / m + 1.0 / (n - m)) if owner_may_enter else -math.inf
+        outside = max(confined, entrant)
+        within = max(covering, all_but_one)
         # when v is a start its robot owns it and is not one of P's: P's robots stay in P
-        value = confined if is_start[v] else min(confined, max(covering, all_but_one))
+        if is_start[v] or not owner_in:
+            value = outside
+        elif not owner_out:
+            value = within
+        else:
+            value = min(outside, within)
         if value > best[0] + 1e-9:
-            best = (value, v, m, size, i)
+            best = (value, v, m, size, i, entrant > confined + 1e-9 and value >= entrant - 1e-9,
+                    int(d_out) if math.isfinite(d_out) else 0)  # fmt: skip
     return best
 
 
@@ -697,6 +761,43 @@ def _search(ok, lo: float, hi: float, up: bool) -> float:
         if hi - lo < 1e-7:
             break
     return lo
+
+
+def _piece_members(pv, pcell, n_subtree, disc, sub, comp_root, starts) -> np.ndarray:
+    """Which robots start in each piece of :func:`_cut_pieces` (pieces x robots, bool). A
+    subtree piece holds the starts discovered within its subtree; the parent side of a cut cell
+    v holds the starts of v's component other than v's own and those of v's subtree pieces (v's
+    other separated subtrees hold no start)."""
+    pv = np.asarray(pv, dtype=np.int64)
+    pcell = np.asarray(pcell, dtype=np.int64)
+    starts = np.asarray(starts, dtype=np.int64)
+    ds = disc[starts]
+    lo = disc[pcell[:n_subtree]]
+    members = np.zeros((len(pv), len(starts)), dtype=np.bool_)
+    hi = lo + sub[pcell[:n_subtree]]
+    members[:n_subtree] = (ds[None, :] >= lo[:, None]) & (ds[None, :] < hi[:, None])
+    if n_subtree < len(pv):
+        taken: dict[int, np.ndarray] = {}
+        for i in range(n_subtree):
+            v = int(pv[i])
+            taken[v] = taken[v] | members[i] if v in taken else members[i].copy()
+        none = np.zeros(len(starts), dtype=np.bool_)
+        for i in range(n_subtree, len(pv)):
+            v = int(pv[i])
+            members[i] = (comp_root[starts] == comp_root[v]) & (starts != v) & ~taken.get(v, none)
+    return members
+
+
+def _hops_at(moves, nx, dx, dy, usable, starts, is_start, cells) -> np.ndarray:
+    """(cells x robots): each robot's fewest moves from its start to each of ``cells``, past no
+    other robot's start (inf where it cannot get there)."""
+    cells = np.asarray(cells, dtype=np.int64)
+    out = np.empty((len(cells), len(starts)))
+    for r, s in enumerate(starts):
+        passable = usable & ~is_start
+        passable[s] = True
+        out[:, r] = kernels.bfs_hops(moves, nx, dx, dy, np.array([s], dtype=np.int64), passable)[cells]
+    return out
 
 
 def _hops_from(moves, nx, dx, dy, usable, starts) -> np.ndarray:
