@@ -424,6 +424,20 @@ def test_a_robot_coming_in_from_outside_brings_its_way_in():
     assert any("from outside" in r and "at least 2 cells" in r for r in b.reasons), b.reasons
 
 
+def test_a_door_to_the_half_with_one_robot_bounds_room_32_32_8(shared_maps):
+    """Moving AI's room-32-32-8, 4 robots at the division grid's random starts: the right half of
+    the map (400 cells, robot 2) is joined to the left (robots 0, 1, 3) by one door cell, and
+    whoever comes in needs 8 cells of its own to reach it. Before, the bound said 0 and the anneal
+    searched in vain for a fair division; now it proves there is none."""
+    mm = movement_map(load_map(shared_maps / "movingai" / "room-32-32-8.map"), cell_size=1.0, robot_radius=0.25)
+    d = divide(mm, [(3.5, 24.5, -45.0), (9.5, 16.5, 45.0), (22.5, 29.5, 90.0), (9.5, 14.5, -90.0)])
+    bound = d.metrics.bound
+    assert bound.cell_difference == 6.0 and bound.robots == [2]
+    assert any("cell (17, 8)" in r and "at least 8 cells" in r for r in bound.reasons), bound.reasons
+    assert d.metrics.connected and d.metrics.cell_difference >= bound.cell_difference
+    assert all(s.name != "anneal" for s in d.metrics.steps)  # proven unfair: no search for a fair one
+
+
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.integers(0, 2**31), st.integers(2, 10), st.integers(2, 10), st.floats(0.0, 0.45), st.integers(2, 6))
 def test_the_robots_of_every_part_behind_a_cut_cell_match_a_plain_search(seed, ny, nx, density, n_robots):
