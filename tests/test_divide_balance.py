@@ -832,7 +832,7 @@ def test_bound_names_the_robots_of_the_right_part():
     starts = np.sort(rng.choice(np.flatnonzero(usable), n, replace=False)).astype(np.int64)
     b = spread_bound(usable, moves, nx, DX, DY, starts, np.full(n, usable.sum() / n))
     assert b.robots, b.reasons
-    text = next(r for r in b.reasons if "start in a part" in r)
+    text = next(r for r in b.reasons if " in a part of " in r)
     x, y = (int(v) for v in text.split("cell (")[1].split(")")[0].split(", "))
     open_cells = usable.copy()
     open_cells[y * nx + x] = False

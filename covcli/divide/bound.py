@@ -445,20 +445,27 @@ def spread_bound(usable, moves, nx, dx, dy, starts, targets) -> SpreadBound:
             y, x = divmod(piece[1], nx)
             size, without, member = piece[3], piece[5], piece[6]
             inside = _robots_in_part(usable, moves, nx, dx, dy, starts, piece[1], without, member)
-            names = ", ".join(map(str, inside)) if inside else str(piece[2])
+            if inside:
+                who = (
+                    f"robot {inside[0]} starts"
+                    if len(inside) == 1
+                    else f"robots {', '.join(map(str, inside))} start"
+                )
+            else:
+                who = f"{piece[2]} robots start"
             past = f" or past robot {without}'s start" if without >= 0 else ""
             entrant, path = piece[7], piece[8]
             if entrant:
                 reasons.append(
-                    f"robots {names} start in a part of {size} cells behind cell ({x}, {y}); only one robot "
+                    f"{who} in a part of {size} cells behind cell ({x}, {y}); only one robot "
                     "from outside can come in, past that cell"
                     + (f" and with at least {path} cells of its own on the way" if path else " (its start)")
                     + ", so that robot and those of the part cannot all get their share"
                 )
             else:
                 reasons.append(
-                    f"robots {names} start in a part of {size} cells that only the robot owning cell ({x}, {y}) "
-                    f"can leave{past}, so they cannot all get their share"
+                    f"{who} in a part of {size} cells that only the robot owning cell ({x}, {y}) "
+                    f"can leave{past}, so {'it cannot get its' if len(inside) == 1 else 'they cannot all get their'} share"
                 )
             named.update(inside)
         if spread_fenced > max(spread_relax, spread_cut, spread_piece) + 1e-9:
