@@ -34,7 +34,7 @@ from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, MOVE_NAMES
 from covcli.maps import MapModel, RasterObstacles, load_map
 from covcli.movemap import movement_map
 
-from .test_divide import ref_crossing, ref_region_reached
+from .test_divide import ref_crossing, ref_dijkstra, ref_region_reached
 
 DX, DY = MOVE_DX.astype(np.int64), MOVE_DY.astype(np.int64)
 CROSS = kernels._CROSS
@@ -429,7 +429,9 @@ def test_a_door_to_the_half_with_one_robot_bounds_room_32_32_8(shared_maps):
     the map (400 cells, robot 2) is joined to the left (robots 0, 1, 3) by one door cell, and
     whoever comes in needs 8 cells of its own to reach it. Before, the bound said 0 and the anneal
     searched in vain for a fair division; now it proves there is none."""
-    mm = movement_map(load_map(shared_maps / "movingai" / "room-32-32-8.map"), cell_size=1.0, robot_radius=0.25)
+    mm = movement_map(
+        load_map(shared_maps / "movingai" / "room-32-32-8.map"), cell_size=1.0, robot_radius=0.25
+    )
     d = divide(mm, [(3.5, 24.5, -45.0), (9.5, 16.5, 45.0), (22.5, 29.5, 90.0), (9.5, 14.5, -90.0)])
     bound = d.metrics.bound
     assert bound.cell_difference == 6.0 and bound.robots == [2]
@@ -459,26 +461,18 @@ def test_the_robots_of_every_part_behind_a_cut_cell_match_a_plain_search(seed, n
     )
     members = _piece_members(pv, pcell, n_sub, disc, sub, root, starts)
     hops = _hops_at(moves, nx, DX, DY, usable, starts, is_start, pv)
+    unit = np.ones((usable.size, 8))
+    for r, s in enumerate(starts):  # fewest moves past no other start: a plain search per robot
+        passable = usable & ~is_start
+        passable[s] = True
+        want_hops = ref_dijkstra(moves.reshape(-1, nx), unit, [int(s)], passable)
+        assert np.array_equal(hops[:, r], want_hops[pv])
     for i, v in enumerate(pv):
         open_cells = usable.copy()
         open_cells[v] = False
         label, _count = _label(moves, nx, DX, DY, open_cells)
         want = np.array([s != v and label[s] == label[pcell[i]] for s in starts])
         assert np.array_equal(members[i], want) and members[i].sum() == pstarts[i]
-        for r, s in enumerate(starts):
-            passable = usable & ~is_start
-            passable[s] = True
-            seen, queue = {int(s): 0}, deque([int(s)])
-            while queue:
-                u = queue.popleft()
-                y, x = divmod(u, nx)
-                for k in range(8):
-                    if (int(moves[u]) >> k) & 1:
-                        t = (y + int(MOVE_DY[k])) * nx + x + int(MOVE_DX[k])
-                        if passable[t] and t not in seen:
-                            seen[t] = seen[u] + 1
-                            queue.append(t)
-            assert hops[i, r] == seen.get(int(v), math.inf)
 
 
 # ------------------------------------------------------------------------------ balance, growth, power

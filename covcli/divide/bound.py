@@ -800,10 +800,11 @@ def _hops_at(moves, nx, dx, dy, usable, starts, is_start, cells) -> np.ndarray:
     other robot's start (inf where it cannot get there)."""
     cells = np.asarray(cells, dtype=np.int64)
     out = np.empty((len(cells), len(starts)))
+    passable = usable & ~is_start
     for r, s in enumerate(starts):
-        passable = usable & ~is_start
         passable[s] = True
         out[:, r] = kernels.bfs_hops(moves, nx, dx, dy, np.array([s], dtype=np.int64), passable)[cells]
+        passable[s] = False
     return out
 
 

@@ -188,13 +188,11 @@ class Finisher:
                              max_work=min(MAX_WORK, max(work_left, n_cells) / n_cells))  # fmt: skip
             work_left -= max(result.work, n_cells)
             steps.append(Step("balance", "re-split", result.transfers, result.moved, result.spread))
-            if not p.regions(result.assignment)[1]:
-                break  # never seen (both steps keep every region joined), but only such results count
-            new = self._score(result)
-            if new >= score:
+            new = self._fairer(result, score)
+            if new is None:
                 break
             a, score, moved = result.assignment, new, moved + cells + result.moved
-            strategy = f"{strategy.removesuffix(' + re-split + balance')} + re-split + balance"
+            strategy = _ending_in(strategy, "re-split")
             if score[0] <= aim + 1e-9:
                 break
         return a, score, moved, strategy
@@ -218,13 +216,11 @@ class Finisher:
             steps.append(Step("anneal", strategy.rsplit(" + ", 1)[-1], taken, cells, self._spread(b)))
             result = balance(b, p.moves, p.nx, p.starts, p.targets, e0, aim)
             steps.append(Step("balance", "anneal", result.transfers, result.moved, result.spread))
-            if not p.regions(result.assignment)[1]:
-                break  # never seen (both steps keep every region joined)
-            new = self._score(result)
-            if new >= score:
+            new = self._fairer(result, score)
+            if new is None:
                 break
             a, score, moved = result.assignment, new, moved + cells + result.moved
-            strategy = f"{strategy.removesuffix(' + anneal + balance')} + anneal + balance"
+            strategy = _ending_in(strategy, "anneal")
             if score[0] <= limit + 1e-9:
                 break
         return a, score, moved, strategy
@@ -272,6 +268,14 @@ class Finisher:
         a[p.starts] = np.arange(p.n_robots)
         return a
 
+    def _fairer(self, result, score):
+        """The balance result's score when its regions are connected and it is fairer than
+        ``score``; else None (the pass ends)."""
+        if not self.p.regions(result.assignment)[1]:
+            return None  # never seen (every step keeps every region joined), but only such results count
+        new = self._score(result)
+        return new if new < score else None
+
     def _score(self, result) -> tuple[float, float]:
         """What the steps compare (lower is fairer): a balance result's spread, then its sum of
         squared deviations from the targets."""
@@ -293,6 +297,11 @@ class Finisher:
             if not math.isinf(stage.allowed) and spread <= stage.allowed + 1e-9:
                 return stage
         return next(s for s in self.plan if math.isinf(s.allowed))
+
+
+def _ending_in(strategy: str, step: str) -> str:
+    """The strategy with one "+ <step> + balance" at its end (a repeated pass is named once)."""
+    return f"{strategy.removesuffix(f' + {step} + balance')} + {step} + balance"
 
 
 def _side_by_side(starts, nx: int) -> bool:
