@@ -424,6 +424,22 @@ def test_a_robot_coming_in_from_outside_brings_its_way_in():
     assert any("from outside" in r and "at least 2 cells" in r for r in b.reasons), b.reasons
 
 
+def test_robots_side_by_side_in_a_corridor_leave_its_far_side_to_two_of_them():
+    """A corridor two cells wide, closed at the left, with robots 0, 1 and 2 side by side on its
+    lower lane and robot 3 above robot 1. Without robot 2's start, the four cells at the closed
+    end (robots 0, 1, 3) are left only through cell (2, 1); whoever of them owns it is the only
+    one to get out, so the other two share at most 3 cells, and that one and robot 2 cover the
+    other 9 of the 12: one of them has at least 5 cells, one of the two at most 1. The bound says
+    4, the exhaustive optimum (3 before it counted where the others' cells must go)."""
+    usable, moves = largest_component(raster(np.zeros((2, 6), bool)))
+    starts = np.array([0, 1, 2, 7], dtype=np.int64)  # (0, 0), (1, 0), (2, 0), (1, 1)
+    targets = np.full(4, 3.0)
+    b = spread_bound(usable, moves, 6, DX, DY, starts, targets)
+    assert b.spread == pytest.approx(4.0)
+    assert exhaustive_best_spread(usable, moves, 6, starts, targets) == pytest.approx(4.0)
+    assert any("can leave or past robot 2's start" in r for r in b.reasons), b.reasons
+
+
 def test_a_door_to_the_half_with_one_robot_bounds_room_32_32_8(shared_maps):
     """Moving AI's room-32-32-8, 4 robots at the division grid's random starts: the right half of
     the map (400 cells, robot 2) is joined to the left (robots 0, 1, 3) by one door cell, and
@@ -837,8 +853,11 @@ def test_bound_names_the_robots_of_the_right_part():
 def test_bottleneck_bound_on_a_room_with_a_narrow_door():
     """A room of 3 x 4 cells with a door of two cells into a corridor: of the four robots in the
     room at most two can have cells outside it, so the other two share what is left of the room.
-    The bound says so (the exhaustive tests above check its validity on tiny maps), and covcli's
-    division, which is connected, is no fairer than the bound."""
+    The bound says so (the exhaustive tests above check its validity on tiny maps): the two that
+    leave hold 3 cells of the room each, so the two that stay share at most 6 (one has at most 3)
+    and the two that leave at least the other 22 of the 28 (one has at least 11): 8 cells apart
+    at best (6 before the leavers' share of the rest was counted). covcli's division, which is
+    connected, is no fairer than the bound."""
     blocked = np.ones((5, 14), bool)
     blocked[1:4, 1:5] = False  # the room, 3 x 4 cells
     blocked[1:3, 5:13] = False  # a door two cells wide, and the corridor behind it
@@ -849,7 +868,7 @@ def test_bottleneck_bound_on_a_room_with_a_narrow_door():
     starts = np.array(sorted(y * nx + x for x, y in corners), dtype=np.int64)
     n = int(usable.sum())
     b = spread_bound(usable, moves, nx, DX, DY, starts, np.full(4, n / 4))
-    assert b.spread > 1.0 and any("2 disjoint ways out" in r for r in b.reasons), b.reasons
+    assert b.spread == pytest.approx(8.0) and any("2 disjoint ways out" in r for r in b.reasons), b.reasons
     d = divide(mm, [(x + 0.5, y + 0.5, 0.0) for x, y in corners])
     assert d.metrics.bound.cell_difference == pytest.approx(b.spread)
     assert d.metrics.cell_difference >= b.spread - 1e-9

@@ -33,8 +33,9 @@ from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, OPPOSITE, GridGeometry
 # 6: re-split pairs of regions when the balances end unfair; 7: the bound's bottleneck for groups
 # of robots starting near each other (a higher bound is also a nearer aim for the finisher);
 # 8: the anneal when the result is unfair and the bound does not prove that it must be;
-# 9: the bound counts the way in of a robot entering a part behind one cell from outside
-STAGE_VERSION = 9
+# 9: the bound counts the way in of a robot entering a part behind one cell from outside;
+# 10: robots that stay in a part (or a ball) leave the rest of the map to the others
+STAGE_VERSION = 10
 
 __all__ = [
     "divide",

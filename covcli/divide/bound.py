@@ -21,7 +21,10 @@ robot's start cell. Five facts follow, and each gives a bound that no division c
    way from its start to v (so the m robots and the owner cover at least |P| + 1 + that way's
    cells, the owner's fewest moves to v), or it is, and they cover P, v and the start-free
    pockets of v (at least |P| + 1 + pocket(v)) while the other m - 1 stay in P, without the
-   owner's way to v. Whichever holds, whole cells give a least spread (a map of rooms where one
+   owner's way to v, and leave the rest of the map to the owner and the n - m robots outside
+   (robots side by side in a corridor: all but one of them share the few cells between their
+   starts, and the one that gets out shares the corridor's far side with the robots there).
+   Whichever holds, whole cells give a least spread (a map of rooms where one
    door leads to the half of the map with one robot: whoever comes in from the other half pays
    for the way to that door). The same is done once per robot with its start taken away, where
    a passage half blocked by that start is a single cell for everybody else (the report's
@@ -31,8 +34,8 @@ robot's start cell. Five facts follow, and each gives a bound that no division c
    the group's starts as there are vertex-disjoint paths from those starts to those cells that
    pass no other start (Menger; a maximum flow, covcli.divide.lanes's kernel with every legal
    move), and each of them holds at least D cells within the ball on its way out: a dock in a
-   room whose doors are c cells wide lets c robots out, and the others share what is left of the
-   room. The groups are the whole team and robots that start near each other (three robots in a
+   room whose doors are c cells wide lets c robots out, the others share what is left of the
+   room, and the robots that got out (with the robots outside the group) everything beyond. The groups are the whole team and robots that start near each other (three robots in a
    room of the arena with two doors: one of them keeps part of the room).
 5. **Robots fenced in by starts with one way out.** When the only free neighbour of several
    robots' start cells is the same cell, all but one of them keep just their start cell.
@@ -610,11 +613,17 @@ def _neck_value(
     for leaving in range(least, min(out, size - 1) + 1):
         stay = size - leaving
         room = inside - leaving * d  # each robot that leaves holds d cells of the ball
+        # the robots that stay share at most `room` cells, the n - stay others the rest at least
         if equal:
             q = math.floor(room / stay + 1e-9)  # the smallest staying region holds at most q
             v = math.ceil((total - q) / (n - 1) - 1e-9) - q
+            if stay < n:
+                v = max(v, math.ceil((total - room) / (n - stay) - 1e-9) - q)
         else:
-            v = (sum(low_targets[:stay]) - room) / stay * n / (n - 1)  # their mean shortfall, at least
+            short = (sum(low_targets[:stay]) - room) / stay  # their mean shortfall, at least
+            v = short * n / (n - 1)
+            if stay < n:
+                v = max(v, short * n / (n - stay))
         value = min(value, v)
     return value
 
@@ -670,7 +679,8 @@ def _pieces_bound(pv, pcells, pstarts, ptarget, pocket, is_start, total, targets
       |P| + 1 + d_out cells, and the n - m - 1 others share what is left;
     - if it is, they cover P, v and the start-free parts cut off by v (at least
       |P| + 1 + pocket(v)), and the other m - 1 stay in P, without the owner's way from its start
-      to v (at least d_in cells of P, the fewest moves from a start in P to v).
+      to v (at least d_in cells of P, the fewest moves from a start in P to v): they share at
+      most |P| - d_in cells, and the owner and the n - m robots outside the rest.
 
     ``paths`` = (members, hops): which robots start in each piece, and every robot's fewest moves
     to each piece's cut cell (past no other start; inf where it cannot get there); without it
@@ -706,8 +716,13 @@ def _pieces_bound(pv, pcells, pstarts, ptarget, pocket, is_start, total, targets
                     (total - size - 1 - d_out) / (n - m - 1) + 1e-9
                 )
             if m >= 2 and size >= m:
+                # the m - 1 others share at most |P| - d_in cells; the smallest of them holds at
+                # most q, and the n - m + 1 robots left (the owner among them) the rest at least
                 q = math.floor((size - d_in) / (m - 1) + 1e-9)
-                all_but_one = math.ceil((total - q) / (n - 1) - 1e-9) - q
+                all_but_one = max(
+                    math.ceil((total - q) / (n - 1) - 1e-9) - q,
+                    math.ceil((total - size + d_in) / (n - m + 1) - 1e-9) - q,
+                )
             else:
                 all_but_one = -math.inf
             if owner_may_enter and total - size - 1 - h >= 0:
@@ -722,8 +737,10 @@ def _pieces_bound(pv, pcells, pstarts, ptarget, pocket, is_start, total, targets
                 # deviations of P's robots and the owner r sum to at least |P| + 1 + d_r - targets
                 entrant = (size + 1 + out_dev - big_f) * (1.0 / (m + 1) + 1.0 / (n - m - 1))
             if m >= 2:
+                # x: the mean shortfall of the m - 1 robots that stay in P, at least; their
+                # deviations sum to -(m - 1) x or less, the n - m + 1 others' to (m - 1) x or more
                 x = (big_f - f_max - size + d_in) / (m - 1)
-                all_but_one = x * n / (n - 1)
+                all_but_one = max(x * n / (n - 1), x * n / (n - m + 1))
             else:
                 all_but_one = -math.inf
             covering = (size + 1 + h - big_f) * (1.0 / m + 1.0 / (n - m)) if owner_may_enter else -math.inf
