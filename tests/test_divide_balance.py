@@ -437,7 +437,11 @@ def test_robots_side_by_side_in_a_corridor_leave_its_far_side_to_two_of_them():
     b = spread_bound(usable, moves, 6, DX, DY, starts, targets)
     assert b.spread == pytest.approx(4.0)
     assert exhaustive_best_spread(usable, moves, 6, starts, targets) == pytest.approx(4.0)
-    assert any("can leave or past robot 2's start" in r for r in b.reasons), b.reasons
+    assert any(
+        "can leave or past robot 2's start; the others stay in at most 3 cells of it, so the robot that "
+        "gets out and robot 2 cover the other 9" in r
+        for r in b.reasons
+    ), b.reasons
 
 
 def test_a_door_to_the_half_with_one_robot_bounds_room_32_32_8(shared_maps):

@@ -465,6 +465,19 @@ def spread_bound(usable, moves, nx, dx, dy, starts, targets) -> SpreadBound:
                     + (f" and with at least {path} cells of its own on the way" if path else " (its start)")
                     + ", so that robot and those of the part cannot all get their share"
                 )
+            elif piece[9] and len(inside) >= 2:
+                rest = [r for r in range(n_robots) if r not in inside]
+                if len(rest) == 1:
+                    rest_text = f"robot {rest[0]}"
+                elif len(rest) <= 3:
+                    rest_text = f"robots {', '.join(map(str, rest))}"
+                else:
+                    rest_text = f"the {len(rest)} robots outside"
+                reasons.append(
+                    f"{who} in a part of {size} cells that only the robot owning cell ({x}, {y}) "
+                    f"can leave{past}; the others stay in at most {piece[9]} cells of it, so the robot "
+                    f"that gets out and {rest_text} cover the other {total - piece[9]}"
+                )
             else:
                 reasons.append(
                     f"{who} in a part of {size} cells that only the robot owning cell ({x}, {y}) "
@@ -669,7 +682,8 @@ PIECE_WORK = 20_000_000
 def _pieces_bound(pv, pcells, pstarts, ptarget, pocket, is_start, total, targets, equal, owner_may_enter,
                   paths=None):  # fmt: skip
     """(spread bound, cut cell, robots, cells, index of the piece, whether the entrant's path
-    decided, that path's cells) of the best piece constraint. For a cut cell v and a part P of
+    decided, that path's cells, the most cells the robots that stay hold when that decided, else
+    0) of the best piece constraint. For a cut cell v and a part P of
     the map without v that holds m of the n starts:
 
     - if v's owner is not one of those m robots, they stay inside P (their sizes sum to at most
@@ -687,7 +701,7 @@ def _pieces_bound(pv, pcells, pstarts, ptarget, pocket, is_start, total, targets
     d_in = 1 and the entrant's path is not counted. ``owner_may_enter`` is False when a robot
     outside (whose start was taken away) can also cover cells of P, which voids the lower sums."""
     n = len(targets)
-    best = (-math.inf, -1, 0, 0, -1, False, 0)
+    best = (-math.inf, -1, 0, 0, -1, False, 0, 0)
     f_max = max(targets)
     t_arr = np.asarray(targets, dtype=float)
     for i in range(len(pv)):
@@ -719,12 +733,10 @@ def _pieces_bound(pv, pcells, pstarts, ptarget, pocket, is_start, total, targets
                 # the m - 1 others share at most |P| - d_in cells; the smallest of them holds at
                 # most q, and the n - m + 1 robots left (the owner among them) the rest at least
                 q = math.floor((size - d_in) / (m - 1) + 1e-9)
-                all_but_one = max(
-                    math.ceil((total - q) / (n - 1) - 1e-9) - q,
-                    math.ceil((total - size + d_in) / (n - m + 1) - 1e-9) - q,
-                )
+                stayers = math.ceil((total - size + d_in) / (n - m + 1) - 1e-9) - q
+                all_but_one = max(math.ceil((total - q) / (n - 1) - 1e-9) - q, stayers)
             else:
-                all_but_one = -math.inf
+                all_but_one = stayers = -math.inf
             if owner_may_enter and total - size - 1 - h >= 0:
                 covering = math.ceil((size + 1 + h) / m - 1e-9) - math.floor(
                     (total - size - 1 - h) / (n - m) + 1e-9
@@ -740,9 +752,10 @@ def _pieces_bound(pv, pcells, pstarts, ptarget, pocket, is_start, total, targets
                 # x: the mean shortfall of the m - 1 robots that stay in P, at least; their
                 # deviations sum to -(m - 1) x or less, the n - m + 1 others' to (m - 1) x or more
                 x = (big_f - f_max - size + d_in) / (m - 1)
-                all_but_one = max(x * n / (n - 1), x * n / (n - m + 1))
+                stayers = x * n / (n - m + 1)
+                all_but_one = max(x * n / (n - 1), stayers)
             else:
-                all_but_one = -math.inf
+                all_but_one = stayers = -math.inf
             covering = (size + 1 + h - big_f) * (1.0 / m + 1.0 / (n - m)) if owner_may_enter else -math.inf
         outside = max(confined, entrant)
         within = max(covering, all_but_one)
@@ -754,8 +767,11 @@ def _pieces_bound(pv, pcells, pstarts, ptarget, pocket, is_start, total, targets
         else:
             value = min(outside, within)
         if value > best[0] + 1e-9:
+            # when the robots that stay in P decided the bound: the most cells they hold
+            within_counts = owner_in and not is_start[v] and value >= within - 1e-9
+            stay = size - d_in if within_counts and stayers >= max(covering, all_but_one) - 1e-9 else 0
             best = (value, v, m, size, i, entrant > confined + 1e-9 and value >= entrant - 1e-9,
-                    int(d_out) if math.isfinite(d_out) else 0)  # fmt: skip
+                    int(d_out) if math.isfinite(d_out) else 0, stay)  # fmt: skip
     return best
 
 
