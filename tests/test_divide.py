@@ -159,6 +159,23 @@ def test_region_search_matches_plain_bfs(case, n_robots):
         assert np.array_equal(got, want)
         want_all |= want
     assert np.array_equal(together, want_all)
+    # the loop's one-pass survey: the same cells, each region's cells, and its cells with a legal
+    # move into another region (counted plainly here)
+    seen, sizes, borders = kernels.survey_regions(a, flat, nx, DX, DY, DIAGONAL, starts)
+    assert np.array_equal(seen, want_all)
+    assert np.array_equal(sizes, np.bincount(a[a >= 0], minlength=n_robots))
+    ny = moves2d.shape[0]
+    want_borders = np.zeros(n_robots)
+    for v in np.flatnonzero(a >= 0):
+        y, x = divmod(int(v), nx)
+        others = {
+            int(a[(y + int(MOVE_DY[k])) * nx + x + int(MOVE_DX[k])])
+            for k in range(8)
+            if (int(moves2d[y, x]) >> k) & 1 and 0 <= y + MOVE_DY[k] < ny and 0 <= x + MOVE_DX[k] < nx
+        }
+        if any(o >= 0 and o != a[v] for o in others):
+            want_borders[a[v]] += 1
+    assert np.array_equal(borders, want_borders)
 
 
 def test_crossing_rule_on_a_square():

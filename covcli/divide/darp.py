@@ -159,6 +159,7 @@ class _Problem:
         self.weights = move_weights(moves, params.random_level, params.seed)
         self.n_robots = len(self.starts)
         self.candidates = self.free.copy()
+        self.n_candidates = int(np.count_nonzero(self.candidates))
         iy, ix = np.divmod(np.arange(self.n), self.nx)
         self.cell_y, self.cell_x = iy.astype(float), ix.astype(float)
 
@@ -198,6 +199,15 @@ class _Problem:
         # a candidate cell nobody took (all its values NaN or inf) also counts as not connected
         connected = np.count_nonzero(reached) == np.count_nonzero(self.candidates)
         return reached, connected
+
+    def survey(self, assignment: np.ndarray) -> tuple[np.ndarray, bool, np.ndarray, np.ndarray]:
+        """:meth:`regions`, each region's cells and its cells on a boundary with another region
+        (float arrays), in one pass over the cells (the loop's look at each iteration)."""
+        reached, sizes, borders = kernels.survey_regions(
+            assignment, self.moves, self.nx, self.dx, self.dy, self.diagonal, self.starts
+        )
+        connected = np.count_nonzero(reached) == self.n_candidates
+        return reached, connected, sizes, borders
 
     def set_distance(self, mask: np.ndarray) -> np.ndarray:
         if self.params.connectivity == "bfs":
@@ -282,7 +292,7 @@ class _OffsetUpdate:
         self.last_sign = np.zeros(problem.n_robots)
         self.product = np.ones_like(e0)
         self.corrected = False  # whether any connectivity matrix has been applied yet
-        self.assignment = None
+        self.borders = None  # cells of each region on its boundary, for the current assignment
 
     def assign(self) -> np.ndarray:
         p = self.p
@@ -295,7 +305,7 @@ class _OffsetUpdate:
     def step(self, sizes, conn):
         p = self.p
         err = sizes - p.targets
-        boundary = kernels.boundary_counts(self.assignment, p.moves, p.nx, p.dx, p.dy, p.n_robots)
+        boundary = self.borders
         sign = np.sign(np.round(err, 9))
         flipped = (sign != 0) & (sign == -self.last_sign)
         self.gain = np.where(
@@ -387,8 +397,7 @@ def run_darp(
         previous, unchanged, since_better = None, 0, 0
         for _ in range(stage.iterations):
             assignment = updater.assign()
-            reached, connected = problem.regions(assignment)
-            sizes = np.bincount(assignment[assignment >= 0], minlength=problem.n_robots).astype(float)
+            reached, connected, sizes, borders = problem.survey(assignment)
             spread = size_spread(sizes, problem.targets)
             total += 1
             run_iterations += 1
@@ -425,7 +434,7 @@ def run_darp(
             previous = assignment
             conn = problem.connectivity_matrices(assignment, reached, connected, run)
             if isinstance(updater, _OffsetUpdate):
-                updater.assignment = assignment
+                updater.borders = borders
             updater.step(sizes, conn)
         if math.isinf(stage.allowed) and best is not None:
             a = best[1]

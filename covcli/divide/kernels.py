@@ -222,21 +222,64 @@ def _reach_within_regions(assign, moves, nx, dx, dy, diagonal, seeds):
 
 
 @kernel
-def boundary_counts(assign, moves, nx, dx, dy, n_robots):
-    """Number of cells of each region with a legal move into another region."""
-    counts = np.zeros(n_robots)
-    for v in range(moves.shape[0]):
+def survey_regions(assign, moves, nx, dx, dy, diagonal, starts):
+    """One iteration's look at a division, in one pass: the cells joined to their own robot's
+    start (:func:`reached_from_starts`), each region's cells, and each region's cells with a
+    legal move into another region (its boundary). The boundary of the cells the search reaches
+    is counted while it looks at their neighbours; the cells it does not reach get a pass of
+    their own (none once the regions are connected)."""
+    n = moves.shape[0]
+    n_robots = starts.shape[0]
+    seen = np.zeros(n, dtype=np.bool_)
+    queue = np.empty(n, dtype=np.int64)
+    sizes = np.zeros(n_robots)
+    borders = np.zeros(n_robots)
+    tail = 0
+    for r in range(n_robots):
+        s = starts[r]
+        if assign[s] == r and not seen[s]:
+            seen[s] = True
+            queue[tail] = s
+            tail += 1
+    head = 0
+    while head < tail:
+        v = queue[head]
+        head += 1
+        robot = assign[v]
+        m = moves[v]
+        border = False
+        for k in range(8):
+            if (m >> k) & 1:
+                t = v + dy[k] * nx + dx[k]
+                o = assign[t]
+                if o != robot:
+                    if o >= 0:
+                        border = True
+                    continue
+                if seen[t]:
+                    continue
+                if diagonal[k] and crossing_blocked(assign, moves, nx, dx, dy, v, k):
+                    continue
+                seen[t] = True
+                queue[tail] = t
+                tail += 1
+        if border:
+            borders[robot] += 1.0
+    for v in range(n):
         r = assign[v]
         if r < 0:
+            continue
+        sizes[r] += 1.0
+        if seen[v]:
             continue
         m = moves[v]
         for k in range(8):
             if (m >> k) & 1:
                 o = assign[v + dy[k] * nx + dx[k]]
                 if o >= 0 and o != r:
-                    counts[r] += 1.0
+                    borders[r] += 1.0
                     break
-    return counts
+    return seen, sizes, borders
 
 
 @kernel
