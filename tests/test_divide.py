@@ -161,7 +161,7 @@ def test_region_search_matches_plain_bfs(case, n_robots):
     assert np.array_equal(together, want_all)
     # the loop's one-pass survey: the same cells, each region's cells, and its cells with a legal
     # move into another region (counted plainly here)
-    seen, sizes, borders = kernels.survey_regions(a, flat, nx, DX, DY, DIAGONAL, starts)
+    seen, sizes, borders, _flag = kernels.survey_regions(a, flat, nx, DX, DY, DIAGONAL, starts)
     assert np.array_equal(seen, want_all)
     assert np.array_equal(sizes, np.bincount(a[a >= 0], minlength=n_robots))
     ny = moves2d.shape[0]
@@ -176,6 +176,41 @@ def test_region_search_matches_plain_bfs(case, n_robots):
         if any(o >= 0 and o != a[v] for o in others):
             want_borders[a[v]] += 1
     assert np.array_equal(borders, want_borders)
+
+
+@settings(max_examples=60, deadline=None)
+@given(maps, st.integers(1, 5), st.integers(0, 2**31))
+def test_survey_of_the_changes_matches_a_survey_from_scratch(case, n_robots, seed):
+    """The loop's incremental survey (only regions near changed cells searched again), over a
+    sequence of assignments that change a few cells, many or none, equals a survey from scratch
+    of each assignment: joined cells, sizes, boundary counts and flags."""
+    mm = raster_movemap(*case)
+    moves2d = np.array(mm.moves, np.uint8)
+    free = np.array(mm.free, bool).ravel()
+    cells = np.flatnonzero(free)
+    if cells.size < n_robots:
+        return
+    rng = np.random.default_rng(seed)
+    nx = moves2d.shape[1]
+    flat = moves2d.ravel().copy()
+    starts = rng.choice(cells, n_robots, replace=False).astype(np.int64)
+    a = np.where(free, rng.integers(0, n_robots, free.size), -1).astype(np.int64)
+    a[starts] = np.arange(n_robots)
+    seen, sizes, borders, flag = kernels.survey_regions(a, flat, nx, DX, DY, DIAGONAL, starts)
+    prev, mark = a.copy(), np.zeros(a.size, dtype=np.bool_)
+    for _ in range(6):
+        b = a.copy()
+        k = int(rng.choice([0, 1, 3, cells.size]))
+        change = rng.choice(cells, min(k, cells.size), replace=False)
+        b[change] = rng.integers(0, n_robots, change.size)
+        b[starts] = np.arange(n_robots)
+        changed = kernels.survey_changes(b, prev, seen, flag, sizes, borders, flat, nx, DX, DY, DIAGONAL, starts, mark)
+        want = kernels.survey_regions(b, flat, nx, DX, DY, DIAGONAL, starts)
+        assert changed == np.count_nonzero(b != a)
+        assert np.array_equal(prev, b) and not mark.any()
+        for got, expected in zip((seen, sizes, borders, flag), want):
+            assert np.array_equal(got, expected)
+        a = b
 
 
 def test_crossing_rule_on_a_square():

@@ -160,6 +160,8 @@ class _Problem:
         self.n_robots = len(self.starts)
         self.candidates = self.free.copy()
         self.n_candidates = int(np.count_nonzero(self.candidates))
+        self._last = None  # survey(): the last assignment and what it found
+        self._mark = np.zeros(self.n, dtype=np.bool_)
         iy, ix = np.divmod(np.arange(self.n), self.nx)
         self.cell_y, self.cell_x = iy.astype(float), ix.astype(float)
 
@@ -202,12 +204,20 @@ class _Problem:
 
     def survey(self, assignment: np.ndarray) -> tuple[np.ndarray, bool, np.ndarray, np.ndarray]:
         """:meth:`regions`, each region's cells and its cells on a boundary with another region
-        (float arrays), in one pass over the cells (the loop's look at each iteration)."""
-        reached, sizes, borders = kernels.survey_regions(
-            assignment, self.moves, self.nx, self.dx, self.dy, self.diagonal, self.starts
-        )
+        (float arrays): the loop's look at each iteration. Searches again only the regions near
+        the cells that changed robot since the last call (kernels.survey_changes): late in the
+        loop, a few cells of a few regions."""
+        if self._last is None:
+            reached, sizes, borders, flag = kernels.survey_regions(
+                assignment, self.moves, self.nx, self.dx, self.dy, self.diagonal, self.starts
+            )
+            self._last = (assignment.copy(), reached, flag, sizes, borders)
+        else:
+            prev, reached, flag, sizes, borders = self._last
+            kernels.survey_changes(assignment, prev, reached, flag, sizes, borders, self.moves, self.nx,
+                                   self.dx, self.dy, self.diagonal, self.starts, self._mark)  # fmt: skip
         connected = np.count_nonzero(reached) == self.n_candidates
-        return reached, connected, sizes, borders
+        return reached.copy(), connected, sizes.copy(), borders.copy()
 
     def set_distance(self, mask: np.ndarray) -> np.ndarray:
         if self.params.connectivity == "bfs":

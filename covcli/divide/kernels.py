@@ -225,15 +225,16 @@ def _reach_within_regions(assign, moves, nx, dx, dy, diagonal, seeds):
 def survey_regions(assign, moves, nx, dx, dy, diagonal, starts):
     """One iteration's look at a division, in one pass: the cells joined to their own robot's
     start (:func:`reached_from_starts`), each region's cells, and each region's cells with a
-    legal move into another region (its boundary). The boundary of the cells the search reaches
-    is counted while it looks at their neighbours; the cells it does not reach get a pass of
-    their own (none once the regions are connected)."""
+    legal move into another region (its boundary), with every cell's boundary flag. The boundary
+    of the cells the search reaches is found while it looks at their neighbours; the cells it
+    does not reach get a pass of their own (none once the regions are connected)."""
     n = moves.shape[0]
     n_robots = starts.shape[0]
     seen = np.zeros(n, dtype=np.bool_)
     queue = np.empty(n, dtype=np.int64)
     sizes = np.zeros(n_robots)
     borders = np.zeros(n_robots)
+    flag = np.zeros(n, dtype=np.bool_)
     tail = 0
     for r in range(n_robots):
         s = starts[r]
@@ -265,6 +266,7 @@ def survey_regions(assign, moves, nx, dx, dy, diagonal, starts):
                 tail += 1
         if border:
             borders[robot] += 1.0
+            flag[v] = True
     for v in range(n):
         r = assign[v]
         if r < 0:
@@ -278,8 +280,106 @@ def survey_regions(assign, moves, nx, dx, dy, diagonal, starts):
                 o = assign[v + dy[k] * nx + dx[k]]
                 if o >= 0 and o != r:
                     borders[r] += 1.0
+                    flag[v] = True
                     break
-    return seen, sizes, borders
+    return seen, sizes, borders, flag
+
+
+@kernel(inline="always")
+def _on_border(assign, moves, nx, dx, dy, v):
+    r = assign[v]
+    if r < 0:
+        return False
+    m = moves[v]
+    for k in range(8):
+        if (m >> k) & 1:
+            o = assign[v + dy[k] * nx + dx[k]]
+            if o >= 0 and o != r:
+                return True
+    return False
+
+
+@kernel
+def survey_changes(assign, prev, seen, flag, sizes, borders, moves, nx, dx, dy, diagonal, starts, mark):
+    """:func:`survey_regions` of ``assign`` from that of ``prev`` (``seen``, ``flag`` - each cell
+    on a boundary or not -, ``sizes`` and ``borders``, all updated in place; ``prev`` becomes
+    ``assign``). Only the regions with a cell next to (or at) a cell that changed robot are
+    searched again: a region's search reads its own cells, their neighbours and the two other
+    cells of each 2 x 2 square it crosses diagonally, all within one cell of its own cells, so
+    the others are as they were. Returns how many cells changed; ``mark`` (bool, one per cell,
+    all False) is scratch space and is left all False."""
+    n = moves.shape[0]
+    ny = n // nx
+    n_robots = starts.shape[0]
+    hit = np.zeros(n_robots, dtype=np.bool_)
+    touched = np.empty(n, dtype=np.int64)  # cells within one cell of a change, each once
+    n_touched = 0
+    changed = 0
+    for c in range(n):
+        old = prev[c]
+        new = assign[c]
+        if old == new:
+            continue
+        changed += 1
+        if old >= 0:
+            sizes[old] -= 1.0
+        if new >= 0:
+            sizes[new] += 1.0
+        y = c // nx
+        x = c - y * nx
+        for yy in range(max(y - 1, 0), min(y + 2, ny)):
+            for xx in range(max(x - 1, 0), min(x + 2, nx)):
+                w = yy * nx + xx
+                if not mark[w]:
+                    mark[w] = True
+                    touched[n_touched] = w
+                    n_touched += 1
+                if assign[w] >= 0:
+                    hit[assign[w]] = True
+                if prev[w] >= 0:
+                    hit[prev[w]] = True
+    if changed == 0:
+        return 0
+    # boundary flags of the cells near a change (their owner may be new, or a neighbour's)
+    for i in range(n_touched):
+        w = touched[i]
+        mark[w] = False
+        if flag[w]:
+            borders[prev[w]] -= 1.0
+        f = _on_border(assign, moves, nx, dx, dy, w)
+        flag[w] = f
+        if f:
+            borders[assign[w]] += 1.0
+    for c in range(n):
+        prev[c] = assign[c]
+        r = assign[c]
+        if r < 0 or hit[r]:
+            seen[c] = False
+    queue = np.empty(n, dtype=np.int64)
+    tail = 0
+    for r in range(n_robots):
+        s = starts[r]
+        if hit[r] and assign[s] == r and not seen[s]:
+            seen[s] = True
+            queue[tail] = s
+            tail += 1
+    head = 0
+    while head < tail:
+        v = queue[head]
+        head += 1
+        robot = assign[v]
+        m = moves[v]
+        for k in range(8):
+            if (m >> k) & 1:
+                t = v + dy[k] * nx + dx[k]
+                if seen[t] or assign[t] != robot:
+                    continue
+                if diagonal[k] and crossing_blocked(assign, moves, nx, dx, dy, v, k):
+                    continue
+                seen[t] = True
+                queue[tail] = t
+                tail += 1
+    return changed
 
 
 @kernel
