@@ -204,7 +204,9 @@ def test_survey_of_the_changes_matches_a_survey_from_scratch(case, n_robots, see
         change = rng.choice(cells, min(k, cells.size), replace=False)
         b[change] = rng.integers(0, n_robots, change.size)
         b[starts] = np.arange(n_robots)
-        changed = kernels.survey_changes(b, prev, seen, flag, sizes, borders, flat, nx, DX, DY, DIAGONAL, starts, mark)
+        changed = kernels.survey_changes(
+            b, prev, seen, flag, sizes, borders, flat, nx, DX, DY, DIAGONAL, starts, mark
+        )
         want = kernels.survey_regions(b, flat, nx, DX, DY, DIAGONAL, starts)
         assert changed == np.count_nonzero(b != a)
         assert np.array_equal(prev, b) and not mark.any()
