@@ -267,12 +267,16 @@ class _DarpUpdate:
     def step(self, sizes, conn):
         p = self.p
         rl = p.params.random_level
+        # one draw for all robots: the same numbers, robot by robot, as one draw per robot
+        noise = 1.0 + rl * self.rng.uniform(-1.0, 1.0, size=(p.n_robots, p.n))
         for r in range(p.n_robots):
             m = 1.0 + p.params.c * (sizes[r] - p.targets[r]) / max(p.targets[r], 1.0)
             m = max(m, 1e-3)
-            noise = 1.0 + rl * self.rng.uniform(-1.0, 1.0, size=p.n)
-            factor = m * noise if conn[r] is None else conn[r] * m * noise
-            self.evaluation[r] = self.evaluation[r] * factor
+            if conn[r] is None:
+                noise[r] *= m
+            else:
+                noise[r] *= conn[r] * m
+        self.evaluation *= noise
             # keep the numbers in range: the argmin only needs their ratios per cell
         finite = np.isfinite(self.evaluation)
         scale = self.evaluation[finite].max() if finite.any() else 1.0
