@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from covcli import CovcliError
 from covcli.artefacts import to_text
 from covcli.divide import divide, kernels, parse_starts
-from covcli.divide.darp import DarpParams, move_weights
+from covcli.divide.darp import DarpParams, _DarpUpdate, _Problem, move_weights
 from covcli.divide.metrics import gini
 from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, OPPOSITE
 from covcli.maps import MapModel, RasterObstacles, load_map
@@ -213,6 +213,34 @@ def test_survey_of_the_changes_matches_a_survey_from_scratch(case, n_robots, see
         for got, expected in zip((seen, sizes, borders, flag), want):
             assert np.array_equal(got, expected)
         a = b
+
+
+def test_report_update_step_matches_the_per_robot_formula():
+    """The report's update (eqs. 3.4 and 3.6) as the report writes it, robot by robot, each with
+    its own draw of noise: covcli's one draw for all robots gives the same evaluation matrices,
+    bit for bit, with and without connectivity matrices."""
+    mm = raster_movemap(7, 12, 14, 0.15)
+    free = np.array(mm.free, bool)
+    moves = np.array(mm.moves, np.uint8)
+    cells = np.flatnonzero(free.ravel())
+    rng = np.random.default_rng(3)
+    starts = rng.choice(cells, 3, replace=False)
+    params = DarpParams(update="darp")
+    p = _Problem(free, moves, starts, np.full(3, cells.size / 3), params)
+    e0 = p.distance_matrices()
+    update = _DarpUpdate(p, e0.copy(), np.random.default_rng([5, 1]))
+    want = np.where(np.isfinite(e0), e0, np.inf)
+    reference_rng = np.random.default_rng([5, 1])
+    for sizes, conn in (
+        (np.array([10.0, 40.0, 25.0]), [None, None, None]),
+        (np.array([30.0, 20.0, 25.0]), [None, 1.0 + 0.1 * rng.random(p.n), None]),
+    ):
+        update.step(sizes, conn)
+        for r in range(3):
+            m = max(1.0 + params.c * (sizes[r] - p.targets[r]) / max(p.targets[r], 1.0), 1e-3)
+            noise = 1.0 + params.random_level * reference_rng.uniform(-1.0, 1.0, size=p.n)
+            want[r] = want[r] * (m * noise if conn[r] is None else conn[r] * m * noise)
+        assert np.array_equal(update.evaluation, want)
 
 
 def test_crossing_rule_on_a_square():

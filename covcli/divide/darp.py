@@ -277,7 +277,7 @@ class _DarpUpdate:
             else:
                 noise[r] *= conn[r] * m
         self.evaluation *= noise
-            # keep the numbers in range: the argmin only needs their ratios per cell
+        # keep the numbers in range: the argmin only needs their ratios per cell
         finite = np.isfinite(self.evaluation)
         scale = self.evaluation[finite].max() if finite.any() else 1.0
         if scale > 1e100 or scale < 1e-100:
