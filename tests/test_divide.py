@@ -136,21 +136,28 @@ def test_move_weights_are_symmetric():
     assert np.all(np.abs(w / np.hypot(MOVE_DX, MOVE_DY) - 1) <= 0.01)
 
 
-@settings(max_examples=60, deadline=None)
-@given(maps, st.integers(1, 5))
-def test_region_search_matches_plain_bfs(case, n_robots):
+def random_division(case, n_robots, rng):
+    """(2-D moves, flat moves, nx, free cells, assignment, starts) of a random map whose free
+    cells get random robots (regions in pieces, as early in the loop); None when too few cells."""
     mm = raster_movemap(*case)
     moves2d = np.array(mm.moves, np.uint8)
     free = np.array(mm.free, bool).ravel()
     cells = np.flatnonzero(free)
     if cells.size < n_robots:
-        return
-    rng = np.random.default_rng(case[0] + 1)
+        return None
     a = np.where(free, rng.integers(0, n_robots, free.size), -1).astype(np.int64)
     starts = rng.choice(cells, n_robots, replace=False).astype(np.int64)
     a[starts] = np.arange(n_robots)
-    nx = moves2d.shape[1]
-    flat = moves2d.ravel().copy()
+    return moves2d, moves2d.ravel().copy(), moves2d.shape[1], cells, a, starts
+
+
+@settings(max_examples=60, deadline=None)
+@given(maps, st.integers(1, 5))
+def test_region_search_matches_plain_bfs(case, n_robots):
+    division = random_division(case, n_robots, np.random.default_rng(case[0] + 1))
+    if division is None:
+        return
+    moves2d, flat, nx, _cells, a, starts = division
     together = kernels.reached_from_starts(a, flat, nx, DX, DY, DIAGONAL, starts)
     want_all = np.zeros_like(together)
     for r, s in enumerate(starts):
@@ -184,18 +191,11 @@ def test_survey_of_the_changes_matches_a_survey_from_scratch(case, n_robots, see
     """The loop's incremental survey (only regions near changed cells searched again), over a
     sequence of assignments that change a few cells, many or none, equals a survey from scratch
     of each assignment: joined cells, sizes, boundary counts and flags."""
-    mm = raster_movemap(*case)
-    moves2d = np.array(mm.moves, np.uint8)
-    free = np.array(mm.free, bool).ravel()
-    cells = np.flatnonzero(free)
-    if cells.size < n_robots:
-        return
     rng = np.random.default_rng(seed)
-    nx = moves2d.shape[1]
-    flat = moves2d.ravel().copy()
-    starts = rng.choice(cells, n_robots, replace=False).astype(np.int64)
-    a = np.where(free, rng.integers(0, n_robots, free.size), -1).astype(np.int64)
-    a[starts] = np.arange(n_robots)
+    division = random_division(case, n_robots, rng)
+    if division is None:
+        return
+    _moves2d, flat, nx, cells, a, starts = division
     seen, sizes, borders, flag = kernels.survey_regions(a, flat, nx, DX, DY, DIAGONAL, starts)
     prev, mark = a.copy(), np.zeros(a.size, dtype=np.bool_)
     for _ in range(6):

@@ -121,23 +121,10 @@ def _stays_joined(assign, moves, nx, dx, dy, x, region, stamp, mark, queue, limi
 
 
 @kernel
-def _on_border(assign, moves, nx, dx, dy, x):
-    """Does cell x have a legal move to a cell of another region?"""
-    m = moves[x]
-    r = assign[x]
-    for k in range(8):
-        if (m >> k) & 1:
-            t = assign[x + dy[k] * nx + dx[k]]
-            if t >= 0 and t != r:
-                return True
-    return False
-
-
-@kernel
 def _set_border(assign, moves, nx, dx, dy, x, border, where, count):
     """Keep x in the border set (``border[:count]``, ``where[x]`` its place or -1) or out of it,
     as it now is; returns the new count."""
-    on = assign[x] >= 0 and _on_border(assign, moves, nx, dx, dy, x)
+    on = kernels.on_border(assign, moves, nx, dx, dy, x)
     if on and where[x] < 0:
         border[count] = x
         where[x] = count

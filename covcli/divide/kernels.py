@@ -202,6 +202,14 @@ def _reach_within_regions(assign, moves, nx, dx, dy, diagonal, seeds):
             seen[s] = True
             queue[tail] = s
             tail += 1
+    _grow_within_regions(assign, moves, nx, dx, dy, diagonal, seen, queue, tail)
+    return seen
+
+
+@kernel(inline="always")
+def _grow_within_regions(assign, moves, nx, dx, dy, diagonal, seen, queue, tail):
+    """The search of :func:`_reach_within_regions` from the ``tail`` cells already queued (and
+    marked in ``seen``)."""
     head = 0
     while head < tail:
         v = queue[head]
@@ -218,7 +226,6 @@ def _reach_within_regions(assign, moves, nx, dx, dy, diagonal, seeds):
                 seen[t] = True
                 queue[tail] = t
                 tail += 1
-    return seen
 
 
 @kernel
@@ -272,21 +279,15 @@ def survey_regions(assign, moves, nx, dx, dy, diagonal, starts):
         if r < 0:
             continue
         sizes[r] += 1.0
-        if seen[v]:
-            continue
-        m = moves[v]
-        for k in range(8):
-            if (m >> k) & 1:
-                o = assign[v + dy[k] * nx + dx[k]]
-                if o >= 0 and o != r:
-                    borders[r] += 1.0
-                    flag[v] = True
-                    break
+        if not seen[v] and on_border(assign, moves, nx, dx, dy, v):
+            borders[r] += 1.0
+            flag[v] = True
     return seen, sizes, borders, flag
 
 
 @kernel(inline="always")
-def _on_border(assign, moves, nx, dx, dy, v):
+def on_border(assign, moves, nx, dx, dy, v):
+    """Does cell v belong to a region and have a legal move into another region?"""
     r = assign[v]
     if r < 0:
         return False
@@ -346,7 +347,7 @@ def survey_changes(assign, prev, seen, flag, sizes, borders, moves, nx, dx, dy, 
         mark[w] = False
         if flag[w]:
             borders[prev[w]] -= 1.0
-        f = _on_border(assign, moves, nx, dx, dy, w)
+        f = on_border(assign, moves, nx, dx, dy, w)
         flag[w] = f
         if f:
             borders[assign[w]] += 1.0
@@ -363,22 +364,7 @@ def survey_changes(assign, prev, seen, flag, sizes, borders, moves, nx, dx, dy, 
             seen[s] = True
             queue[tail] = s
             tail += 1
-    head = 0
-    while head < tail:
-        v = queue[head]
-        head += 1
-        robot = assign[v]
-        m = moves[v]
-        for k in range(8):
-            if (m >> k) & 1:
-                t = v + dy[k] * nx + dx[k]
-                if seen[t] or assign[t] != robot:
-                    continue
-                if diagonal[k] and crossing_blocked(assign, moves, nx, dx, dy, v, k):
-                    continue
-                seen[t] = True
-                queue[tail] = t
-                tail += 1
+    _grow_within_regions(assign, moves, nx, dx, dy, diagonal, seen, queue, tail)
     return changed
 
 
