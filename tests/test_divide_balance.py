@@ -23,14 +23,14 @@ from covcli.divide.balance import (
     join_strays,
     region_adjacency,
 )
-from covcli.divide.bound import _cut_pockets, _label, spread_bound
+from covcli.divide.bound import _cut_pockets, _label, _narrow_part, spread_bound
 from covcli.divide.darp import DarpParams, _Problem
 from covcli.divide.growth import balanced_growth
 from covcli.divide.lanes import lane_division
 from covcli.divide.metrics import size_spread
 from covcli.divide.power import _AXES, _fast_marching, power_division, travel_times
 from covcli.divide.resplit import resplit_pair, resplit_rounds
-from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, MOVE_NAMES
+from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, MOVE_NAMES, OPPOSITE
 from covcli.maps import MapModel, RasterObstacles, load_map
 from covcli.movemap import movement_map
 
@@ -422,6 +422,116 @@ def test_a_robot_coming_in_from_outside_brings_its_way_in():
     assert b.spread == pytest.approx(3.0)
     assert exhaustive_best_spread(usable, moves, 5, starts, targets) == pytest.approx(3.0)
     assert any("from outside" in r and "at least 2 cells" in r for r in b.reasons), b.reasons
+
+
+def _reached_from_starts(usable, moves, nx, starts, removed):
+    """Cells a search from the starts reaches without entering another start or a removed cell
+    (a region never passes through another robot's start)."""
+    is_start = set(int(s) for s in starts)
+    seen, queue = set(is_start), deque(is_start)
+    while queue:
+        v = queue.popleft()
+        y, x = divmod(v, nx)
+        for k in range(8):
+            if (int(moves[v]) >> k) & 1:
+                t = (y + int(MOVE_DY[k])) * nx + x + int(MOVE_DX[k])
+                if usable[t] and t not in seen and t not in removed and t not in is_start:
+                    seen.add(t)
+                    queue.append(t)
+    return seen
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 2**31), st.integers(2, 5), st.integers(3, 6), st.floats(0.0, 0.35), st.integers(1, 3))
+def test_the_narrow_cut_search_finds_the_smallest_cut_and_the_part_behind_it(seed, ny, nx, density, n_starts):
+    """_narrow_part (fact 6's flow) against a brute force: the fewest cells whose removal keeps
+    the goal from every start (none when a start touches it), capped at 3; and the part it
+    returns holds the goal and no start, and every way out of it passes the cut it returns."""
+    usable, moves = largest_component(random_map(seed, ny, nx, density))
+    cells = np.flatnonzero(usable)
+    if cells.size < n_starts + 2:
+        return
+    rng = np.random.default_rng(seed % 1013)
+    pick = rng.choice(cells, n_starts + 1, replace=False)
+    starts, goal = np.sort(pick[:-1]).astype(np.int64), int(pick[-1])
+    is_start = np.zeros(usable.size, bool)
+    is_start[starts] = True
+    cap = 3
+    others = [int(c) for c in cells if not is_start[c] and c != goal]
+    smallest = cap + 1
+    for size in range(0, cap + 1):
+        if any(goal not in _reached_from_starts(usable, moves, nx, starts, set(cut))
+               for cut in itertools.combinations(others, size)):  # fmt: skip
+            smallest = size
+            break
+    is_goal = np.zeros(usable.size, bool)
+    is_goal[goal] = True
+    seen = np.zeros(2 * usable.size, bool)
+    got = _narrow_part(moves, nx, DX, DY, OPPOSITE.astype(np.int64), usable, is_start, is_goal, cap, seen)
+    assert got == smallest
+    if got > cap:
+        return
+    part = usable & ~is_start & ~seen[0::2]
+    cut = set(np.flatnonzero(usable & seen[0::2] & ~seen[1::2]).tolist())
+    assert part[goal] and not (part & is_start).any() and len(cut) == got
+    reached = _reached_from_starts(usable, moves, nx, starts, cut)
+    assert not any(part[v] for v in reached)  # the cut keeps every start out of the part
+
+
+def two_wide_maze(m, seed):
+    """Blocked cells of a perfect maze of m x m rooms of 2 x 2 cells, walls one cell thick
+    (a depth-first search knocks a two-cell door into the wall between neighbouring rooms)."""
+    n = 3 * m + 1
+    blocked = np.ones((n, n), bool)
+    for i in range(m):
+        for j in range(m):
+            blocked[3 * i + 1 : 3 * i + 3, 3 * j + 1 : 3 * j + 3] = False
+    rng = np.random.default_rng(seed)
+    seen = np.zeros((m, m), bool)
+    seen[0, 0] = True
+    stack = [(0, 0)]
+    while stack:
+        i, j = stack[-1]
+        nxt = [(i + di, j + dj) for di, dj in ((1, 0), (-1, 0), (0, 1), (0, -1))
+               if 0 <= i + di < m and 0 <= j + dj < m and not seen[i + di, j + dj]]  # fmt: skip
+        if not nxt:
+            stack.pop()
+            continue
+        a, b = nxt[rng.integers(len(nxt))]
+        if a != i:
+            blocked[3 * max(a, i), 3 * j + 1 : 3 * j + 3] = False
+        else:
+            blocked[3 * i + 1 : 3 * i + 3, 3 * max(b, j)] = False
+        seen[a, b] = True
+        stack.append((a, b))
+    return blocked
+
+
+def test_a_part_of_a_maze_behind_a_corridor_is_covered_by_two_robots_at_most():
+    """A maze with corridors two cells wide and three robots. 252 of its 382 cells hold no
+    start and lie behind two cells of a corridor: at most two robots can come in, one through
+    each, each with its way in (9 and 19 cells for the nearest two), so those two hold at least
+    280 cells, one of them 140, and the third at most 102 (fact 6): a spread of 38 at least
+    (1 without fact 6: no other fact sees it)."""
+    blocked = two_wide_maze(8, 0)
+    usable, moves = largest_component(raster(blocked))
+    nx = blocked.shape[1]
+    cells = np.flatnonzero(usable)
+    starts = np.sort(np.random.default_rng(1).choice(cells, 3, replace=False)).astype(np.int64)
+    targets = np.full(3, cells.size / 3)
+    b = spread_bound(usable, moves, nx, DX, DY, starts, targets)
+    assert cells.size == 382 and b.spread == pytest.approx(38.0)
+    assert b.reasons == [
+        "252 cells that hold no start lie behind the 2 cells (14, 13), (14, 14): at most 2 robots can come "
+        "in, one through each, each bringing its way in from its start (cells: robot 2 9, robot 0 19), and "
+        "the others share what is left"
+    ]
+    assert set(b.robots) == {0, 2}
+    d = divide(
+        raster(blocked), [((s % nx) + 0.5, (s // nx) + 0.5, 0.0) for s in starts], ignore_unreachable=True
+    )
+    assert d.metrics.bound.cell_difference == pytest.approx(38.0)
+    assert d.metrics.cell_difference >= 38.0
 
 
 def test_robots_side_by_side_in_a_corridor_leave_its_far_side_to_two_of_them():

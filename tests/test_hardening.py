@@ -378,7 +378,7 @@ def test_run_writes_its_set_of_files_at_once(tmp_path, monkeypatch):
 
 def test_sigterm_during_a_run_leaves_no_partial_folder(tmp_path):
     out = tmp_path / "out"
-    proc = subprocess.Popen([*COVCLI, "run", str(ARENA), "--start-set", "good", "--cell-size", "0.05",
+    proc = subprocess.Popen([*COVCLI, "run", str(ARENA), "--start-set", "good", "--cell-size", "0.03",
                              "-o", str(out), "--no-cache", "-q"], stderr=subprocess.PIPE, text=True)  # fmt: skip
     time.sleep(2.5)
     proc.send_signal(signal.SIGTERM)

@@ -1,7 +1,7 @@
 """How fair can any connected division be? A lower bound on the size spread, with its reasons.
 
 Every region is connected and holds its robot's start, and no region may pass through another
-robot's start cell. Five facts follow, and each gives a bound that no division can beat:
+robot's start cell. Six facts follow, and each gives a bound that no division can beat:
 
 1. **Pockets sealed by start cells.** Take away the start cells; the free cells fall into
    components. A cell of component C can only belong to a robot whose start is next to C (its
@@ -40,7 +40,17 @@ robot's start cell. Five facts follow, and each gives a bound that no division c
 5. **Robots fenced in by starts with one way out.** When the only free neighbour of several
    robots' start cells is the same cell, all but one of them keep just their start cell.
 
-All five ignore the crossing rule and the shape of the regions, so the bound can be lower than
+6. **Parts behind a narrow cut.** If removing c cells (fewer than the robots) cuts off cells that
+   hold no start, at most c robots can have cells there: each must own one of the c cells to get
+   in. Those robots cover the part, and each also holds its way in (its start, its fewest moves
+   to the cut, a cell of the cut), the shortest ways at least; the others share the rest. The
+   cuts are found by maximum flows (unit cell capacities, all starts one source) from the dead
+   ends furthest from every start, each time the part nearest the starts behind the smallest
+   cut, then, with that part and its cut as the goal, the next wider one: in a maze whose
+   corridors are two cells wide, a dead-end branch of a quarter of the map with no start in it
+   goes to two robots at most.
+
+All six ignore the crossing rule and the shape of the regions, so the bound can be lower than
 what is reachable, never higher. Tests compare it with an exhaustive search on tiny maps.
 """
 
@@ -210,6 +220,96 @@ def _cut_pieces(moves, nx, dx, dy, usable, is_start, target, roots):
 
 
 @kernel
+def _narrow_part(moves, nx, dx, dy, opp, usable, is_start, is_goal, cap, seen):
+    """Fact 6's search: the most vertex-disjoint paths from the starts (all of them one source,
+    none a way through) to the ``is_goal`` cells (one sink), by augmenting paths on the cells
+    split in an 'in' and an 'out' node (unit capacity), at most ``cap`` + 1 of them. Returns the
+    number found; when it is at most ``cap``, ``seen[2 v]`` says whether v's in node is reached
+    from the starts in the last (failed) search: the cells whose in node is not (starts aside)
+    are the part on the goal's side of the cut nearest the starts, and the cut is the cells whose
+    in node is reached and out node not. ``seen`` must hold 2 x cells entries."""
+    n = moves.shape[0]
+    node_used = np.zeros(n, dtype=np.bool_)
+    step_used = np.zeros(n, dtype=np.uint8)  # bit k: one unit of flow goes from the cell by move k
+    prev = np.empty(2 * n, dtype=np.int64)
+    queue = np.empty(2 * n, dtype=np.int64)
+    found = 0
+    while found <= cap:
+        for i in range(2 * n):
+            seen[i] = False
+        tail = 0
+        for v in range(n):
+            if is_start[v] and usable[v]:
+                seen[2 * v + 1] = True
+                prev[2 * v + 1] = -1
+                queue[tail] = 2 * v + 1
+                tail += 1
+        head = 0
+        end = -1
+        while head < tail and end < 0:
+            x = queue[head]
+            head += 1
+            v = x // 2
+            if x % 2 == 1:  # v's out node: into a neighbour's in node, or back into v's in node
+                m = moves[v]
+                for k in range(8):
+                    if (m >> k) & 1:
+                        w = v + dy[k] * nx + dx[k]
+                        if usable[w] and not is_start[w] and not seen[2 * w]:
+                            seen[2 * w] = True
+                            prev[2 * w] = x
+                            queue[tail] = 2 * w
+                            tail += 1
+                            if is_goal[w]:
+                                end = 2 * w
+                                break
+                if node_used[v] and not is_start[v] and not seen[2 * v]:
+                    seen[2 * v] = True
+                    prev[2 * v] = x
+                    queue[tail] = 2 * v
+                    tail += 1
+            else:  # v's in node: on to its out node if free, or back along a step into v
+                if not node_used[v] and not seen[2 * v + 1]:
+                    seen[2 * v + 1] = True
+                    prev[2 * v + 1] = x
+                    queue[tail] = 2 * v + 1
+                    tail += 1
+                m = moves[v]
+                for k in range(8):
+                    if (m >> k) & 1:
+                        u = v + dy[k] * nx + dx[k]
+                        if usable[u] and (step_used[u] >> opp[k]) & 1 and not seen[2 * u + 1]:
+                            seen[2 * u + 1] = True
+                            prev[2 * u + 1] = x
+                            queue[tail] = 2 * u + 1
+                            tail += 1
+        if end < 0:
+            return found
+        # augment from the goal's in node back to a start's out node
+        y = end
+        while prev[y] >= 0:
+            x = prev[y]
+            a = x // 2
+            b = y // 2
+            if a == b:
+                node_used[a] = x % 2 == 0  # in -> out uses the cell, out -> in frees it
+            elif x % 2 == 1:  # out(a) -> in(b): a step a -> b, or the undoing of b -> a
+                for k in range(8):
+                    if a + dy[k] * nx + dx[k] == b:
+                        if (step_used[b] >> opp[k]) & 1:
+                            step_used[b] &= np.uint8(~(1 << opp[k]) & 0xFF)
+                        else:
+                            step_used[a] |= np.uint8(1 << k)
+            else:  # in(a) -> out(b): the undoing of the step b -> a
+                for k in range(8):
+                    if b + dy[k] * nx + dx[k] == a:
+                        step_used[b] &= np.uint8(~(1 << k) & 0xFF)
+            y = x
+        found += 1
+    return found
+
+
+@kernel
 def _cut_pockets(moves, nx, dx, dy, usable, is_start, roots):
     """The ``pocket`` count of :func:`_cut_pieces` alone."""
     target = np.zeros(moves.shape[0])
@@ -364,16 +464,19 @@ def spread_bound(usable, moves, nx, dx, dy, starts, targets) -> SpreadBound:
     v_big = int(np.argmax(owner_min))
     big = int(owner_min[v_big])
     spread_relax = hi_dev - lo_dev
-    spread_cut = -math.inf
-    if big > 0 and n_robots > 1:
-        # v_big's owner is one robot with at least `big` cells; the others share the rest
+
+    def one_robot_with(cells: int) -> float:
+        # some robot has at least `cells` cells; the others share the rest
         f_max = max(targets)
-        top_dev = big - f_max
+        top_dev = cells - f_max
         if f_max - min(targets) < 1e-9:  # equal shares: whole cells
-            bottom_dev = math.floor((total - big) / (n_robots - 1) + 1e-9) - targets[0]
+            bottom_dev = math.floor((total - cells) / (n_robots - 1) + 1e-9) - targets[0]
         else:
-            bottom_dev = (f_max - big) / (n_robots - 1)
-        spread_cut = max(top_dev, hi_dev) - min(bottom_dev, lo_dev)
+            bottom_dev = (f_max - cells) / (n_robots - 1)
+        return max(top_dev, hi_dev) - min(bottom_dev, lo_dev)
+
+    # v_big's owner is one robot with at least `big` cells
+    spread_cut = one_robot_with(big) if big > 0 and n_robots > 1 else -math.inf
     # 3. parts behind one cell that hold starts (also with one robot's start taken away: a
     # passage half blocked by a start is a single cell for everybody else)
     equal = max(targets) - min(targets) < 1e-9
@@ -419,7 +522,10 @@ def spread_bound(usable, moves, nx, dx, dy, starts, targets) -> SpreadBound:
     # 5. bottlenecks: of the robots inside a ball around the starts, only as many can have cells
     # outside it as there are disjoint ways out (a door of c cells lets c robots through)
     spread_neck, neck = _bottleneck_bound(usable, moves, nx, dx, dy, starts, targets, total, equal, is_start)
-    spread = max(spread_relax, spread_cut, trivial, spread_piece, spread_fenced, spread_neck)
+    # 6. parts without starts behind a cut of a few cells: at most that many robots come in
+    spread_narrow, narrow = _narrow_bound(usable, moves, nx, dx, dy, starts, targets, total, equal, is_start,
+                                          (hi_dev, lo_dev))  # fmt: skip
+    spread = max(spread_relax, spread_cut, trivial, spread_piece, spread_fenced, spread_neck, spread_narrow)
 
     reasons: list[str] = []
     named: set[int] = set()
@@ -507,6 +613,16 @@ def spread_bound(usable, moves, nx, dx, dy, starts, targets) -> SpreadBound:
             )
             if len(group) < n_robots:
                 named.update(group)
+        if spread_narrow > max(spread_relax, spread_cut, spread_piece, spread_fenced, spread_neck) + 1e-9:
+            size, cut, ways = narrow
+            where = ", ".join(f"({v % nx}, {v // nx})" for v in cut)
+            who = ", ".join(f"robot {r} {w}" for r, w in ways)
+            reasons.append(
+                f"{size} cells that hold no start lie behind the {len(cut)} cells {where}: at most {len(cut)} robots "
+                f"can come in, one through each, each bringing its way in from its start (cells: {who}), "
+                "and the others share what is left"
+            )
+            named.update(r for r, _w in ways)
         if spread_cut > spread_relax + 1e-9 and spread_cut >= spread_piece - 1e-9:
             y, x = divmod(v_big, nx)
             reasons.append(
@@ -613,6 +729,104 @@ def _bottleneck_bound(usable, moves, nx, dx, dy, starts, targets, total, equal, 
                 if value > best[0] + 1e-9:
                     best = (value, (d, inside, out, group))
     return best
+
+
+#: Fact 6 looks at cuts of at most this many cells (and fewer than the robots): a corridor two
+#: or three cells wide, a double door.
+NARROW_CAP = 4
+#: ... from at most this many far cells (the dead ends furthest from every start first), ...
+NARROW_SEEDS = 8
+#: ... while the searches have made fewer passes over the map than this (a flow that finds c
+#: paths makes c + 1 breadth-first searches; a part's ways in, one more).
+NARROW_PASSES = 24
+
+
+def _narrow_bound(usable, moves, nx, dx, dy, starts, targets, total, equal, is_start, devs):
+    """(spread bound, (part cells, cut cells, [(robot, cells on its way in)] of the robots that
+    may come in)) of fact 6 in the module docstring: a part of the map that holds no start and
+    lies behind a cut of c cells can be covered by at most c robots (each owns a cell of the cut),
+    and each of them also holds its way in from its start; the other robots share what is left.
+    ``devs`` (fact 1's largest and smallest deviation bounds) combine with it."""
+    n = len(starts)
+    best = (-math.inf, None)
+    cap = min(n - 1, NARROW_CAP)
+    if cap < 2:
+        return best  # (a cut of one cell is fact 2)
+    hops = kernels.bfs_hops(moves, nx, dx, dy, starts, usable)
+    far = usable & ~is_start & np.isfinite(hops)
+    # dead ends of the distance: no neighbour further from the starts; the furthest first
+    cells = np.flatnonzero(far)
+    further = np.zeros(len(cells), dtype=np.bool_)
+    for k in range(8):
+        has = ((moves[cells] >> k) & 1).astype(np.bool_)
+        beside = np.where(has, cells + int(dy[k]) * nx + int(dx[k]), cells)
+        further |= has & (hops[beside] > hops[cells])
+    ends = cells[~further]
+    ends = [int(v) for v in ends[np.lexsort((ends, -hops[ends]))]]
+    opposite = OPPOSITE.astype(np.int64)
+    covered = np.zeros(usable.size, dtype=np.bool_)
+    seen = np.zeros(2 * usable.size, dtype=np.bool_)
+    work = 0
+    tries = 0
+    for x in ends:
+        if covered[x]:
+            continue
+        if tries >= NARROW_SEEDS or work > NARROW_PASSES * total:
+            break
+        tries += 1
+        goal = np.zeros(usable.size, dtype=np.bool_)
+        goal[x] = True
+        # the parts around x behind ever wider cuts: each time the part and its cut become the goal
+        while work <= NARROW_PASSES * total:
+            c = int(_narrow_part(moves, nx, dx, dy, opposite, usable, is_start, goal, cap, seen))
+            work += (c + 1) * total
+            if c == 0 or c > cap:
+                break
+            part = usable & ~is_start & ~seen[0::2]
+            cut = usable & seen[0::2] & ~seen[1::2]
+            covered |= part
+            goal = part | cut
+            work += total
+            found = _narrow_value(moves, nx, dx, dy, usable, starts, is_start, part, cut, c, targets, total,
+                                  equal, devs)  # fmt: skip
+            if found[0] > best[0] + 1e-9:
+                best = found
+    return best
+
+
+def _narrow_value(moves, nx, dx, dy, usable, starts, is_start, part, cut, c, targets, total, equal, devs):
+    """Fact 6 for one part and its cut of c cells: (spread bound, (part cells, cut cells, the c
+    robots with the shortest ways in and their ways' cells))."""
+    n = len(starts)
+    size = int(np.count_nonzero(part))
+    # each robot's way in: its start, its fewest moves to a cell of the cut outside the part and
+    # past no other start, that cell
+    d = kernels.bfs_hops(moves, nx, dx, dy, np.flatnonzero(cut).astype(np.int64), usable & ~part & ~is_start)
+    ways = []
+    for r, s in enumerate(starts):
+        m = int(moves[s])
+        near = [d[s + int(dy[k]) * nx + int(dx[k])] for k in range(8) if (m >> k) & 1]
+        near = [h for h in near if np.isfinite(h)]
+        if near:
+            ways.append((int(min(near)) + 2, r))
+    ways.sort()
+    if not ways:
+        return -math.inf, None
+    hi_dev, lo_dev = devs
+    high = sorted(targets, reverse=True)
+    value = math.inf
+    for j in range(1, min(c, len(ways)) + 1):
+        # j robots come in: they hold the part and their ways in (at least the j shortest); the
+        # n - j others share at most the rest
+        held = size + sum(w for w, _r in ways[:j])
+        if equal:
+            top = math.ceil(held / j - 1e-9) - targets[0]
+            bottom = math.floor((total - held) / (n - j) + 1e-9) - targets[0]
+        else:
+            top = (held - sum(high[:j])) / j
+            bottom = (sum(high[:j]) - held) / (n - j)
+        value = min(value, max(top, hi_dev) - min(bottom, lo_dev))
+    return value, (size, [int(v) for v in np.flatnonzero(cut)], [(r, w) for w, r in ways[:c]])
 
 
 def _neck_value(
