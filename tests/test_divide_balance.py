@@ -374,15 +374,18 @@ def _whole_cells_spread(targets) -> float:
     return best
 
 
-def plain_bfs_order(usable, moves, nx, source):
-    order, seen, queue = [source], {source}, deque([source])
+def plain_bfs_order(usable, moves, nx, source, blocked=()):
+    """The cells a breadth-first search from ``source`` (a cell, or several) reaches over the
+    legal moves, in the order it reaches them, never entering a ``blocked`` cell."""
+    sources = [source] if isinstance(source, int) else [int(c) for c in source]
+    order, seen, queue = list(sources), set(sources), deque(sources)
     while queue:
         v = queue.popleft()
         y, x = divmod(v, nx)
         for k in range(8):
             if (int(moves[v]) >> k) & 1:
                 t = (y + int(MOVE_DY[k])) * nx + x + int(MOVE_DX[k])
-                if usable[t] and t not in seen:
+                if usable[t] and t not in seen and t not in blocked:
                     seen.add(t)
                     order.append(t)
                     queue.append(t)
@@ -427,18 +430,7 @@ def test_a_robot_coming_in_from_outside_brings_its_way_in():
 def _reached_from_starts(usable, moves, nx, starts, removed):
     """Cells a search from the starts reaches without entering another start or a removed cell
     (a region never passes through another robot's start)."""
-    is_start = set(int(s) for s in starts)
-    seen, queue = set(is_start), deque(is_start)
-    while queue:
-        v = queue.popleft()
-        y, x = divmod(v, nx)
-        for k in range(8):
-            if (int(moves[v]) >> k) & 1:
-                t = (y + int(MOVE_DY[k])) * nx + x + int(MOVE_DX[k])
-                if usable[t] and t not in seen and t not in removed and t not in is_start:
-                    seen.add(t)
-                    queue.append(t)
-    return seen
+    return set(plain_bfs_order(usable, moves, nx, starts, blocked=set(removed)))
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
