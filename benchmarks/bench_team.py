@@ -134,7 +134,7 @@ def run_case(case: dict) -> list[dict]:
         try:
             t0 = time.perf_counter()
             timed = balance_with_planner(mm, lambda sh: divide(mm, starts, shares=sh, ignore_unreachable=True),
-                                         planner, m["speed"], m["max_turn_rate"])  # fmt: skip
+                                         planner, m["speed"], m["max_turn_rate"], trajectory_model=m)  # fmt: skip
             row["balance_s"] = time.perf_counter() - t0
             for name, division in (("cells", cells), ("time", timed)):
                 p, t, secs = _mission(division, planner, m)

@@ -262,7 +262,8 @@ class TimeBalance(_Strict):
     makespan: float
     mean: float
     fell_back: bool = Field(
-        False, description="planned in full, the balanced division was slower: this is the cell-balanced one"
+        False,
+        description="planned and driven in full (waits included), the balanced division was slower: this is the cell-balanced one",
     )
 
 

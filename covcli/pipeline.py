@@ -487,8 +487,8 @@ def run(
         pp["planner"] == "improved"
     ):  # it makes the trajectory stage's robot quick (turn rate: 90 deg/s if none)
         pp.update(robot_model)
-    if dp["balance"] == "time":  # the division then depends on the planner and the robot too
-        d_params["balanced_with"] = {**pp, **robot_model}
+    if dp["balance"] == "time":  # the division then depends on the planner, the robot and the waits too
+        d_params["balanced_with"] = {**pp, **robot_model, "trajectory": dict(tp)}
 
     def compute_division():
         from covcli import _jit
@@ -508,9 +508,11 @@ def run(
             return cells_balanced(dp["shares"])
         from covcli.team import balance_with_planner
 
+        model = {k: tp[k] for k in ("speed", "dt", "max_turn_rate", "smooth", "clearance")}
         return balance_with_planner(movemap, cells_balanced, pp["planner"], robot_model["speed"],
                                     robot_model["turn_rate"], heuristics=pp["heuristics"], weights=pp["weights"],
-                                    shares=dp["shares"], progress=say)  # fmt: skip
+                                    shares=dp["shares"], progress=say, trajectory_model=model,
+                                    time_limit=pp.get("time_limit"))  # fmt: skip
 
     _, d_blob, division = json_stage("divide", divide_stage.STAGE_VERSION, d_params,
                                      {"movemap": content_hash(movemap)}, compute_division, "covcli.division")  # fmt: skip

@@ -22,13 +22,19 @@ stage's robot model: path length at ``speed``, turning in place at ``turn_rate``
    or after ``evaluations`` planned candidates. Plans are exact, not estimated: a region's time
    depends on its shape, not only on its size.
 
+Last, the result is planned and driven in full beside the cell-balanced division, waits that keep
+the robots apart included (:func:`balance_with_planner`'s trajectory model), and the quicker
+mission wins: the balancing estimates robot by robot, and a balanced division can need more
+waits.
+
 The division that comes out carries the record (``time_balance``: every round, the handovers,
-the mission times) and, when cells were handed over, a ``time-balance`` step in its metrics with
-each robot's share set to the cells it now has.
+the mission times, whether it fell back) and, when cells were handed over, a ``time-balance``
+step in its metrics with each robot's share set to the cells it now has.
 """
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Callable, Sequence
 
@@ -65,13 +71,14 @@ def balance_times(
     rounds: int = ROUNDS,
     evaluations: int = EVALUATIONS,
     progress: Callable[[str], None] | None = None,
-    full_times: RegionTimes | None = None,
+    final_makespan: Callable[[DivisionV1], float] | None = None,
 ) -> DivisionV1:
     """The time-balanced division (see the module docstring). ``divide(shares)`` is the division
     stage as the caller runs it; ``region_times`` plans regions (covcli.plan.region_mission_times).
-    When ``region_times`` only estimates the planner the plan stage will run (the improved planner
-    without its kicks), ``full_times`` is that planner: the result is then planned in full beside
-    the cell-balanced division, and the quicker of the two is returned (``fell_back`` says which)."""
+    ``final_makespan(division)``, when given, is the team's makespan as the later stages will make
+    it (the plan stage's planner, the trajectory with the waits that keep the robots apart): the
+    result is then judged by it beside the cell-balanced division, and the quicker of the two is
+    returned (``fell_back`` says which)."""
     say = progress or (lambda _msg: None)
     history: list[TimeBalanceRound] = []
     floor_cells: dict[int, float] = {}  # per robot: fewest cells a kept division may give it
@@ -125,21 +132,18 @@ def balance_times(
         division = with_assignment(division, movemap, assignment, DivisionStep(
             name="time-balance", start=f"shares of round {kept + 1}", iterations=handed, cells_moved=moved,
             cell_difference=0.0))  # fmt: skip
-    if full_times is not None and (handed or kept):
-
-        def full_makespan(d):
-            a = np.array(d.assignment, dtype=np.int64)
-            return max(
-                full_times(d, a, np.array(d.moves, dtype=np.uint8), [r.index for r in d.robots]).values()
-            )
-
-        if full_makespan(division) > full_makespan(first_division) + 1e-9:
-            say("time balance: planned in full, the cell-balanced division is quicker; it is kept")
-            first = history[0]
-            record = record.model_copy(update={"kept": 0, "handovers": 0, "cells_moved": 0, "fell_back": True,
-                                               "mission_times": first.mission_times, "makespan": first.makespan,
-                                               "mean": first.mean})  # fmt: skip
-            division = first_division
+    # judged as the later stages will drive it, beside the cell-balanced division
+    if (
+        final_makespan is not None
+        and (handed or kept)
+        and final_makespan(division) > final_makespan(first_division) + 1e-9
+    ):
+        say("time balance: planned and driven in full, the cell-balanced division is quicker; it is kept")
+        first = history[0]
+        record = record.model_copy(update={"kept": 0, "handovers": 0, "cells_moved": 0, "fell_back": True,
+                                           "mission_times": first.mission_times, "makespan": first.makespan,
+                                           "mean": first.mean})  # fmt: skip
+        division = first_division
     # the parameters say what was asked (the user's shares, balanced by time); the rounds say which
     # shares each division was made with
     params = {**division.params, "shares": None if shares is None else list(shares), "balance": "time"}
@@ -156,27 +160,58 @@ def balance_with_planner(
     weights: Sequence[float] | None = None,
     shares: Sequence[float] | None = None,
     progress: Callable[[str], None] | None = None,
+    trajectory_model: dict | None = None,
+    time_limit: float | None = None,
 ) -> DivisionV1:
     """:func:`balance_times` with the times of a covcli planner (covcli.plan.region_mission_times):
     greedy's own, or the improved planner's, kicks included. (Until session 9 the improved
     planner was meant to be estimated without its kicks, but a bug ran them anyway; with the bug
     fixed, the estimates without kicks gave slower missions on 5 of the 7 arena experiments
     whose result changed, e.g. cs2 206.0 -> 212.0 s, and a quicker one on 1, so the kicks stay.)
-    The full planner is also the final check. STC is balanced with greedy's times."""
+    STC is balanced with greedy's times.
+
+    The final check: with ``trajectory_model`` (covcli.trajectory.trajectory's keywords: speed,
+    dt, max_turn_rate, smooth, clearance), the balanced and the cell-balanced divisions are
+    planned with ``planner`` (and ``time_limit``, as the plan stage will) and driven, waits
+    included, and the quicker mission is kept (the balancing itself knows nothing of the waits: a
+    balanced division can need more of them); without it, the improved planner's full plans are
+    compared."""
     from covcli.plan import region_mission_times
 
     timing = planner if planner in ("greedy", "improved") else "greedy"
 
-    def times(kicks):
-        def region_times(division, assignment, moves, robots):
-            return region_mission_times(division, assignment, moves, robots, planner=timing, heuristics=heuristics,
-                                        weights=weights, speed=speed, turn_rate=turn_rate, kicks=kicks)  # fmt: skip
+    def region_times(division, assignment, moves, robots):
+        return region_mission_times(division, assignment, moves, robots, planner=timing, heuristics=heuristics,
+                                    weights=weights, speed=speed, turn_rate=turn_rate)  # fmt: skip
 
-        return region_times
+    final = None
+    if trajectory_model is not None:
 
-    improved = timing == "improved"
-    return balance_times(movemap, divide, times(None), speed, turn_rate, timing, shares=shares, progress=progress,
-                         full_times=times(None) if improved else None)  # fmt: skip
+        def final(d):
+            from covcli.plan import plan
+            from covcli.trajectory import trajectory
+
+            extra = (
+                {"speed": speed, "turn_rate": turn_rate, "time_limit": time_limit}
+                if planner == "improved"
+                else {}
+            )
+            p = plan(d, planner=planner, heuristics=heuristics, weights=weights, **extra)
+            try:
+                return trajectory(p, **trajectory_model).makespan
+            except CovcliError:  # robots this division cannot keep apart: not a mission to keep
+                return math.inf
+
+    elif timing == "improved":
+
+        def final(d):
+            a = np.array(d.assignment, dtype=np.int64)
+            return max(
+                region_times(d, a, np.array(d.moves, dtype=np.uint8), [r.index for r in d.robots]).values()
+            )
+
+    return balance_times(movemap, divide, region_times, speed, turn_rate, timing, shares=shares, progress=progress,
+                         final_makespan=final)  # fmt: skip
 
 
 def _next_shares(base: TimeBalanceRound, step: float, floor: float) -> list[float]:

@@ -155,11 +155,47 @@ def test_a_balance_the_full_planner_finds_slower_falls_back_to_the_cell_balanced
         same = np.array_equal(a, np.array(cells.assignment))
         return {r: t * (1 if same else 2) for r, t in times.items()}
 
+    def final(d):
+        a = np.array(d.assignment, dtype=np.int64)
+        return max(full(d, a, np.array(d.moves, dtype=np.uint8), [r.index for r in d.robots]).values())
+
     d = balance_times(
-        mm, lambda sh: divide(mm, starts, shares=sh), estimate, 0.1, 90.0, "greedy", full_times=full
+        mm, lambda sh: divide(mm, starts, shares=sh), estimate, 0.1, 90.0, "greedy", final_makespan=final
     )
     assert d.time_balance.fell_back and d.time_balance.kept == 0
     assert d.assignment == cells.assignment
     assert d.time_balance.makespan == d.time_balance.rounds[0].makespan
     plain = balance_times(mm, lambda sh: divide(mm, starts, shares=sh), estimate, 0.1, 90.0, "greedy")
     assert not plain.time_balance.fell_back and plain.assignment != cells.assignment
+
+
+def test_the_final_check_drives_both_divisions_and_counts_their_waits(monkeypatch):
+    """balance_with_planner with a trajectory model plans both divisions and drives them: here a
+    trajectory stage in which every mission but the cell-balanced one needs 1,000 s of waits, so
+    the cell-balanced division is kept (and the record says so); without the waits the balanced
+    one is kept, as its plan is quicker."""
+    import covcli.trajectory as trajectory_stage
+    from covcli.team import balance_with_planner
+
+    mm = movement_map(load_map(ARENA), cell_size=0.3)
+    starts = mm.start_sets["good"]
+    cells = divide(mm, starts)
+    cell_paths = [r.waypoints for r in plan(cells, planner="greedy").robots]
+    real = trajectory_stage.trajectory
+    model = {"speed": 0.1, "dt": 0.02, "max_turn_rate": 90.0}
+
+    def with_waits(p, **kw):
+        t = real(p, **kw)
+        if [r.waypoints for r in p.robots] != cell_paths:
+            return t.model_copy(update={"makespan": t.makespan + 1000.0})
+        return t
+
+    def balanced():
+        return balance_with_planner(mm, lambda sh: divide(mm, starts, shares=sh), "greedy", 0.1, 90.0,
+                                    trajectory_model=model)  # fmt: skip
+
+    quick = balanced()
+    assert not quick.time_balance.fell_back and quick.assignment != cells.assignment
+    monkeypatch.setattr(trajectory_stage, "trajectory", with_waits)
+    slow = balanced()
+    assert slow.time_balance.fell_back and slow.assignment == cells.assignment
