@@ -464,19 +464,16 @@ def spread_bound(usable, moves, nx, dx, dy, starts, targets) -> SpreadBound:
     v_big = int(np.argmax(owner_min))
     big = int(owner_min[v_big])
     spread_relax = hi_dev - lo_dev
-
-    def one_robot_with(cells: int) -> float:
-        # some robot has at least `cells` cells; the others share the rest
+    spread_cut = -math.inf
+    if big > 0 and n_robots > 1:
+        # v_big's owner is one robot with at least `big` cells; the others share the rest
         f_max = max(targets)
-        top_dev = cells - f_max
+        top_dev = big - f_max
         if f_max - min(targets) < 1e-9:  # equal shares: whole cells
-            bottom_dev = math.floor((total - cells) / (n_robots - 1) + 1e-9) - targets[0]
+            bottom_dev = math.floor((total - big) / (n_robots - 1) + 1e-9) - targets[0]
         else:
-            bottom_dev = (f_max - cells) / (n_robots - 1)
-        return max(top_dev, hi_dev) - min(bottom_dev, lo_dev)
-
-    # v_big's owner is one robot with at least `big` cells
-    spread_cut = one_robot_with(big) if big > 0 and n_robots > 1 else -math.inf
+            bottom_dev = (f_max - big) / (n_robots - 1)
+        spread_cut = max(top_dev, hi_dev) - min(bottom_dev, lo_dev)
     # 3. parts behind one cell that hold starts (also with one robot's start taken away: a
     # passage half blocked by a start is a single cell for everybody else)
     equal = max(targets) - min(targets) < 1e-9
