@@ -521,7 +521,7 @@ def spread_bound(usable, moves, nx, dx, dy, starts, targets) -> SpreadBound:
     spread_neck, neck = _bottleneck_bound(usable, moves, nx, dx, dy, starts, targets, total, equal, is_start)
     # 6. parts without starts behind a cut of a few cells: at most that many robots come in
     spread_narrow, narrow = _narrow_bound(usable, moves, nx, dx, dy, starts, targets, total, equal, is_start,
-                                          (hi_dev, lo_dev))  # fmt: skip
+                                          (hi_dev, lo_dev), hops)  # fmt: skip
     spread = max(spread_relax, spread_cut, trivial, spread_piece, spread_fenced, spread_neck, spread_narrow)
 
     reasons: list[str] = []
@@ -738,26 +738,25 @@ NARROW_SEEDS = 8
 NARROW_PASSES = 24
 
 
-def _narrow_bound(usable, moves, nx, dx, dy, starts, targets, total, equal, is_start, devs):
+def _narrow_bound(usable, moves, nx, dx, dy, starts, targets, total, equal, is_start, devs, hops):
     """(spread bound, (part cells, cut cells, [(robot, cells on its way in)] of the robots that
     may come in)) of fact 6 in the module docstring: a part of the map that holds no start and
     lies behind a cut of c cells can be covered by at most c robots (each owns a cell of the cut),
     and each of them also holds its way in from its start; the other robots share what is left.
-    ``devs`` (fact 1's largest and smallest deviation bounds) combine with it."""
+    ``devs`` (fact 1's largest and smallest deviation bounds) combine with it; ``hops`` are fact
+    2's moves from the nearest start (every usable cell is reached)."""
     n = len(starts)
     best = (-math.inf, None)
     cap = min(n - 1, NARROW_CAP)
     if cap < 2:
         return best  # (a cut of one cell is fact 2)
-    hops = kernels.bfs_hops(moves, nx, dx, dy, starts, usable)
-    far = usable & ~is_start & np.isfinite(hops)
     # dead ends of the distance: no neighbour further from the starts; the furthest first
-    cells = np.flatnonzero(far)
+    cells = np.flatnonzero(usable & ~is_start)
     further = np.zeros(len(cells), dtype=np.bool_)
     for k in range(8):
         has = ((moves[cells] >> k) & 1).astype(np.bool_)
         beside = np.where(has, cells + int(dy[k]) * nx + int(dx[k]), cells)
-        further |= has & (hops[beside] > hops[cells])
+        further |= has & (~usable[beside] | (hops[beside] > hops[cells]))
     ends = cells[~further]
     ends = [int(v) for v in ends[np.lexsort((ends, -hops[ends]))]]
     opposite = OPPOSITE.astype(np.int64)
