@@ -13,7 +13,11 @@ neighbouring cells at 0.2 m touch, the tightest case), the ROS map at radius 0.2
 LS-MCPP and generated maps at 1 m cells with radius 0.45 m (robots on neighbouring cells' diagonals
 meet) with robots at random cells and side by side in a dock.
 
-    .venv/bin/python benchmarks/bench_team.py [--quick] [--jobs N]
+    .venv/bin/python benchmarks/bench_team.py [--quick] [--jobs N] [--instant-turns]
+
+``--instant-turns`` drives the trajectory stage without a turn rate (its default: the heading
+jumps at corners), so the missions take their length at speed; the planner still prices turning
+at 90 deg/s, as `covcli run` does when no ``--max-turn-rate`` is given.
 """
 
 from __future__ import annotations
@@ -92,12 +96,18 @@ def _movemap(case):
     return movement_map(load_map(case["file"]), cell_size=case["cell"], robot_radius=case["radius"])
 
 
+def _pricing(m: dict) -> float:
+    """The turn rate the planner prices turning at: the trajectory's, 90 deg/s if it has none (as
+    covcli.pipeline does)."""
+    return m["max_turn_rate"] or 90.0
+
+
 def _mission(division, planner, m):
     """(plan, trajectory, seconds of the trajectory stage) of a division."""
     from covcli.plan import plan
     from covcli.trajectory import trajectory
 
-    p = plan(division, planner=planner, speed=m["speed"], turn_rate=m["max_turn_rate"])
+    p = plan(division, planner=planner, speed=m["speed"], turn_rate=_pricing(m))
     t0 = time.perf_counter()
     t = trajectory(p, **m)
     return p, t, time.perf_counter() - t0
@@ -134,7 +144,7 @@ def run_case(case: dict) -> list[dict]:
         try:
             t0 = time.perf_counter()
             timed = balance_with_planner(mm, lambda sh: divide(mm, starts, shares=sh, ignore_unreachable=True),
-                                         planner, m["speed"], m["max_turn_rate"], trajectory_model=m)  # fmt: skip
+                                         planner, m["speed"], _pricing(m), trajectory_model=m)  # fmt: skip
             row["balance_s"] = time.perf_counter() - t0
             for name, division in (("cells", cells), ("time", timed)):
                 p, t, secs = _mission(division, planner, m)
@@ -163,6 +173,8 @@ def main() -> None:
     quick = "--quick" in sys.argv
     jobs = int(sys.argv[sys.argv.index("--jobs") + 1]) if "--jobs" in sys.argv else 1
     todo = cases(quick)
+    if "--instant-turns" in sys.argv:
+        todo = [{**c, "model": {**c["model"], "max_turn_rate": None}} for c in todo]
     t0 = time.perf_counter()
     rows = []
     with ProcessPoolExecutor(jobs) as pool:

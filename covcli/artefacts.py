@@ -250,7 +250,11 @@ class TimeBalance(_Strict):
         description="the planner whose paths the times are of (the plan stage may plan more)"
     )
     speed: float = Field(gt=0)
-    turn_rate: float = Field(gt=0)
+    turn_rate: float = Field(gt=0, description="deg/s: the turning the planner priced")
+    turns_in_place: bool = Field(
+        True,
+        description="the mission times count turning in place at turn_rate; false: the trajectory has no turn rate (its heading jumps at corners) and a time is the path's length at speed",
+    )
     rounds: list[TimeBalanceRound] = Field(min_length=1)
     kept: int = Field(ge=0, description="index of the round the handovers started from")
     handovers: int = Field(

@@ -3,7 +3,9 @@
 The division balances cell counts, the report's goal. But the team waits for its slowest robot,
 and a region with a long corridor or many dead ends costs more path and more turning per cell than
 a compact one. :func:`balance_times` balances the robots' mission times instead (the trajectory
-stage's robot model: path length at ``speed``, turning in place at ``turn_rate``), in two steps:
+stage's robot model: path length at ``speed``, turning in place at ``turn_rate``; a trajectory
+without a turn rate jumps its heading at corners, and then a time is the length at ``speed``),
+in two steps:
 
 1. Shares (global). Divide with the current shares (equal, or the user's), plan every region and
    scale each robot's share by (mean time / its time): a robot slower than the mean gets fewer
@@ -72,13 +74,15 @@ def balance_times(
     evaluations: int = EVALUATIONS,
     progress: Callable[[str], None] | None = None,
     final_makespan: Callable[[DivisionV1], float] | None = None,
+    turns_in_place: bool = True,
 ) -> DivisionV1:
     """The time-balanced division (see the module docstring). ``divide(shares)`` is the division
     stage as the caller runs it; ``region_times`` plans regions (covcli.plan.region_mission_times).
     ``final_makespan(division)``, when given, is the team's makespan as the later stages will make
     it (the plan stage's planner, the trajectory with the waits that keep the robots apart): the
     result is then judged by it beside the cell-balanced division, and the quicker of the two is
-    returned (``fell_back`` says which)."""
+    returned (``fell_back`` says which). ``turns_in_place`` is what the record says of the times
+    (``region_times`` computes them): False when they leave out turning."""
     say = progress or (lambda _msg: None)
     history: list[TimeBalanceRound] = []
     floor_cells: dict[int, float] = {}  # per robot: fewest cells a kept division may give it
@@ -122,7 +126,8 @@ def balance_times(
     assignment, times, handed, moved, tried = _hand_over(movemap, division, times, region_times, evaluations, say,
                                                          floor_cells)  # fmt: skip
     t = [times[r.index] for r in division.robots]
-    record = TimeBalance(planner=planner, speed=speed, turn_rate=turn_rate, rounds=history, kept=kept,
+    record = TimeBalance(planner=planner, speed=speed, turn_rate=turn_rate, turns_in_place=turns_in_place,
+                         rounds=history, kept=kept,
                          handovers=handed, cells_moved=moved, evaluations=tried,
                          mission_times=[round(v, 6) for v in t], makespan=round(max(t), 6),
                          mean=round(sum(t) / len(t), 6))  # fmt: skip
@@ -175,14 +180,23 @@ def balance_with_planner(
     planned with ``planner`` (and ``time_limit``, as the plan stage will) and driven, waits
     included, and the quicker mission is kept (the balancing itself knows nothing of the waits: a
     balanced division can need more of them); without it, the improved planner's full plans are
-    compared."""
+    compared.
+
+    The times count turning only when the trajectory does: a trajectory model without a
+    ``max_turn_rate`` jumps the heading at corners, so its missions take their length at
+    ``speed``, and balancing times with turning in them would balance something the final check
+    does not measure (the arena's `good` start at 0.2 m: balanced with turning, the result was
+    slower than the cell-balanced division when driven, 219.1 s kept; by length, 217.5 s). The
+    paths are planned with ``turn_rate`` either way, as the plan stage plans them."""
     from covcli.plan import region_mission_times
 
     timing = planner if planner in ("greedy", "improved") else "greedy"
+    turns = trajectory_model is None or trajectory_model.get("max_turn_rate") is not None
 
     def region_times(division, assignment, moves, robots):
         return region_mission_times(division, assignment, moves, robots, planner=timing, heuristics=heuristics,
-                                    weights=weights, speed=speed, turn_rate=turn_rate)  # fmt: skip
+                                    weights=weights, speed=speed, turn_rate=turn_rate,
+                                    turns_in_place=turns)  # fmt: skip
 
     final = None
     if trajectory_model is not None:
@@ -211,7 +225,7 @@ def balance_with_planner(
             )
 
     return balance_times(movemap, divide, region_times, speed, turn_rate, timing, shares=shares, progress=progress,
-                         final_makespan=final)  # fmt: skip
+                         final_makespan=final, turns_in_place=turns)  # fmt: skip
 
 
 def _next_shares(base: TimeBalanceRound, step: float, floor: float) -> list[float]:

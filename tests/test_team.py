@@ -199,3 +199,36 @@ def test_the_final_check_drives_both_divisions_and_counts_their_waits(monkeypatc
     monkeypatch.setattr(trajectory_stage, "trajectory", with_waits)
     slow = balanced()
     assert slow.time_balance.fell_back and slow.assignment == cells.assignment
+
+
+def test_times_leave_turning_out_when_the_trajectory_turns_instantly():
+    """A trajectory without a turn rate jumps its heading at corners, so its missions take their
+    length at the robot's speed: the time balance then balances lengths (the record says so),
+    still planning as the plan stage does (turning priced at 90 deg/s), and the mission the
+    trajectory stage drives is never slower than the cell-balanced one's."""
+    from covcli.team import balance_with_planner
+    from covcli.trajectory import trajectory
+
+    mm = movement_map(load_map(ARENA), cell_size=0.2)
+    starts = mm.start_sets["good"]
+    model = {"speed": 0.1, "dt": 0.02, "max_turn_rate": None}
+    d = balance_with_planner(mm, lambda sh: divide(mm, starts, shares=sh), "improved", 0.1, 90.0,
+                             trajectory_model=model)  # fmt: skip
+    tb = d.time_balance
+    assert tb.turns_in_place is False
+    p = plan(d, planner="improved", speed=0.1, turn_rate=90.0)
+    lengths = [r.metrics.length_m / 0.1 for r in p.robots]
+    assert tb.mission_times == pytest.approx(lengths, abs=1e-5)
+    assert max(tb.mission_times) == pytest.approx(tb.makespan)
+    cells = plan(divide(mm, starts), planner="improved", speed=0.1, turn_rate=90.0)
+    assert tb.rounds[0].mission_times == pytest.approx(
+        [r.metrics.length_m / 0.1 for r in cells.robots], abs=1e-5
+    )
+    driven, driven_cells = trajectory(p, **model).makespan, trajectory(cells, **model).makespan
+    assert driven <= driven_cells + 1e-9
+    # measured: 217.5 s against 219.1 s (balanced with turning, the cell-balanced one was kept)
+    assert not tb.fell_back and driven < driven_cells - 1.0
+    # with a turn rate the times count turning (the default of balance_with_planner's callers)
+    turned = balance_with_planner(mm, lambda sh: divide(mm, starts, shares=sh), "greedy", 0.1, 90.0,
+                                  trajectory_model={**model, "max_turn_rate": 90.0})  # fmt: skip
+    assert turned.time_balance.turns_in_place is True

@@ -35,8 +35,9 @@ from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, OPPOSITE, GridGeometry
 # 8: the anneal when the result is unfair and the bound does not prove that it must be;
 # 9: the bound counts the way in of a robot entering a part behind one cell from outside;
 # 10: robots that stay in a part (or a ball) leave the rest of the map to the others;
-# 11: the bound's parts behind a narrow cut (at most c robots come in through c cells)
-STAGE_VERSION = 11
+# 11: the bound's parts behind a narrow cut (at most c robots come in through c cells);
+# 12: the time balance leaves turning out of the times when the trajectory has no turn rate
+STAGE_VERSION = 12
 
 __all__ = [
     "divide",

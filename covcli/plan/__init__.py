@@ -175,12 +175,16 @@ def region_mission_times(
     speed: float = 0.1,
     turn_rate: float = 90.0,
     kicks: int | None = None,
+    turns_in_place: bool = True,
 ) -> dict[int, float]:
     """Mission times (s: length at ``speed``, turning at ``turn_rate``) of the paths :func:`plan`
     would give some robots of ``division`` if its cells were handed out as ``assignment`` with
     region moves ``moves``: what a time-balancing search (covcli.team) asks of each candidate
     division without building a plan of the whole team. Greedy or improved planner; ``kicks``
-    bounds the improved planner's iterated local search (0: a quicker estimate, see plan.improve)."""
+    bounds the improved planner's iterated local search (0: a quicker estimate, see plan.improve).
+    ``turns_in_place=False`` is a trajectory without a turn rate, whose heading jumps at corners:
+    the paths are still planned with ``turn_rate`` (as the plan stage plans them), but their
+    times are their lengths at ``speed``."""
     from types import SimpleNamespace
 
     from covcli.plan.greedy import candidate_stats
@@ -209,7 +213,7 @@ def region_mission_times(
             stats = candidate_stats(improved[r.index][1], nx, r.pose[2])
         else:
             stats = runs[min(range(len(runs)), key=lambda i: (runs[i][1][1], runs[i][1][3], i))][1]
-        length, turning = stats[2] * step, math.degrees(stats[5])
+        length, turning = stats[2] * step, math.degrees(stats[5]) if turns_in_place else 0.0
         out[r.index] = mission_time({"length_m": length, "turning_deg": turning}, speed, turn_rate)
     return out
 
