@@ -269,6 +269,11 @@ class TimeBalance(_Strict):
         False,
         description="planned and driven in full (waits included), the balanced division was slower: this is the cell-balanced one",
     )
+    handovers_undone: int = Field(
+        0,
+        ge=0,
+        description="handovers taken back after the final check: with them the mission, waits included, was slower than the cell-balanced one, without them quicker",
+    )
 
 
 class DivisionV1(Envelope):

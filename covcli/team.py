@@ -27,7 +27,10 @@ in two steps:
 Last, the result is planned and driven in full beside the cell-balanced division, waits that keep
 the robots apart included (:func:`balance_with_planner`'s trajectory model), and the quicker
 mission wins: the balancing estimates robot by robot, and a balanced division can need more
-waits.
+waits. When the balanced one loses, the states before its last :data:`UNDO` handovers are driven
+too, the latest first, and the first that beats the cell-balanced division is kept
+(``handovers_undone`` says how many were taken back): often only the last handover brought the
+robots into each other's way.
 
 The division that comes out carries the record (``time_balance``: every round, the handovers,
 the mission times, whether it fell back) and, when cells were handed over, a ``time-balance``
@@ -57,6 +60,10 @@ EVALUATIONS = 80
 SINGLES = 6
 #: No robot's share goes below this fraction of an equal share.
 MIN_SHARE = 0.2
+#: When the final check finds the balanced division slower than the cell-balanced one (its
+#: robots need waits the estimates know nothing of), the states before the last UNDO handovers
+#: are driven too, the latest first, and the first that beats the cell-balanced one is kept.
+UNDO = 3
 
 #: region_times(division, assignment, region moves, robots) -> {robot: seconds}
 RegionTimes = Callable[[DivisionV1, np.ndarray, np.ndarray, Sequence[int]], dict]
@@ -122,33 +129,53 @@ def balance_times(
         if max(abs(x - y) for x, y in zip(nxt, current)) < 1e-6:
             break
         current = nxt
-    _, kept, division, times = best
-    assignment, times, handed, moved, tried = _hand_over(movemap, division, times, region_times, evaluations, say,
-                                                         floor_cells)  # fmt: skip
-    t = [times[r.index] for r in division.robots]
-    record = TimeBalance(planner=planner, speed=speed, turn_rate=turn_rate, turns_in_place=turns_in_place,
-                         rounds=history, kept=kept,
-                         handovers=handed, cells_moved=moved, evaluations=tried,
-                         mission_times=[round(v, 6) for v in t], makespan=round(max(t), 6),
-                         mean=round(sum(t) / len(t), 6))  # fmt: skip
-    if handed:
+    _, kept, base, times = best
+    assignment, times, handed, moved, tried, before = _hand_over(movemap, base, times, region_times, evaluations,
+                                                                 say, floor_cells)  # fmt: skip
+
+    def after(assignment, times, handed, moved):
+        """The division after ``handed`` handovers from the kept round's, and its record."""
+        t = [times[r.index] for r in base.robots]
+        record = TimeBalance(planner=planner, speed=speed, turn_rate=turn_rate, turns_in_place=turns_in_place,
+                             rounds=history, kept=kept, handovers=handed, cells_moved=moved, evaluations=tried,
+                             mission_times=[round(v, 6) for v in t], makespan=round(max(t), 6),
+                             mean=round(sum(t) / len(t), 6))  # fmt: skip
+        if not handed:
+            return base, record
         from covcli.divide import with_assignment
 
-        division = with_assignment(division, movemap, assignment, DivisionStep(
+        return with_assignment(base, movemap, assignment, DivisionStep(
             name="time-balance", start=f"shares of round {kept + 1}", iterations=handed, cells_moved=moved,
-            cell_difference=0.0))  # fmt: skip
+            cell_difference=0.0)), record  # fmt: skip
+
+    division, record = after(assignment, times, handed, moved)
     # judged as the later stages will drive it, beside the cell-balanced division
-    if (
-        final_makespan is not None
-        and (handed or kept)
-        and final_makespan(division) > final_makespan(first_division) + 1e-9
-    ):
-        say("time balance: planned and driven in full, the cell-balanced division is quicker; it is kept")
-        first = history[0]
-        record = record.model_copy(update={"kept": 0, "handovers": 0, "cells_moved": 0, "fell_back": True,
-                                           "mission_times": first.mission_times, "makespan": first.makespan,
-                                           "mean": first.mean})  # fmt: skip
-        division = first_division
+    if final_makespan is not None and (handed or kept):
+        cell_balanced = final_makespan(first_division)
+        if final_makespan(division) > cell_balanced + 1e-9:
+            # the waits the estimates did not know of: the states before the last handovers, the
+            # latest first (the last is the kept round's division itself, unless that is round 1's)
+            undone = None
+            for count, state in enumerate(reversed(before), start=1):
+                if state[2] == 0 and kept == 0:
+                    break
+                d, rec = after(*state)
+                if final_makespan(d) < cell_balanced - 1e-9:
+                    undone = (d, rec.model_copy(update={"handovers_undone": count}))
+                    break
+            if undone is not None:
+                division, record = undone
+                say(f"time balance: planned and driven in full, the last {record.handovers_undone} handover(s) "
+                    "made the mission slower (waits); taken back")  # fmt: skip
+            else:
+                say(
+                    "time balance: planned and driven in full, the cell-balanced division is quicker; it is kept"
+                )
+                first = history[0]
+                record = record.model_copy(update={"kept": 0, "handovers": 0, "cells_moved": 0, "fell_back": True,
+                                                   "mission_times": first.mission_times, "makespan": first.makespan,
+                                                   "mean": first.mean})  # fmt: skip
+                division = first_division
     # the parameters say what was asked (the user's shares, balanced by time); the rounds say which
     # shares each division was made with
     params = {**division.params, "shares": None if shares is None else list(shares), "balance": "time"}
@@ -354,7 +381,9 @@ def _connected(owner: np.ndarray, moves: np.ndarray, nx: int, robot: int, start:
 
 
 def _hand_over(movemap, division, times, region_times, budget, say, floor_cells):
-    """Step 2 of the module docstring: (assignment, times, handovers, cells moved, evaluations)."""
+    """Step 2 of the module docstring: (assignment, times, handovers, cells moved, evaluations,
+    the states before the last :data:`UNDO` accepted handovers, oldest first: (assignment,
+    times, handovers, cells moved) each)."""
     from covcli.divide import division_moves, region_moves
 
     a = np.array(division.assignment, dtype=np.int64)
@@ -366,6 +395,7 @@ def _hand_over(movemap, division, times, region_times, budget, say, floor_cells)
     starts = {r.index: r.cell[1] * nx + r.cell[0] for r in division.robots}
     times = dict(times)
     handed = moved = tried = 0
+    before: deque = deque(maxlen=UNDO)
     while tried < budget:
         slow = max(times, key=lambda i: (times[i], -i))
         done = False
@@ -393,6 +423,7 @@ def _hand_over(movemap, division, times, region_times, budget, say, floor_cells)
                     division, trial.reshape(ny, nx), trial_moves.reshape(ny, nx), sorted(touched)
                 )
                 if max(new.values()) < times[slow] - 1e-9:
+                    before.append((owner.reshape(ny, nx), dict(times), handed, moved))
                     owner, moves = trial, trial_moves
                     times.update(new)
                     handed += 1
@@ -407,4 +438,4 @@ def _hand_over(movemap, division, times, region_times, budget, say, floor_cells)
             break
     if handed and not all(np.count_nonzero(owner == r) for r in starts):
         raise CovcliError("time balancing emptied a region")  # cannot happen: starts are never handed over
-    return owner.reshape(ny, nx), times, handed, moved, tried
+    return owner.reshape(ny, nx), times, handed, moved, tried, list(before)

@@ -232,3 +232,47 @@ def test_times_leave_turning_out_when_the_trajectory_turns_instantly():
     turned = balance_with_planner(mm, lambda sh: divide(mm, starts, shares=sh), "greedy", 0.1, 90.0,
                                   trajectory_model={**model, "max_turn_rate": 90.0})  # fmt: skip
     assert turned.time_balance.turns_in_place is True
+
+
+def test_handovers_that_cost_waits_are_taken_back(monkeypatch):
+    """When only the fully balanced division needs waits (here 1,000 s of them, put there by a
+    stand-in trajectory stage), the final check drives the states before its last handovers,
+    the latest first, and keeps the first that beats the cell-balanced division: the record
+    says how many handovers were taken back, its times are that state's, and it is a valid,
+    connected division that the cell-balanced one does not beat."""
+    import covcli.trajectory as trajectory_stage
+    from covcli.team import UNDO, balance_with_planner
+
+    mm = movement_map(load_map(ARENA), cell_size=0.3)
+    starts = mm.start_sets["good"]
+    cells = divide(mm, starts)
+    cell_paths = [r.waypoints for r in plan(cells, planner="greedy").robots]
+    real = trajectory_stage.trajectory
+    model = {"speed": 0.1, "dt": 0.02, "max_turn_rate": 90.0}
+
+    def balanced():
+        return balance_with_planner(mm, lambda sh: divide(mm, starts, shares=sh), "greedy", 0.1, 90.0,
+                                    trajectory_model=model)  # fmt: skip
+
+    plain = balanced()
+    assert plain.time_balance.handovers >= 1 and plain.time_balance.handovers_undone == 0
+    full_paths = [r.waypoints for r in plan(plain, planner="greedy").robots]
+    assert full_paths != cell_paths
+
+    def waits_for_the_full_balance(p, **kw):
+        t = real(p, **kw)
+        if [r.waypoints for r in p.robots] == full_paths:
+            return t.model_copy(update={"makespan": t.makespan + 1000.0})
+        return t
+
+    monkeypatch.setattr(trajectory_stage, "trajectory", waits_for_the_full_balance)
+    d = balanced()
+    tb = d.time_balance
+    assert not tb.fell_back and 1 <= tb.handovers_undone <= UNDO
+    assert tb.handovers == plain.time_balance.handovers - tb.handovers_undone
+    p = plan(d, planner="greedy")
+    assert [r.waypoints for r in p.robots] != full_paths
+    assert tb.mission_times == pytest.approx(_times(p), abs=1e-5)
+    driven, driven_cells = real(p, **model).makespan, real(plan(cells, planner="greedy"), **model).makespan
+    assert driven < driven_cells
+    assert d.metrics.connected and sum(r.cells for r in d.robots) == sum(r.cells for r in cells.robots)
