@@ -36,7 +36,8 @@ from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, OPPOSITE, GridGeometry
 # 9: the bound counts the way in of a robot entering a part behind one cell from outside;
 # 10: robots that stay in a part (or a ball) leave the rest of the map to the others;
 # 11: the bound's parts behind a narrow cut (at most c robots come in through c cells);
-# 12: the time balance leaves turning out of the times when the trajectory has no turn rate
+# 12: the time balance leaves turning out of the times when the trajectory has no turn rate,
+# and takes back its last handovers when they cost waits
 STAGE_VERSION = 12
 
 __all__ = [
