@@ -93,6 +93,51 @@ def test_region_distances_match_plain_dijkstra(seed):
             assert math.isclose(dist[i, j], ref[int(c)], rel_tol=1e-6, abs_tol=1e-6)
 
 
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10_000))
+def test_bucket_distances_equal_the_heap_search(seed):
+    """The bucket-queue matrix (_all_distances, what _region_distances uses) is the heap search's
+    (_subset_distances of every cell, infinite radius) to the bit, inf where no path."""
+    region, moves, n, _start = _region(seed, n=13)
+    cells = np.flatnonzero(region).astype(np.int64)
+    local = np.full(region.size, -1, dtype=np.int64)
+    local[cells] = np.arange(len(cells))
+    every = np.arange(len(cells), dtype=np.int64)
+    heap = I._subset_distances(every, cells, local, moves, n, I._DX, I._DY, I._LEN, np.inf)
+    bucket = I._all_distances(cells, local, moves, n, I._DX, I._DY, I._LEN)
+    assert bucket.dtype == heap.dtype and np.array_equal(bucket, heap)
+
+
+def test_bucket_distances_are_inf_between_parts():
+    """Two blocks with no move between them: inf across, the heap search's values within."""
+    n = 7
+    free = np.zeros((n, n), dtype=bool)
+    free[1:3, 1:3] = free[4:6, 3:7] = True
+    moves = np.zeros((n, n), dtype=np.uint8)
+    for y in range(n):
+        for x in range(n):
+            for k in range(8):
+                tx, ty = x + MOVE_DX[k], y + MOVE_DY[k]
+                if (
+                    free[y, x]
+                    and 0 <= tx < n
+                    and 0 <= ty < n
+                    and free[ty, tx]
+                    and free[y, tx]
+                    and free[ty, x]
+                ):
+                    moves[y, x] |= 1 << k
+    cells = np.flatnonzero(free).astype(np.int64)
+    local = np.full(free.size, -1, dtype=np.int64)
+    local[cells] = np.arange(len(cells))
+    flat = moves.ravel()
+    bucket = I._all_distances(cells, local, flat, n, I._DX, I._DY, I._LEN)
+    heap = I._subset_distances(np.arange(len(cells), dtype=np.int64), cells, local, flat, n, I._DX, I._DY, I._LEN,
+                               np.inf)  # fmt: skip
+    assert np.array_equal(bucket, heap)
+    assert np.isinf(bucket[0, -1]) and bucket[0, 3] == np.float32(math.sqrt(2)) and bucket[4, 5] == 1.0
+
+
 def _greedy(region, moves, n, start, weight=0.5):
     field = heuristic_field("vertical", (n, n), (start % n, start // n)).ravel()
     return plan_path(moves, n, region, start, 0.0, field, weight)
