@@ -459,3 +459,50 @@ def test_progress_is_reported_and_changes_nothing():
     assert [d for _, d, _ in candidates_heard] == list(range(1, 3 * 55 + 1))
     assert {t for _, _, t in candidates_heard} == {3 * 55}
     assert [h for h in heard if h[0] == "improving"] == [("improving", k, 3) for k in (1, 2, 3)]
+
+
+def _loop_path_metrics(path, nx, cell_size, heading_deg):
+    """path_metrics as a plain loop over the moves: the reference its numpy form must equal to the bit."""
+    path = [int(v) for v in path]
+    heading = math.radians(heading_deg)
+    length = action = turning = 0.0
+    turns = 0
+    for a, b in zip(path[:-1], path[1:]):
+        ddx, ddy = b % nx - a % nx, b // nx - a // nx
+        k = next(i for i in range(8) if MOVE_DX[i] == ddx and MOVE_DY[i] == ddy)
+        step = math.hypot(MOVE_DX[k], MOVE_DY[k])
+        angle = math.atan2(MOVE_DY[k], MOVE_DX[k])
+        d = (angle - heading) % (2 * math.pi)
+        d = min(d, 2 * math.pi - d)
+        length += step
+        action += step + d / (math.pi / 4)
+        if d > 1e-9:
+            turns += 1
+            turning += math.degrees(d)
+        heading = angle
+    n = len(path)
+    return {"waypoints": n, "revisits": n - len(set(path)), "overlap": (n - len(set(path))) / n if n else 0.0,
+            "length_m": length * cell_size, "action_cost": action, "turns": turns, "turning_deg": turning}  # fmt: skip
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.integers(0, 7), max_size=300),
+    st.integers(0, 300),
+    st.floats(-720.0, 720.0, allow_nan=False),
+    st.sampled_from([1.0, 0.2, 0.05]),
+)
+def test_path_metrics_equal_a_plain_loop_to_the_bit(steps, start, heading, cell):
+    nx = 1000
+    path = [500 * nx + 350 + start]  # 300 moves from the middle of a 1000 x 1000 grid stay inside
+    for k in steps:
+        path.append(path[-1] + MOVE_DY[k] * nx + MOVE_DX[k])
+    assert path_metrics(path, nx, cell, heading) == _loop_path_metrics(path, nx, cell, heading)
+    assert path_metrics(np.array(path), nx, cell, heading) == _loop_path_metrics(path, nx, cell, heading)
+
+
+def test_path_metrics_refuse_a_jump():
+    with pytest.raises(ValueError, match="cells 0 and 2 are not neighbours"):
+        path_metrics([0, 1, 0, 2], 10, 1.0, 0.0)
+    with pytest.raises(ValueError, match="not neighbours"):
+        path_metrics([5, 5], 10, 1.0, 0.0)

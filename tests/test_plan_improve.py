@@ -438,3 +438,36 @@ def test_an_order_that_skips_cells_of_the_region_is_improved_within_its_arrays()
     I._improve_order(order, dist, near, I.MAX_PASSES, xy, np.array([1.0, 0.0]), 0.5, np.ones(9, bool), True)
     assert sorted(order.tolist()) == list(range(8)) and order[0] == 0
     assert I._cost(order, dist, xy, np.array([1.0, 0.0]), 0.5) <= before + 1e-9
+
+
+def _expand_loop(order, cells, local, moves, n, dist=None):
+    """_expand written pair by pair: the reference for its whole-order form."""
+    out = [int(cells[order[0]])]
+    for a, b in zip(order[:-1], order[1:]):
+        ddx, ddy = cells[b] % n - cells[a] % n, cells[b] // n - cells[a] // n
+        step = [k for k in range(8) if MOVE_DX[k] == ddx and MOVE_DY[k] == ddy]
+        near = dist is None or dist[a, b] <= math.sqrt(2.0) + 1e-6
+        if near and step and (moves[cells[a]] >> step[0]) & 1:
+            out.append(int(cells[b]))
+            continue
+        leg = I._shortest_path(cells, local, moves, n, I._DX, I._DY, I._LEN, int(a), int(b))
+        out.extend(int(cells[v]) for v in leg[1:])
+    return out
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 10_000), st.booleans())
+def test_expand_equals_joining_pair_by_pair(seed, with_dist):
+    region, moves, n, _start = _region(seed, n=11)
+    cells = np.flatnonzero(region).astype(np.int64)
+    local = np.full(region.size, -1, dtype=np.int64)
+    local[cells] = np.arange(len(cells))
+    dist = I._region_distances(cells, local, moves, n, I._DX, I._DY, I._LEN) if with_dist else None
+    rng = np.random.default_rng(seed)
+    # a random order, then one of mostly single moves (a greedy path's order of first visits)
+    orders = [rng.permutation(len(cells))]
+    first = list(dict.fromkeys(int(v) for v in _greedy(region, moves, n, int(cells[0]))))
+    orders.append(local[np.array(first, dtype=np.int64)])
+    for order in orders:
+        got = I._expand(order, cells, local, moves, n, dist)
+        assert got.dtype == np.int64 and got.tolist() == _expand_loop(order, cells, local, moves, n, dist)

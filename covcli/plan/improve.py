@@ -50,6 +50,9 @@ KICK_WORK = 200_000
 _DX = MOVE_DX.astype(np.int64)
 _DY = MOVE_DY.astype(np.int64)
 _LEN = np.where(DIAGONAL, math.sqrt(2.0), 1.0)
+#: _MOVE_OF[dy + 1, dx + 1]: the move (covcli.grid's table) by (dx, dy); -1 for (0, 0)
+_MOVE_OF = np.full((3, 3), -1, dtype=np.int64)
+_MOVE_OF[MOVE_DY.astype(np.int64) + 1, MOVE_DX.astype(np.int64) + 1] = np.arange(8)
 #: _UNIT_TURN[ax + 1, ay + 1, bx + 1, by + 1]: the turning between two single moves (a table:
 #: most legs of an order are single moves, and the local search prices many turns)
 _UNIT_TURN = np.zeros((3, 3, 3, 3))
@@ -548,26 +551,29 @@ def _shortest_path(cells, local, moves, nx, dx, dy, length, a, b):
 
 def _expand(order, cells, local, moves, nx, dist=None):
     """Flat cells of the path that visits ``order`` (local indices) joined by shortest paths
-    through ``cells``; ``dist`` (their distances, optional) spares the move test of far pairs."""
-    out = [int(cells[order[0]])]
-    for a, b in zip(order[:-1], order[1:]):
-        near = dist is None or dist[a, b] <= math.sqrt(2.0) + 1e-6
-        if near and _is_move(cells[a], cells[b], moves, nx):
-            out.append(int(cells[b]))
-            continue
-        leg = _shortest_path(cells, local, moves, nx, _DX, _DY, _LEN, int(a), int(b))
-        if not len(leg):
-            raise ValueError(f"no path from cell {int(cells[a])} to cell {int(cells[b])} in the region")
-        out.extend(int(cells[v]) for v in leg[1:])
-    return np.array(out, dtype=np.int64)
-
-
-def _is_move(a: int, b: int, moves: np.ndarray, nx: int) -> bool:
+    through ``cells``; ``dist`` (their distances, optional) spares the move test of far pairs.
+    Consecutive cells one legal move apart (most of them) are kept as they are, found for the
+    whole order at once; the others get a shortest path (:func:`_shortest_path`)."""
+    order = np.asarray(order, dtype=np.int64)
+    path = cells[order]
+    a, b = path[:-1], path[1:]
     ddx, ddy = b % nx - a % nx, b // nx - a // nx
-    for k in range(8):
-        if MOVE_DX[k] == ddx and MOVE_DY[k] == ddy:
-            return bool((moves[a] >> k) & 1)
-    return False
+    k = _MOVE_OF[np.clip(ddy, -1, 1) + 1, np.clip(ddx, -1, 1) + 1]
+    direct = (np.abs(ddx) <= 1) & (np.abs(ddy) <= 1) & (k >= 0)
+    direct &= ((moves[a] >> np.maximum(k, 0)) & 1).astype(np.bool_)
+    if dist is not None:
+        direct &= dist[order[:-1], order[1:]] <= math.sqrt(2.0) + 1e-6
+    pieces = [path[:1]]
+    done = 0  # path[done] is the last cell placed
+    for i in np.flatnonzero(~direct):
+        pieces.append(path[done + 1 : i + 1])
+        leg = _shortest_path(cells, local, moves, nx, _DX, _DY, _LEN, int(order[i]), int(order[i + 1]))
+        if not len(leg):
+            raise ValueError(f"no path from cell {int(path[i])} to cell {int(path[i + 1])} in the region")
+        pieces.append(cells[leg[1:]])
+        done = i + 1
+    pieces.append(path[done + 1 :])
+    return np.concatenate(pieces).astype(np.int64)
 
 
 def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading_deg: float,

@@ -16,32 +16,48 @@ def move_index(a: int, b: int, nx: int) -> int:
     raise ValueError(f"cells {a} and {b} are not neighbours")
 
 
+#: Per move of covcli.grid's table: its length and direction (radians), as path_metrics adds them.
+_STEP = [math.hypot(MOVE_DX[k], MOVE_DY[k]) for k in range(8)]
+_ANGLE = [math.atan2(MOVE_DY[k], MOVE_DX[k]) for k in range(8)]
+
+
 def path_metrics(path, nx: int, cell_size: float, heading_deg: float) -> dict:
     """Waypoints, length, overlap, action cost (eq. 4.3), turns of one path of flat cell indices.
 
     overlap = revisited waypoints / all waypoints (section 4.3); a turn is a move whose direction
     differs from the heading before it (the first move is measured from the start heading).
+    The sums are taken move by move in path order (numpy's cumulative sums, not its pairwise
+    ones), so the figures are those of a plain loop over the moves, to the bit.
     """
-    path = [int(v) for v in path]
-    n = len(path)
-    unique = len(set(path))
-    heading = math.radians(heading_deg)
-    length = 0.0
-    action = 0.0
+    import numpy as np
+
+    p = np.asarray(path, dtype=np.int64).ravel()
+    n = len(p)
+    unique = len(set(p.tolist()))
+    length = action = turning = 0.0
     turns = 0
-    turning = 0.0
-    for a, b in zip(path[:-1], path[1:]):
-        k = move_index(a, b, nx)
-        step = math.hypot(MOVE_DX[k], MOVE_DY[k])
-        angle = math.atan2(MOVE_DY[k], MOVE_DX[k])
-        d = (angle - heading) % (2 * math.pi)
-        d = min(d, 2 * math.pi - d)
-        length += step
-        action += step + d / (math.pi / 4)
-        if d > 1e-9:
-            turns += 1
-            turning += math.degrees(d)
-        heading = angle
+    if n > 1:
+        ddx = p[1:] % nx - p[:-1] % nx
+        ddy = p[1:] // nx - p[:-1] // nx
+        table = np.full((3, 3), -1, dtype=np.int64)
+        table[np.asarray(MOVE_DY) + 1, np.asarray(MOVE_DX) + 1] = np.arange(8)
+        near = (np.abs(ddx) <= 1) & (np.abs(ddy) <= 1)
+        k = np.where(near, table[np.clip(ddy, -1, 1) + 1, np.clip(ddx, -1, 1) + 1], -1)
+        if (k < 0).any():
+            i = int(np.argmax(k < 0))
+            raise ValueError(f"cells {int(p[i])} and {int(p[i + 1])} are not neighbours")
+        step = np.asarray(_STEP)[k]
+        angle = np.asarray(_ANGLE)[k]
+        heading = np.empty(n - 1)
+        heading[0] = math.radians(heading_deg)
+        heading[1:] = angle[:-1]
+        d = np.remainder(angle - heading, 2 * math.pi)  # Python's float % to the bit
+        d = np.minimum(d, 2 * math.pi - d)
+        turned = d > 1e-9
+        length = float(np.cumsum(step)[-1])
+        action = float(np.cumsum(step + d / (math.pi / 4))[-1])
+        turns = int(np.count_nonzero(turned))
+        turning = float(np.cumsum(np.where(turned, d * (180.0 / math.pi), 0.0))[-1])
     return {
         "waypoints": n,
         "revisits": n - unique,
