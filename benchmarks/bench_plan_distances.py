@@ -2,14 +2,15 @@
 
 The improvement (covcli.plan.improve) starts from the exact distance between every two cells of a
 region up to MAX_CELLS cells: one shortest-path search from each cell. Every move is 1 or sqrt 2
-long, so covcli searches with a ring of three buckets of width 1 (``_all_distances``) instead of a
-binary heap (``_subset_distances`` with an infinite radius, the windows' search, which it was
-before). Both must give the same matrix to the bit; this benchmark checks that on every region
-and prints the seconds of each and their ratio.
+long, so covcli searches with a ring of three buckets of width 1 (``_bucket_distances``) instead
+of a binary heap (``_heap_distances``, which it was before). Both must give the same matrix to
+the bit; this benchmark checks that on every region and prints the seconds of each and their
+ratio: the full matrices of regions up to MAX_CELLS, and, on regions above it, a window's
+searches (its first WINDOW cells in grid order, each search ending at WINDOW_RADIUS).
 
 Regions: each robot's region of divisions of maps of ../shared/maps (Moving AI and LS-MCPP at 1 m
-cells, radius 0.25 m) and of the generated maps, 3 and 8 robots at random joined cells (seed 1),
-regions of 200 to MAX_CELLS cells. Best of ``--repeat`` runs (default 2) per kernel, numba compiled.
+cells, radius 0.25 m) and of the generated maps, 1, 3 and 8 robots at random joined cells (seed 1),
+regions of 200 cells or more. Best of ``--repeat`` runs (default 2) per kernel, numba compiled.
 
 Run: ``.venv/bin/python benchmarks/bench_plan_distances.py [--repeat N]`` (about two minutes).
 """
@@ -66,36 +67,42 @@ def main() -> None:
     repeat = int(sys.argv[sys.argv.index("--repeat") + 1]) if "--repeat" in sys.argv else 2
     rows = []
     for name, mm in _movemaps():
-        for k in (3, 8):
+        for k in (1, 3, 8):
             d = divide(mm, random_starts(mm, k, 1), ignore_unreachable=True)
             a = np.array(d.assignment).ravel()
             moves = np.ascontiguousarray(np.array(d.moves, dtype=np.uint8).ravel())
             nx = d.grid.nx
             for r in d.robots:
                 cells = np.flatnonzero(a == r.index).astype(np.int64)
-                if not 200 <= len(cells) <= I.MAX_CELLS:
+                if len(cells) < 200:
                     continue
                 local = np.full(a.size, -1, dtype=np.int64)
                 local[cells] = np.arange(len(cells))
-                every = np.arange(len(cells), dtype=np.int64)
-                search = (cells, local, moves, nx, I._DX, I._DY, I._LEN)
-                heap_s, heap = _best(I._subset_distances, (every, *search, np.inf), repeat)
-                bucket_s, bucket = _best(I._all_distances, search, repeat)
+                window = len(cells) > I.MAX_CELLS
+                subset = np.arange(min(len(cells), I.WINDOW) if window else len(cells), dtype=np.int64)
+                radius = float(I.WINDOW_RADIUS) if window else np.inf
+                search = (subset, cells, local, moves, nx, I._DX, I._DY, I._LEN, radius)
+                heap_s, heap = _best(I._heap_distances, search, repeat)
+                bucket_s, bucket = _best(I._bucket_distances, search, repeat)
                 same = bool(np.array_equal(heap, bucket))
-                rows.append((name, k, r.index, len(cells), heap_s, bucket_s, same))
-                print(f"{name:<26} k={k:<2} robot {r.index:<2} {len(cells):>5} cells  heap {heap_s:7.3f} s  "
+                rows.append((name, k, r.index, len(cells), heap_s, bucket_s, same, window))
+                kind = "window" if window else "matrix"
+                print(f"{name:<26} k={k:<2} robot {r.index:<2} {len(cells):>6} cells {kind}  heap {heap_s:7.3f} s  "
                       f"bucket {bucket_s:7.3f} s  heap / bucket {heap_s / bucket_s:5.2f}  "
                       f"{'same matrix' if same else 'DIFFERENT'}", flush=True)  # fmt: skip
     ratios = [r[4] / r[5] for r in rows]
-    big = [r[4] / r[5] for r in rows if r[3] >= 1000]
+    big = [r[4] / r[5] for r in rows if r[3] >= 1000 and not r[7]]
+    windows = [r[4] / r[5] for r in rows if r[7]]
     print(f"\n{len(rows)} regions; identical matrices: {sum(r[6] for r in rows)}/{len(rows)}")
     print(
         f"heap / bucket: median {statistics.median(ratios):.2f}, worst {min(ratios):.2f}, best {max(ratios):.2f}"
     )
     if big:
-        print(
-            f"regions of 1,000 cells or more ({len(big)}): median {statistics.median(big):.2f}, worst {min(big):.2f}"
-        )
+        print(f"full matrices of 1,000 cells or more ({len(big)}): median {statistics.median(big):.2f}, "
+              f"worst {min(big):.2f}")  # fmt: skip
+    if windows:
+        print(f"windows of regions above {I.MAX_CELLS} cells ({len(windows)}): "
+              f"median {statistics.median(windows):.2f}, worst {min(windows):.2f}")  # fmt: skip
     print(f"seconds in all: heap {sum(r[4] for r in rows):.1f}, bucket {sum(r[5] for r in rows):.1f}")
     if not all(r[6] for r in rows):
         sys.exit("bench_plan_distances.py: the two searches disagree")

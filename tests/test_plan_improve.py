@@ -96,15 +96,15 @@ def test_region_distances_match_plain_dijkstra(seed):
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 10_000))
 def test_bucket_distances_equal_the_heap_search(seed):
-    """The bucket-queue matrix (_all_distances, what _region_distances uses) is the heap search's
-    (_subset_distances of every cell, infinite radius) to the bit, inf where no path."""
+    """The bucket-queue matrix (_bucket_distances, what _region_distances uses) is the heap
+    search's (_heap_distances of every cell, infinite radius) to the bit."""
     region, moves, n, _start = _region(seed, n=13)
     cells = np.flatnonzero(region).astype(np.int64)
     local = np.full(region.size, -1, dtype=np.int64)
     local[cells] = np.arange(len(cells))
     every = np.arange(len(cells), dtype=np.int64)
-    heap = I._subset_distances(every, cells, local, moves, n, I._DX, I._DY, I._LEN, np.inf)
-    bucket = I._all_distances(cells, local, moves, n, I._DX, I._DY, I._LEN)
+    heap = I._heap_distances(every, cells, local, moves, n, I._DX, I._DY, I._LEN, np.inf)
+    bucket = I._bucket_distances(every, cells, local, moves, n, I._DX, I._DY, I._LEN, np.inf)
     assert bucket.dtype == heap.dtype and np.array_equal(bucket, heap)
 
 
@@ -131,9 +131,9 @@ def test_bucket_distances_are_inf_between_parts():
     local = np.full(free.size, -1, dtype=np.int64)
     local[cells] = np.arange(len(cells))
     flat = moves.ravel()
-    bucket = I._all_distances(cells, local, flat, n, I._DX, I._DY, I._LEN)
-    heap = I._subset_distances(np.arange(len(cells), dtype=np.int64), cells, local, flat, n, I._DX, I._DY, I._LEN,
-                               np.inf)  # fmt: skip
+    every = np.arange(len(cells), dtype=np.int64)
+    bucket = I._bucket_distances(every, cells, local, flat, n, I._DX, I._DY, I._LEN, np.inf)
+    heap = I._heap_distances(every, cells, local, flat, n, I._DX, I._DY, I._LEN, np.inf)
     assert np.array_equal(bucket, heap)
     assert np.isinf(bucket[0, -1]) and bucket[0, 3] == np.float32(math.sqrt(2)) and bucket[4, 5] == 1.0
 
@@ -291,7 +291,11 @@ def test_window_distances_are_exact_near_and_a_lower_bound_beyond(seed, radius):
     local = np.full(region.size, -1, dtype=np.int64)
     local[cells] = np.arange(len(cells))
     subset = np.arange(0, len(cells), 2, dtype=np.int64)
-    dist = I._subset_distances(subset, cells, local, moves, n, I._DX, I._DY, I._LEN, radius)
+    dist = I._bucket_distances(subset, cells, local, moves, n, I._DX, I._DY, I._LEN, radius)
+    # the same, to the bit, as the heap search it replaced
+    assert np.array_equal(
+        dist, I._heap_distances(subset, cells, local, moves, n, I._DX, I._DY, I._LEN, radius)
+    )
     for i, si in enumerate(subset):
         ref = _dijkstra(region, moves, n, int(cells[si]))
         for j, sj in enumerate(subset):

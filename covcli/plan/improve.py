@@ -67,35 +67,55 @@ for _a in np.ndindex(3, 3, 3, 3):
 
 def _region_distances(cells, local, moves, nx, dx, dy, length):
     """dist[i, j]: shortest path length from cells[i] to cells[j] over the moves (inf if none)."""
-    return _all_distances(cells, local, moves, nx, dx, dy, length)
+    return _bucket_distances(np.arange(cells.shape[0], dtype=np.int64), cells, local, moves, nx, dx, dy, length,
+                             np.inf)  # fmt: skip
 
 
 @kernel(nogil=True)
-def _all_distances(cells, local, moves, nx, dx, dy, length):
-    """:func:`_subset_distances` of every cell with an infinite radius, by a bucket queue instead
-    of a heap: every move is at least 1 long and at most sqrt 2 < 2, so the cells whose
-    distance lies in [k, k + 1) can no longer improve one another once the bucket k is reached
-    (anything relaxed from them lands in bucket k + 1 or k + 2), and three buckets in a ring hold
-    all that is pending. Each label is the same smallest sum as the heap's (the same float64
-    additions, the same tolerance), without the heap's log n per move: about 3 x quicker on
-    regions of thousands of cells, where these matrices are most of the improvement's time."""
+def _bucket_distances(subset, cells, local, moves, nx, dx, dy, length, radius):
+    """dist[i, j]: shortest path length from cells[subset[i]] to cells[subset[j]] over the moves
+    through ``cells`` when it is at most ``radius``; otherwise a lower bound of it, the larger of
+    ``radius`` and the octile distance (each search ends at ``radius``, which keeps the work
+    near each cell). With ``radius`` inf: every distance exact, inf where there is no path.
+
+    Dijkstra from each cell of the subset with a bucket queue instead of a heap: every move is at
+    least 1 long and at most sqrt 2 < 2, so the cells whose distance lies in [k, k + 1) can no
+    longer improve one another once the bucket k is reached (anything relaxed from them lands in
+    bucket k + 1 or k + 2), and three buckets in a ring hold all that is pending. Each label is
+    the same smallest sum as :func:`_heap_distances` finds (the same float64 additions, the same
+    tolerance), without the heap's log n per move: 1.5-3 x quicker on regions of thousands of
+    cells, where these matrices are most of the improvement's time."""
+    m = subset.shape[0]
     n = cells.shape[0]
-    dist = np.full((n, n), np.inf, dtype=np.float32)
+    dist = np.full((m, m), np.inf, dtype=np.float32)  # an infinite radius: exact, inf if none
+    if radius < np.inf:
+        sq = math.sqrt(2.0) - 1.0
+        for i in range(m):
+            xi = cells[subset[i]] % nx
+            yi = cells[subset[i]] // nx
+            for j in range(m):
+                ddx = abs(cells[subset[j]] % nx - xi)
+                ddy = abs(cells[subset[j]] // nx - yi)
+                dist[i, j] = max(radius, max(ddx, ddy) + sq * min(ddx, ddy))
+    slot = np.full(n, -1, dtype=np.int64)
+    for i in range(m):
+        slot[subset[i]] = i
     best = np.full(n, np.inf)
     done = np.zeros(n, dtype=np.bool_)
     seen = np.empty(n, dtype=np.int64)
-    cap = 8 * n + 8
-    ring = np.empty((3, cap), dtype=np.int64)
+    ring = np.empty((3, 8 * n + 8), dtype=np.int64)
     fill = np.zeros(3, dtype=np.int64)
-    for s in range(n):
+    for s in range(m):
+        source = subset[s]
         n_seen = 1
-        seen[0] = s
-        best[s] = 0.0
-        ring[0, 0] = s
+        seen[0] = source
+        best[source] = 0.0
+        fill[:] = 0
+        ring[0, 0] = source
         fill[0] = 1
         pending = 1
         k = 0
-        while pending > 0:
+        while pending > 0 and k <= radius:
             b = k % 3
             while fill[b] > 0:
                 fill[b] -= 1
@@ -103,16 +123,19 @@ def _all_distances(cells, local, moves, nx, dx, dy, length):
                 i = ring[b, fill[b]]
                 if done[i] or int(best[i]) != k:
                     continue  # settled already, or a stale entry of a label that improved
-                done[i] = True
                 d = best[i]
-                dist[s, i] = d
+                if d > radius:
+                    continue  # beyond the search (only in the last bucket it looks at)
+                done[i] = True
+                if slot[i] >= 0:
+                    dist[s, slot[i]] = d
                 v = cells[i]
                 mv = moves[v]
-                for m in range(8):
-                    if (mv >> m) & 1:
-                        j = local[v + dy[m] * nx + dx[m]]
+                for q in range(8):
+                    if (mv >> q) & 1:
+                        j = local[v + dy[q] * nx + dx[q]]
                         if j >= 0 and not done[j]:
-                            nd = d + length[m]
+                            nd = d + length[q]
                             if nd < best[j] - 1e-12:
                                 if best[j] == np.inf:
                                     seen[n_seen] = j
@@ -696,11 +719,10 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
 
 
 @kernel(nogil=True)
-def _subset_distances(subset, cells, local, moves, nx, dx, dy, length, radius):
-    """dist[i, j]: shortest path length from cells[subset[i]] to cells[subset[j]] over the moves
-    through ``cells`` when it is at most ``radius``; otherwise a lower bound of it, the larger of
-    ``radius`` and the octile distance (each search ends at ``radius``, which keeps the work
-    near each cell). With ``radius`` inf: every distance exact, inf where there is no path."""
+def _heap_distances(subset, cells, local, moves, nx, dx, dy, length, radius):
+    """:func:`_bucket_distances` by Dijkstra with a binary heap: what covcli searched with until
+    session 17, kept as the bucket search's reference (tests/test_plan_improve.py and
+    benchmarks/bench_plan_distances.py compare the two to the bit)."""
     m = subset.shape[0]
     n = cells.shape[0]
     dist = np.full((m, m), np.inf, dtype=np.float32)  # an infinite radius: exact, inf if none
@@ -841,7 +863,7 @@ def _improve_in_windows(path, region, moves, nx, kicks, out_of_time, robot_time)
         local = np.full(region.shape[0], -1, dtype=np.int64)
         local[cells] = np.arange(len(cells))
         subset = local[first[lo : hi + 1]]
-        dist = _subset_distances(subset, cells, local, moves, nx, _DX, _DY, _LEN, float(WINDOW_RADIUS))
+        dist = _bucket_distances(subset, cells, local, moves, nx, _DX, _DY, _LEN, float(WINDOW_RADIUS))
         if hi < n - 1:
             # the window's last cell stays last: each path edge at it costs `big` more
             big = np.float32(4.0 * float(dist.max()) + 10.0)  # (every entry is finite: a bound at worst)
