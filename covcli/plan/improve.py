@@ -72,6 +72,25 @@ def _region_distances(cells, local, moves, nx, dx, dy, length):
 
 
 @kernel(nogil=True)
+def _beyond_radius(subset, cells, nx, radius):
+    """The distance matrix of the subset before its searches: inf (an infinite radius: exact, inf
+    if none), or with a finite radius the lower bound each search leaves where it does not reach,
+    the larger of ``radius`` and the octile distance."""
+    m = subset.shape[0]
+    dist = np.full((m, m), np.inf, dtype=np.float32)
+    if radius < np.inf:
+        sq = math.sqrt(2.0) - 1.0
+        for i in range(m):
+            xi = cells[subset[i]] % nx
+            yi = cells[subset[i]] // nx
+            for j in range(m):
+                ddx = abs(cells[subset[j]] % nx - xi)
+                ddy = abs(cells[subset[j]] // nx - yi)
+                dist[i, j] = max(radius, max(ddx, ddy) + sq * min(ddx, ddy))
+    return dist
+
+
+@kernel(nogil=True)
 def _bucket_distances(subset, cells, local, moves, nx, dx, dy, length, radius):
     """dist[i, j]: shortest path length from cells[subset[i]] to cells[subset[j]] over the moves
     through ``cells`` when it is at most ``radius``; otherwise a lower bound of it, the larger of
@@ -87,16 +106,7 @@ def _bucket_distances(subset, cells, local, moves, nx, dx, dy, length, radius):
     cells, where these matrices are most of the improvement's time."""
     m = subset.shape[0]
     n = cells.shape[0]
-    dist = np.full((m, m), np.inf, dtype=np.float32)  # an infinite radius: exact, inf if none
-    if radius < np.inf:
-        sq = math.sqrt(2.0) - 1.0
-        for i in range(m):
-            xi = cells[subset[i]] % nx
-            yi = cells[subset[i]] // nx
-            for j in range(m):
-                ddx = abs(cells[subset[j]] % nx - xi)
-                ddy = abs(cells[subset[j]] // nx - yi)
-                dist[i, j] = max(radius, max(ddx, ddy) + sq * min(ddx, ddy))
+    dist = _beyond_radius(subset, cells, nx, radius)
     slot = np.full(n, -1, dtype=np.int64)
     for i in range(m):
         slot[subset[i]] = i
@@ -725,16 +735,7 @@ def _heap_distances(subset, cells, local, moves, nx, dx, dy, length, radius):
     benchmarks/bench_plan_distances.py compare the two to the bit)."""
     m = subset.shape[0]
     n = cells.shape[0]
-    dist = np.full((m, m), np.inf, dtype=np.float32)  # an infinite radius: exact, inf if none
-    if radius < np.inf:
-        sq = math.sqrt(2.0) - 1.0
-        for i in range(m):
-            xi = cells[subset[i]] % nx
-            yi = cells[subset[i]] // nx
-            for j in range(m):
-                ddx = abs(cells[subset[j]] % nx - xi)
-                ddy = abs(cells[subset[j]] // nx - yi)
-                dist[i, j] = max(radius, max(ddx, ddy) + sq * min(ddx, ddy))
+    dist = _beyond_radius(subset, cells, nx, radius)
     best = np.full(n, np.inf)
     slot = np.full(n, -1, dtype=np.int64)
     for i in range(m):
