@@ -97,9 +97,10 @@ def _movemap(case):
 
 
 def _pricing(m: dict) -> float:
-    """The turn rate the planner prices turning at: the trajectory's, 90 deg/s if it has none (as
-    covcli.pipeline does)."""
-    return m["max_turn_rate"] or 90.0
+    """The turn rate the planner prices turning at, as `covcli run` chooses it."""
+    from covcli.pipeline import planning_turn_rate
+
+    return planning_turn_rate(m["max_turn_rate"])
 
 
 def _mission(division, planner, m):

@@ -42,6 +42,18 @@ OPPOSITE = np.array(
 #: up-right. Checking these four per cell and mirroring them gives all eight, symmetric by construction.
 FORWARD_MOVES: tuple[int, ...] = tuple(k for k in range(8) if OPPOSITE[k] < k)
 DIAGONAL = (MOVE_DX != 0) & (MOVE_DY != 0)
+#: MOVE_AT[dy + 1, dx + 1] is the move by (dx, dy); -1 for (0, 0).
+MOVE_AT = np.full((3, 3), -1, dtype=np.int64)
+MOVE_AT[MOVE_DY + 1, MOVE_DX + 1] = np.arange(8)
+
+
+def moves_between(a: np.ndarray, b: np.ndarray, nx: int) -> np.ndarray:
+    """For flat cells a[i], b[i] of a grid nx cells wide: the move from a[i] to b[i], -1 where b[i]
+    is not one of a[i]'s eight neighbours."""
+    ddx, ddy = b % nx - a % nx, b // nx - a // nx
+    near = (np.abs(ddx) <= 1) & (np.abs(ddy) <= 1)
+    return np.where(near, MOVE_AT[np.clip(ddy, -1, 1) + 1, np.clip(ddx, -1, 1) + 1], -1)
+
 
 # Numerical slack for "exactly on the boundary" cases, relative to the cell size: coordinates of
 # cell centres are computed in floating point, so a centre that lies exactly at the robot radius

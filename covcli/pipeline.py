@@ -52,6 +52,12 @@ def default_cache_dir() -> Path:
     return Path(env) if env else Path.home() / ".cache" / "covcli"
 
 
+def planning_turn_rate(max_turn_rate: float | None) -> float:
+    """The turn rate (deg/s) the improved planner and the time balance price turns at: the
+    trajectory's, or 90 deg/s (a JetBot turning in place) when it has none."""
+    return float(max_turn_rate or 90.0)
+
+
 def merge_params(config: dict | None, overrides: dict[str, dict]) -> dict[str, dict]:
     """Defaults, then the config file's sections, then explicit options (None = not given)."""
     params = {stage: dict(values) for stage, values in DEFAULTS.items()}
@@ -482,7 +488,7 @@ def run(
     if pp.get("time_limit") is None:  # no limit: the plan's cache key and params as before it existed
         pp.pop("time_limit", None)
     tp = params["trajectory"]
-    robot_model = {"speed": float(tp["speed"]), "turn_rate": float(tp["max_turn_rate"] or 90.0)}
+    robot_model = {"speed": float(tp["speed"]), "turn_rate": planning_turn_rate(tp["max_turn_rate"])}
     if (
         pp["planner"] == "improved"
     ):  # it makes the trajectory stage's robot quick (turn rate: 90 deg/s if none)

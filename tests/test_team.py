@@ -169,30 +169,40 @@ def test_a_balance_the_full_planner_finds_slower_falls_back_to_the_cell_balanced
     assert not plain.time_balance.fell_back and plain.assignment != cells.assignment
 
 
-def test_the_final_check_drives_both_divisions_and_counts_their_waits(monkeypatch):
-    """balance_with_planner with a trajectory model plans both divisions and drives them: here a
-    trajectory stage in which every mission but the cell-balanced one needs 1,000 s of waits, so
-    the cell-balanced division is kept (and the record says so); without the waits the balanced
-    one is kept, as its plan is quicker."""
-    import covcli.trajectory as trajectory_stage
+def _good_at_03():
+    """The arena's `good` starts at 0.3 m: (movemap, starts, cell-balanced division, its greedy
+    paths, a trajectory model turning at 90 deg/s, and a time balance with the greedy planner
+    that drives its result with that model)."""
     from covcli.team import balance_with_planner
 
     mm = movement_map(load_map(ARENA), cell_size=0.3)
     starts = mm.start_sets["good"]
     cells = divide(mm, starts)
     cell_paths = [r.waypoints for r in plan(cells, planner="greedy").robots]
-    real = trajectory_stage.trajectory
     model = {"speed": 0.1, "dt": 0.02, "max_turn_rate": 90.0}
+
+    def balanced():
+        return balance_with_planner(mm, lambda sh: divide(mm, starts, shares=sh), "greedy", 0.1, 90.0,
+                                    trajectory_model=model)  # fmt: skip
+
+    return mm, starts, cells, cell_paths, model, balanced
+
+
+def test_the_final_check_drives_both_divisions_and_counts_their_waits(monkeypatch):
+    """balance_with_planner with a trajectory model plans both divisions and drives them: here a
+    trajectory stage in which every mission but the cell-balanced one needs 1,000 s of waits, so
+    the cell-balanced division is kept (and the record says so); without the waits the balanced
+    one is kept, as its plan is quicker."""
+    import covcli.trajectory as trajectory_stage
+
+    _mm, _starts, cells, cell_paths, model, balanced = _good_at_03()
+    real = trajectory_stage.trajectory
 
     def with_waits(p, **kw):
         t = real(p, **kw)
         if [r.waypoints for r in p.robots] != cell_paths:
             return t.model_copy(update={"makespan": t.makespan + 1000.0})
         return t
-
-    def balanced():
-        return balance_with_planner(mm, lambda sh: divide(mm, starts, shares=sh), "greedy", 0.1, 90.0,
-                                    trajectory_model=model)  # fmt: skip
 
     quick = balanced()
     assert not quick.time_balance.fell_back and quick.assignment != cells.assignment
@@ -241,18 +251,10 @@ def test_handovers_that_cost_waits_are_taken_back(monkeypatch):
     says how many handovers were taken back, its times are that state's, and it is a valid,
     connected division that the cell-balanced one does not beat."""
     import covcli.trajectory as trajectory_stage
-    from covcli.team import UNDO, balance_with_planner
+    from covcli.team import UNDO
 
-    mm = movement_map(load_map(ARENA), cell_size=0.3)
-    starts = mm.start_sets["good"]
-    cells = divide(mm, starts)
-    cell_paths = [r.waypoints for r in plan(cells, planner="greedy").robots]
+    _mm, _starts, cells, cell_paths, model, balanced = _good_at_03()
     real = trajectory_stage.trajectory
-    model = {"speed": 0.1, "dt": 0.02, "max_turn_rate": 90.0}
-
-    def balanced():
-        return balance_with_planner(mm, lambda sh: divide(mm, starts, shares=sh), "greedy", 0.1, 90.0,
-                                    trajectory_model=model)  # fmt: skip
 
     plain = balanced()
     assert plain.time_balance.handovers >= 1 and plain.time_balance.handovers_undone == 0

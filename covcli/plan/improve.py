@@ -33,7 +33,7 @@ import numpy as np
 
 from covcli._heap import heap_pop, heap_push
 from covcli._jit import kernel
-from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY
+from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, moves_between
 from covcli.plan.metrics import mission_time
 
 #: Largest region improved (its distance matrix takes 4 N^2 bytes: 100 MB at 5,000 cells).
@@ -50,9 +50,6 @@ KICK_WORK = 200_000
 _DX = MOVE_DX.astype(np.int64)
 _DY = MOVE_DY.astype(np.int64)
 _LEN = np.where(DIAGONAL, math.sqrt(2.0), 1.0)
-#: _MOVE_OF[dy + 1, dx + 1]: the move (covcli.grid's table) by (dx, dy); -1 for (0, 0)
-_MOVE_OF = np.full((3, 3), -1, dtype=np.int64)
-_MOVE_OF[MOVE_DY.astype(np.int64) + 1, MOVE_DX.astype(np.int64) + 1] = np.arange(8)
 #: _UNIT_TURN[ax + 1, ay + 1, bx + 1, by + 1]: the turning between two single moves (a table:
 #: most legs of an order are single moves, and the local search prices many turns)
 _UNIT_TURN = np.zeros((3, 3, 3, 3))
@@ -589,11 +586,9 @@ def _expand(order, cells, local, moves, nx, dist=None):
     whole order at once; the others get a shortest path (:func:`_shortest_path`)."""
     order = np.asarray(order, dtype=np.int64)
     path = cells[order]
-    a, b = path[:-1], path[1:]
-    ddx, ddy = b % nx - a % nx, b // nx - a // nx
-    k = _MOVE_OF[np.clip(ddy, -1, 1) + 1, np.clip(ddx, -1, 1) + 1]
-    direct = (np.abs(ddx) <= 1) & (np.abs(ddy) <= 1) & (k >= 0)
-    direct &= ((moves[a] >> np.maximum(k, 0)) & 1).astype(np.bool_)
+    a = path[:-1]
+    k = moves_between(a, path[1:], nx)
+    direct = (k >= 0) & ((moves[a] >> np.maximum(k, 0)) & 1).astype(np.bool_)
     if dist is not None:
         direct &= dist[order[:-1], order[1:]] <= math.sqrt(2.0) + 1e-6
     pieces = [path[:1]]

@@ -4,20 +4,20 @@ from __future__ import annotations
 
 import math
 
-from covcli.grid import MOVE_DX, MOVE_DY
+from covcli.grid import MOVE_DX, MOVE_DY, MOVE_LENGTH, moves_between
 
 
 def move_index(a: int, b: int, nx: int) -> int:
     """Index in covcli.grid.MOVES of the move from flat cell a to its neighbour b."""
-    ddx, ddy = b % nx - a % nx, b // nx - a // nx
-    for k in range(8):
-        if MOVE_DX[k] == ddx and MOVE_DY[k] == ddy:
-            return k
-    raise ValueError(f"cells {a} and {b} are not neighbours")
+    import numpy as np
+
+    k = int(moves_between(np.array([a]), np.array([b]), nx)[0])
+    if k < 0:
+        raise ValueError(f"cells {a} and {b} are not neighbours")
+    return k
 
 
-#: Per move of covcli.grid's table: its length and direction (radians), as path_metrics adds them.
-_STEP = [math.hypot(MOVE_DX[k], MOVE_DY[k]) for k in range(8)]
+#: Per move of covcli.grid's table: its direction (radians), as path_metrics adds it.
 _ANGLE = [math.atan2(MOVE_DY[k], MOVE_DX[k]) for k in range(8)]
 
 
@@ -37,16 +37,11 @@ def path_metrics(path, nx: int, cell_size: float, heading_deg: float) -> dict:
     length = action = turning = 0.0
     turns = 0
     if n > 1:
-        ddx = p[1:] % nx - p[:-1] % nx
-        ddy = p[1:] // nx - p[:-1] // nx
-        table = np.full((3, 3), -1, dtype=np.int64)
-        table[np.asarray(MOVE_DY) + 1, np.asarray(MOVE_DX) + 1] = np.arange(8)
-        near = (np.abs(ddx) <= 1) & (np.abs(ddy) <= 1)
-        k = np.where(near, table[np.clip(ddy, -1, 1) + 1, np.clip(ddx, -1, 1) + 1], -1)
+        k = moves_between(p[:-1], p[1:], nx)
         if (k < 0).any():
             i = int(np.argmax(k < 0))
             raise ValueError(f"cells {int(p[i])} and {int(p[i + 1])} are not neighbours")
-        step = np.asarray(_STEP)[k]
+        step = MOVE_LENGTH[k]
         angle = np.asarray(_ANGLE)[k]
         heading = np.empty(n - 1)
         heading[0] = math.radians(heading_deg)
