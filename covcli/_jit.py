@@ -87,6 +87,14 @@ class Kernel:
         self.__wrapped__ = py_func
 
     @property
+    def targetoptions(self) -> dict:
+        """The numba options (what a dispatcher calls its ``targetoptions``): numba's inliner
+        looks for them on the global a compiled function calls, so a kernel marked
+        ``inline="always"`` is inlined into the compiled kernels that call it (without this
+        attribute it was a call, and a call with arrays costs reference counting each time)."""
+        return self._options
+
+    @property
     def compiled(self):
         """The numba dispatcher (made on first use, with the on-disk cache)."""
         if self._compiled is None:

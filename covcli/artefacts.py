@@ -382,8 +382,9 @@ class Improvement(_Strict):
     windows: int | None = Field(
         default=None,
         ge=0,
-        description="regions above 5,000 cells: windows of consecutive cells of the order improved "
-        "one at a time (covcli.plan.improve.WINDOW cells each)",
+        description="regions above covcli.plan.improve.WINDOW_CELLS cells (5,000 in plans before "
+        "plan stage 7): windows of consecutive cells of the order improved one at a time "
+        "(covcli.plan.improve.WINDOW cells each)",
     )
     windows_kept: int | None = Field(default=None, ge=0, description="windows whose new stretch was shorter")
 

@@ -59,8 +59,32 @@ def test_division_and_plan_are_the_same_both_ways(few_kicks, case, planner):
 
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(division_cases())
+def test_plans_of_large_regions_are_the_same_both_ways(few_kicks, case):
+    """The improvement of regions above MAX_CELLS (distances on demand, rounds), with a small
+    limit so that every generated region is one."""
+    from covcli.plan import improve
+
+    if case is None:
+        return
+    mm, poses, variant = case
+    params = DarpParams(**variant, max_iter=60, second_run_iter=60, final_iter=60, patience=30)
+    try:
+        division = divide(mm, poses, params=params)
+    except Exception:  # noqa: BLE001 - refusals are the division test's business
+        return
+    saved = improve.MAX_CELLS
+    improve.MAX_CELLS = 4
+    try:
+        slow, fast = _both(lambda: to_text(plan(division, planner="improved", jobs=1)))
+    finally:
+        improve.MAX_CELLS = saved
+    assert slow == fast
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(division_cases())
 def test_plans_in_windows_are_the_same_both_ways(few_kicks, case):
-    """The improvement of regions above MAX_CELLS (windows), with small limits so that every
+    """The improvement of regions above WINDOW_CELLS (windows), with small limits so that every
     generated region is one."""
     from covcli.plan import improve
 
@@ -72,12 +96,12 @@ def test_plans_in_windows_are_the_same_both_ways(few_kicks, case):
         division = divide(mm, poses, params=params)
     except Exception:  # noqa: BLE001 - refusals are the division test's business
         return
-    saved = improve.MAX_CELLS, improve.WINDOW
-    improve.MAX_CELLS, improve.WINDOW = 4, 12
+    saved = improve.WINDOW_CELLS, improve.WINDOW
+    improve.WINDOW_CELLS, improve.WINDOW = 4, 12
     try:
         slow, fast = _both(lambda: to_text(plan(division, planner="improved", jobs=1)))
     finally:
-        improve.MAX_CELLS, improve.WINDOW = saved
+        improve.WINDOW_CELLS, improve.WINDOW = saved
     assert slow == fast
 
 

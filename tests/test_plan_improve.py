@@ -12,6 +12,8 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from covcli import _jit
+from covcli._jit import kernel
 from covcli.artefacts import parse_artefact, to_text
 from covcli.divide import divide
 from covcli.grid import MOVE_DX, MOVE_DY
@@ -197,11 +199,14 @@ def test_the_improved_order_is_no_dearer_than_the_greedy_and_no_cheaper_than_the
     xy = np.stack([cells % n, cells // n], axis=1).astype(float)
     h0 = np.array([1.0, 0.0])
     before = plain_order_cost(first, dist, xy, 0.0, tw)
-    assert I._cost(first, dist, xy, h0, tw) == pytest.approx(before)
+    oracle, table = I._dense_oracle()
+    assert I._cost(first, dist, oracle, table, xy, h0, tw) == pytest.approx(before)
     order = first.copy()
     I._improve_order(
         order,
         dist,
+        oracle,
+        table,
         I._nearest(dist, I.NEIGHBOURS),
         I.MAX_PASSES,
         xy,
@@ -283,6 +288,207 @@ def test_the_improved_planner_on_the_arena_beats_greedy_and_its_artefact_reads()
     assert improved.team.length_m < greedy.team.length_m
 
 
+def _region_arrays(seed: int, n: int, p: float = 0.25):
+    region, moves, nx, start = _region(seed, n=n, p=p)
+    cells = np.flatnonzero(region).astype(np.int64)
+    local = np.full(region.size, -1, dtype=np.int64)
+    local[cells] = np.arange(len(cells))
+    return region, moves, nx, start, cells, local
+
+
+@kernel
+def _every_pair(dist, oracle, table, m):
+    """(distance, lower bound) of every pair of a region's oracle, as the local search asks."""
+    out = np.empty((m, m), dtype=np.float32)
+    low = np.empty((m, m), dtype=np.float32)
+    for a in range(m):
+        for b in range(m):
+            out[a, b] = I._d(dist, oracle, table, a, b)
+            low[a, b] = I._lb(dist, oracle, a, b)
+    return out, low
+
+
+def _no_order():
+    return np.empty(0, dtype=np.int64)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10_000), st.sampled_from([(13, 0.25), (16, 0.35), (12, 0.1), (9, 0.25)]))
+def test_distances_on_demand_equal_the_full_matrix(seed, shape):
+    """A large region's distances (the box around each cell, then the table): what the local
+    search is told is the full matrix's to the bit, or inf while unknown, and an unknown pair is
+    asked for; once _learn has searched what was asked (A* guided by landmarks), every pair is
+    the matrix's. The lower bound the local search prices moves with first never exceeds it, and
+    the nearest cells are those _nearest finds in the full matrix. Small regions run
+    interpreted, as a process does before its work is worth numba."""
+    region, moves, n, _start, cells, local = _region_arrays(seed, *shape)
+    m = len(cells)
+    assume(m > I.NEIGHBOURS)
+    matrix = I._region_distances(cells, local, moves, n, I._DX, I._DY, I._LEN)
+    with _jit.mode("interpreted" if n < 10 else "compiled"):
+        dist, oracle, table, search, near = I._sparse_oracle(cells, local, moves, n)
+        first, low = _every_pair(dist, oracle, table, m)
+        asked, learnt = I._learn(dist, oracle, table, search, _no_order(), np.zeros(m, bool))
+        again, _ = _every_pair(dist, oracle, table, m)
+    known = np.isfinite(first)
+    assert np.array_equal(first[known], matrix[known])
+    assert asked == min(int((~known).sum()), I.REQUESTS) and learnt == len(
+        {(min(a, b), max(a, b)) for a, b in zip(*np.nonzero(~known))}
+    )
+    assert np.array_equal(again, matrix)
+    assert np.all(low <= matrix)
+    assert np.array_equal(near, I._nearest(matrix, I.NEIGHBOURS))
+    assert all(np.isfinite(first[a, near[a]]).all() for a in range(m))  # near pairs known from the start
+
+
+def test_an_unknown_pair_is_asked_for_searched_once_and_kept():
+    """A wall with a gap at the top: cells side by side across it are 24 moves apart, beyond the
+    box; the local search's lookup says inf and asks, _learn searches it once, then both
+    directions read it from the table."""
+    n = 12
+    free = np.ones((n, n), dtype=bool)
+    free[1:, 6] = False
+    moves = np.zeros((n, n), dtype=np.uint8)
+    for y in range(n):
+        for x in range(n):
+            for k in range(8):
+                tx, ty = x + MOVE_DX[k], y + MOVE_DY[k]
+                if (
+                    free[y, x]
+                    and 0 <= tx < n
+                    and 0 <= ty < n
+                    and free[ty, tx]
+                    and free[y, tx]
+                    and free[ty, x]
+                ):
+                    moves[y, x] |= 1 << k
+    flat = moves.ravel()
+    cells = np.flatnonzero(free).astype(np.int64)
+    local = np.full(free.size, -1, dtype=np.int64)
+    local[cells] = np.arange(len(cells))
+    with _jit.mode("compiled"):
+        dist, oracle, table, search, _near = I._sparse_oracle(cells, local, flat, n)
+        a, b = local[(n - 1) * n + 5], local[(n - 1) * n + 7]
+        assert I._d(dist, oracle, table, a, b) == np.inf
+        filled = table[2 * oracle[3]]
+        assert I._learn(dist, oracle, table, search, _no_order(), np.zeros(len(cells), bool)) == (1, 1)
+        ref = _dijkstra(free.ravel(), flat, n, int(cells[a]))[int(cells[b])]
+        assert ref == 24.0 and I._d(dist, oracle, table, a, b) == np.float32(ref)
+        assert I._d(dist, oracle, table, b, a) == np.float32(ref) and table[2 * oracle[3]] == filled + 1
+        assert I._lb(dist, oracle, a, b) <= ref
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000), st.sampled_from([0.0, 0.5]))
+def test_the_rounds_of_a_large_region_end_where_no_move_pays(seed, tw):
+    """A large region's local search (rounds of don't-look bits, pairs learnt between them), run
+    until a round moves nothing and asks for nothing, ends at an order in which a full pass of
+    the local search on the full matrix finds no move; it is no dearer than where it began."""
+    region, moves, n, start, cells, local = _region_arrays(seed, 14)
+    assume(len(cells) >= 20)
+    matrix = I._region_distances(cells, local, moves, n, I._DX, I._DY, I._LEN)
+    greedy = _greedy(region, moves, n, start)
+    first = local[np.array(list(dict.fromkeys(int(v) for v in greedy)), dtype=np.int64)]
+    xy = np.stack([cells % n, cells // n], axis=1).astype(float)
+    h0 = np.array([1.0, 0.0])
+    dense, dense_table = I._dense_oracle()
+    with _jit.mode("compiled"):
+        dist, oracle, table, search, near = I._sparse_oracle(cells, local, moves, n)
+        order = first.copy()
+        old = I.ROUND_STOP
+        I.ROUND_STOP = 0.0
+        try:
+            I._rounds(
+                order, dist, oracle, table, search, near, xy, h0, tw, np.ones(len(cells), bool), lambda: False
+            )
+        finally:
+            I.ROUND_STOP = old
+        check = order.copy()
+        passes, applied = I._improve_order(check, matrix, dense, dense_table, I._nearest(matrix, I.NEIGHBOURS), 1, xy,
+                                           h0, tw, np.ones(len(cells), bool), False)  # fmt: skip
+        assert applied == 0
+        assert (
+            I._cost(order, matrix, dense, dense_table, xy, h0, tw)
+            <= I._cost(first, matrix, dense, dense_table, xy, h0, tw) + 1e-9
+        )
+        assert I._cost(order, dist, oracle, table, xy, h0, tw) == pytest.approx(
+            I._cost(order, matrix, dense, dense_table, xy, h0, tw)
+        )
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10_000), st.sampled_from([0.1, 0.5, 1.5]))
+def test_large_regions_improve_legally_and_never_worse(seed, weight):
+    """Regions above MAX_CELLS (here a small limit on small regions): distances on demand, the
+    local search in rounds; the path covers the region by legal moves, never longer or slower."""
+    region, moves, n, start = _region(seed, n=12)
+    assume(region.sum() >= 10)
+    greedy = _greedy(region, moves, n, start, weight=weight)
+    old = I.MAX_CELLS
+    I.MAX_CELLS = 5
+    try:
+        index, path, record = I.improve_paths([greedy, greedy[::-1]], moves, n, region, 0.0)
+    finally:
+        I.MAX_CELLS = old
+    assert index == 0 and path[0] == greedy[0] and record["method"].endswith("distances on demand")
+    assert record["tried"] == 1  # the first candidate only
+    assert set(path.tolist()) == set(np.flatnonzero(region).tolist())
+    _legal(path.tolist(), region, moves, n)
+    before, after = path_metrics(greedy, n, 1.0, 0.0), path_metrics(path, n, 1.0, 0.0)
+    assert after["length_m"] <= before["length_m"] + 1e-9
+    assert I.mission_time(after, 0.1, 90.0) <= I.mission_time(before, 0.1, 90.0) + 1e-9
+    assert record["kept"] == (not np.array_equal(path, greedy))
+
+
+def test_a_time_limit_ends_a_large_region_after_its_first_round():
+    region, moves, n, start = _region(7, n=30, p=0.1)
+    greedy = _greedy(region, moves, n, start)
+    old = I.MAX_CELLS
+    I.MAX_CELLS = 20
+    try:
+        _, path, record = I.improve_paths([greedy], moves, n, region, 0.0, time_limit=1e-9)
+        _, unlimited, _ = I.improve_paths([greedy], moves, n, region, 0.0)
+    finally:
+        I.MAX_CELLS = old
+    assert record["stopped"] == "time limit" and record.get("kicks", 0) == 0 and record["kept"]
+    assert set(path.tolist()) == set(np.flatnonzero(region).tolist())
+    _legal(path.tolist(), region, moves, n)
+    assert len(unlimited) <= len(path) < len(greedy)
+
+
+def test_large_regions_run_one_weight_per_heuristic_under_the_improved_planner(monkeypatch):
+    """The arena at 0.2 m: with the size limit below its regions, the improved
+    planner tries the 10 heuristics at the lowest weight, the greedy planner still all 55."""
+    from covcli.plan import improve
+
+    mm = movement_map(load_map(ARENA), cell_size=0.2)
+    d = divide(mm, [tuple(p) for p in mm.start_sets["good"]])
+    monkeypatch.setattr(improve, "MAX_CELLS", 50)
+    improved = plan(d, planner="improved")
+    for r in improved.robots:
+        assert len(r.candidates) == 10 and {c.weight for c in r.candidates} == {0.1}
+        assert r.improvement.method.endswith("distances on demand") and r.improvement.kept
+    greedy = plan(d, planner="greedy")
+    assert all(len(r.candidates) == 55 for r in greedy.robots)
+
+
+def test_a_large_region_is_improved_about_as_much_as_with_its_matrix():
+    """1,300 cells improved as a large region (MAX_CELLS below it): much shorter than greedy,
+    and within 2 % of the length the full matrix's local search reaches from the same path."""
+    region, moves, n, start = _region(11, n=40, p=0.15)
+    greedy = _greedy(region, moves, n, start)
+    _, with_matrix, _ = I.improve_paths([greedy], moves, n, region, 0.0)
+    old = I.MAX_CELLS
+    I.MAX_CELLS = 200
+    try:
+        _, path, record = I.improve_paths([greedy], moves, n, region, 0.0)
+    finally:
+        I.MAX_CELLS = old
+    length = path_metrics(path, n, 1.0, 0.0)["length_m"]
+    assert record["kept"] and length < 0.95 * path_metrics(greedy, n, 1.0, 0.0)["length_m"]
+    assert length <= 1.02 * path_metrics(with_matrix, n, 1.0, 0.0)["length_m"]
+
+
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 10_000), st.floats(1.0, 6.0))
 def test_window_distances_are_exact_near_and_a_lower_bound_beyond(seed, radius):
@@ -311,17 +517,17 @@ def test_window_distances_are_exact_near_and_a_lower_bound_beyond(seed, radius):
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 10_000), st.sampled_from([0.1, 0.5, 1.5]), st.integers(4, 30))
 def test_windows_improve_large_regions_legally_and_never_worse(seed, weight, window):
-    """Regions above MAX_CELLS: improved a window of the order at a time (here small windows on
-    small regions, so that many windows and their seams are exercised)."""
+    """Regions above WINDOW_CELLS: improved a window of the order at a time (here small windows
+    on small regions, so that many windows and their seams are exercised)."""
     region, moves, n, start = _region(seed, n=12)
     assume(region.sum() >= 10)
     greedy = _greedy(region, moves, n, start, weight=weight)
-    old = (I.MAX_CELLS, I.WINDOW)
-    I.MAX_CELLS, I.WINDOW = 5, window
+    old = (I.WINDOW_CELLS, I.WINDOW)
+    I.WINDOW_CELLS, I.WINDOW = 5, window
     try:
         index, path, record = I.improve_paths([greedy], moves, n, region, 0.0)
     finally:
-        I.MAX_CELLS, I.WINDOW = old
+        I.WINDOW_CELLS, I.WINDOW = old
     assert index == 0 and path[0] == greedy[0] and record["method"].endswith(f"windows of {window} cells")
     assert set(path.tolist()) == set(np.flatnonzero(region).tolist())
     _legal(path.tolist(), region, moves, n)
@@ -334,42 +540,26 @@ def test_windows_improve_large_regions_legally_and_never_worse(seed, weight, win
 def test_a_time_limit_ends_the_windows_after_the_first():
     region, moves, n, start = _region(7, n=30, p=0.1)
     greedy = _greedy(region, moves, n, start)
-    old = (I.MAX_CELLS, I.WINDOW)
-    I.MAX_CELLS, I.WINDOW = 20, 40
+    old = (I.WINDOW_CELLS, I.WINDOW)
+    I.WINDOW_CELLS, I.WINDOW = 20, 40
     try:
         _, path, record = I.improve_paths([greedy], moves, n, region, 0.0, time_limit=1e-9)
     finally:
-        I.MAX_CELLS, I.WINDOW = old
+        I.WINDOW_CELLS, I.WINDOW = old
     assert record["stopped"] == "time limit" and record["windows"] == 1
     assert set(path.tolist()) == set(np.flatnonzero(region).tolist())
     _legal(path.tolist(), region, moves, n)
 
 
-def test_large_regions_run_one_weight_per_heuristic_under_the_improved_planner(monkeypatch):
-    """The arena at 0.2 m: with the size limit below its regions, the improved
-    planner tries the 10 heuristics at the lowest weight, the greedy planner still all 55."""
-    from covcli.plan import improve
-
-    mm = movement_map(load_map(ARENA), cell_size=0.2)
-    d = divide(mm, [tuple(p) for p in mm.start_sets["good"]])
-    monkeypatch.setattr(improve, "MAX_CELLS", 50)
-    improved = plan(d, planner="improved")
-    for r in improved.robots:
-        assert len(r.candidates) == 10 and {c.weight for c in r.candidates} == {0.1}
-        assert r.improvement.method.startswith("2-opt + or-opt in windows") and r.improvement.windows >= 1
-    greedy = plan(d, planner="greedy")
-    assert all(len(r.candidates) == 55 for r in greedy.robots)
-
-
 def test_windows_shorten_a_large_region():
     region, moves, n, start = _region(11, n=40, p=0.15)
     greedy = _greedy(region, moves, n, start)
-    old = I.MAX_CELLS
-    I.MAX_CELLS = 200
+    old = I.WINDOW_CELLS
+    I.WINDOW_CELLS = 200
     try:
         _, path, record = I.improve_paths([greedy], moves, n, region, 0.0)
     finally:
-        I.MAX_CELLS = old
+        I.WINDOW_CELLS = old
     ratio = path_metrics(path, n, 1.0, 0.0)["length_m"] / path_metrics(greedy, n, 1.0, 0.0)["length_m"]
     assert record["kept"] and ratio < 0.95
 
@@ -438,10 +628,13 @@ def test_an_order_that_skips_cells_of_the_region_is_improved_within_its_arrays()
     dist = np.abs(xy[:, None, :] - xy[None, :, :]).sum(axis=2).astype(np.float32)
     order = np.concatenate(([0], rng.permutation(np.arange(1, 8)))).astype(np.int64)  # cell 8 left out
     near = I._nearest(dist, I.NEIGHBOURS)
-    before = I._cost(order, dist, xy, np.array([1.0, 0.0]), 0.5)
-    I._improve_order(order, dist, near, I.MAX_PASSES, xy, np.array([1.0, 0.0]), 0.5, np.ones(9, bool), True)
+    oracle, table = I._dense_oracle()
+    before = I._cost(order, dist, oracle, table, xy, np.array([1.0, 0.0]), 0.5)
+    I._improve_order(
+        order, dist, oracle, table, near, I.MAX_PASSES, xy, np.array([1.0, 0.0]), 0.5, np.ones(9, bool), True
+    )
     assert sorted(order.tolist()) == list(range(8)) and order[0] == 0
-    assert I._cost(order, dist, xy, np.array([1.0, 0.0]), 0.5) <= before + 1e-9
+    assert I._cost(order, dist, oracle, table, xy, np.array([1.0, 0.0]), 0.5) <= before + 1e-9
 
 
 def _expand_loop(order, cells, local, moves, n, dist=None):

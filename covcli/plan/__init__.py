@@ -34,8 +34,9 @@ from covcli.grid import MOVE_DX, MOVE_DY
 #: Bumped whenever the plan of the same inputs changes (part of the `run` cache key).
 # 2: least-turning escapes; 3: lower bounds in metres in the team metrics; 4: STC sub-cells may
 # touch obstacles; 5: regions above 5,000 cells improved in windows; 6: the local search prices
-# turning (robot time), with don't-look bits
-STAGE_VERSION = 6
+# turning (robot time), with don't-look bits; 7: regions of 5,000-60,000 cells improved as a whole
+# on distances on demand (no windows)
+STAGE_VERSION = 7
 
 #: The planners: the report's greedy one, greedy + 2-opt/Or-opt improvement, spanning-tree coverage.
 PLANNERS = ("greedy", "improved", "stc")
@@ -221,7 +222,8 @@ def region_mission_times(
 #: Greedy candidates (best first by the report's rule) that the improved planner starts from.
 IMPROVE_FROM = 5
 #: Robots improved at once at most (threads): each may hold a distance matrix of 4 N^2 bytes, up
-#: to 100 MB (covcli.plan.improve.MAX_CELLS), or a window's of 36 MB.
+#: to 100 MB (covcli.plan.improve.MAX_CELLS), a large region's distances on demand (about 300
+#: bytes a cell: 18 MB at 60,000 cells) or a window's matrix of 36 MB.
 IMPROVE_THREADS = 4
 
 
@@ -279,8 +281,9 @@ def _candidates_per_robot(division, a, pairs, planner: str) -> dict[int, list]:
     """robot -> the (heuristic, weight) candidates its greedy planner runs: all of them, except
     that the improved planner, on a region above covcli.plan.improve.MAX_CELLS cells, runs one
     weight per heuristic, the lowest asked for (on large regions the sweeps of the heuristic
-    decide, and the lowest weights have won there): it improves only the best of them there (a
-    window at a time), and 55 greedy paths over 250,000 cells take most of a minute."""
+    decide, and the lowest weights have won there): it improves only the best of them there (on
+    distances on demand, or a window at a time above WINDOW_CELLS), and 55 greedy paths over
+    250,000 cells take most of a minute."""
     from covcli.plan.improve import MAX_CELLS
 
     weights = [w for h, w in pairs if h != "null"]

@@ -7,7 +7,10 @@ an open travelling-salesman path from the start cell under the region's shortest
 (moves of length 1 and sqrt 2 over the region's own legal moves):
 
 1. :func:`_region_distances` - the exact distance between every two cells of the region
-   (Dijkstra from each cell, numba; an N x N float32 matrix, hence :data:`MAX_CELLS`);
+   (Dijkstra from each cell, numba; an N x N float32 matrix, up to :data:`MAX_CELLS` cells).
+   A larger region gets the same distances on demand instead (:func:`_sparse_oracle`): each
+   cell keeps the exact distances around it, and any other pair is searched (A* guided by
+   landmarks) the first time a move needs it - only when a lower bound says the move can pay;
 2. :func:`_improve_order` - 2-opt (reverse a stretch of the order) and Or-opt (move a run of 1-3
    cells elsewhere, also reversed), trying for each cell only its :data:`NEIGHBOURS` nearest
    cells as new neighbours, first improvement, until no move makes the order cheaper or the
@@ -15,9 +18,9 @@ an open travelling-salesman path from the start cell under the region's shortest
    plus its turning at the robot's turn rate (:func:`_turning`; legs as straight lines between
    cell centres, exact for the single moves most legs are). A move changes the turns at a few
    cells only (:func:`_reversal_turns`, :func:`_or_turns`), so its price is known in constant
-   time; the windows of large regions count length only. After a kick of the iterated local
-   search only the cells beside the kick's joins are tried, then those whose neighbours changed
-   (don't-look bits);
+   time. After a kick of the iterated local search only the cells beside the kick's joins are
+   tried, then those whose neighbours changed (don't-look bits; large regions search so from the
+   start, in rounds: :func:`_rounds`);
 3. :func:`_expand` - consecutive cells joined again by a shortest path (Dijkstra).
 
 :func:`improve_paths` keeps a result only if it is no longer than the greedy path and quicker
@@ -36,12 +39,22 @@ from covcli._jit import kernel
 from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, moves_between
 from covcli.plan.metrics import mission_time
 
-#: Largest region improved (its distance matrix takes 4 N^2 bytes: 100 MB at 5,000 cells).
+#: Largest region improved with its full distance matrix (4 N^2 bytes: 100 MB at 5,000 cells);
+#: larger ones get their distances on demand (_sparse_oracle).
 MAX_CELLS = 5000
+#: Largest region whose whole order is improved at once; larger ones a window at a time (there a
+#: full pass of the local search on distances on demand costs seconds, and the 1024 x 1024 map's
+#: regions took 100 s against 34 s in windows).
+WINDOW_CELLS = 60_000
 #: New neighbours tried per cell in 2-opt and Or-opt.
 NEIGHBOURS = 10
 #: Passes over the order at most (each pass tries every cell once).
 MAX_PASSES = 60
+#: Passes of a round of a large region's local search at most (most try a few cells: see _rounds).
+ROUND_PASSES = 1200
+#: A large region's rounds end once one moves fewer than this share of its cells (the last rounds
+#: of 98,000 cells cost 2 s each for a few dozen moves).
+ROUND_STOP = 0.001
 #: Kicks of the iterated local search on the kept order: KICKS, fewer on large regions (at most
 #: KICK_WORK / cells), a count and not a time so that the same inputs give the same plan.
 KICKS = 200
@@ -64,8 +77,64 @@ for _a in np.ndindex(3, 3, 3, 3):
 
 def _region_distances(cells, local, moves, nx, dx, dy, length):
     """dist[i, j]: shortest path length from cells[i] to cells[j] over the moves (inf if none)."""
-    return _bucket_distances(np.arange(cells.shape[0], dtype=np.int64), cells, local, moves, nx, dx, dy, length,
-                             np.inf)  # fmt: skip
+    every = np.arange(cells.shape[0], dtype=np.int64)
+    return _bucket_distances(every, cells, local, moves, nx, dx, dy, length, np.inf)
+
+
+@kernel(inline="always")
+def _bucket_search(
+    source, radius, cells, local, moves, nx, dx, dy, length, best, done, seen, settled, ring, fill
+):
+    """Dijkstra from local cell ``source`` up to ``radius`` (inf: the whole region) with a bucket
+    queue instead of a heap: every move is at least 1 long and at most sqrt 2 < 2, so the cells
+    whose distance lies in [k, k + 1) can no longer improve one another once the bucket k is
+    reached (anything relaxed from them lands in bucket k + 1 or k + 2), and three buckets in a
+    ring hold all that is pending. Each label is the same smallest sum as a heap search finds (the
+    same float64 additions, the same tolerance: :func:`_heap_distances`), without the heap's log n
+    per move. Leaves the labels in ``best``, the cells settled in ``settled`` (in the order they
+    were) and every cell labelled in ``seen``; returns (labelled, settled). The caller resets
+    ``best`` (inf) and ``done`` (False) at the labelled cells."""
+    n_seen = 1
+    n_settled = 0
+    seen[0] = source
+    best[source] = 0.0
+    fill[:] = 0
+    ring[0, 0] = source
+    fill[0] = 1
+    pending = 1
+    k = 0
+    while pending > 0 and k <= radius:
+        b = k % 3
+        while fill[b] > 0:
+            fill[b] -= 1
+            pending -= 1
+            i = ring[b, fill[b]]
+            if done[i] or int(best[i]) != k:
+                continue  # settled already, or a stale entry of a label that improved
+            d = best[i]
+            if d > radius:
+                continue  # beyond the search (only in the last bucket it looks at)
+            done[i] = True
+            settled[n_settled] = i
+            n_settled += 1
+            v = cells[i]
+            mv = moves[v]
+            for q in range(8):
+                if (mv >> q) & 1:
+                    j = local[v + dy[q] * nx + dx[q]]
+                    if j >= 0 and not done[j]:
+                        nd = d + length[q]
+                        if nd < best[j] - 1e-12:
+                            if best[j] == np.inf:
+                                seen[n_seen] = j
+                                n_seen += 1
+                            best[j] = nd
+                            t = int(nd) % 3
+                            ring[t, fill[t]] = j
+                            fill[t] += 1
+                            pending += 1
+        k += 1
+    return n_seen, n_settled
 
 
 @kernel(nogil=True)
@@ -93,14 +162,8 @@ def _bucket_distances(subset, cells, local, moves, nx, dx, dy, length, radius):
     through ``cells`` when it is at most ``radius``; otherwise a lower bound of it, the larger of
     ``radius`` and the octile distance (each search ends at ``radius``, which keeps the work
     near each cell). With ``radius`` inf: every distance exact, inf where there is no path.
-
-    Dijkstra from each cell of the subset with a bucket queue instead of a heap: every move is at
-    least 1 long and at most sqrt 2 < 2, so the cells whose distance lies in [k, k + 1) can no
-    longer improve one another once the bucket k is reached (anything relaxed from them lands in
-    bucket k + 1 or k + 2), and three buckets in a ring hold all that is pending. Each label is
-    the same smallest sum as :func:`_heap_distances` finds (the same float64 additions, the same
-    tolerance), without the heap's log n per move: 1.5-3 x quicker on regions of thousands of
-    cells, where these matrices are most of the improvement's time."""
+    :func:`_bucket_search` from each cell of the subset: 1.5-3 x quicker than a heap on regions
+    of thousands of cells, where these matrices are most of the improvement's time."""
     m = subset.shape[0]
     n = cells.shape[0]
     dist = _beyond_radius(subset, cells, nx, radius)
@@ -110,49 +173,17 @@ def _bucket_distances(subset, cells, local, moves, nx, dx, dy, length, radius):
     best = np.full(n, np.inf)
     done = np.zeros(n, dtype=np.bool_)
     seen = np.empty(n, dtype=np.int64)
+    settled = np.empty(n, dtype=np.int64)
     ring = np.empty((3, 8 * n + 8), dtype=np.int64)
     fill = np.zeros(3, dtype=np.int64)
     for s in range(m):
-        source = subset[s]
-        n_seen = 1
-        seen[0] = source
-        best[source] = 0.0
-        fill[:] = 0
-        ring[0, 0] = source
-        fill[0] = 1
-        pending = 1
-        k = 0
-        while pending > 0 and k <= radius:
-            b = k % 3
-            while fill[b] > 0:
-                fill[b] -= 1
-                pending -= 1
-                i = ring[b, fill[b]]
-                if done[i] or int(best[i]) != k:
-                    continue  # settled already, or a stale entry of a label that improved
-                d = best[i]
-                if d > radius:
-                    continue  # beyond the search (only in the last bucket it looks at)
-                done[i] = True
-                if slot[i] >= 0:
-                    dist[s, slot[i]] = d
-                v = cells[i]
-                mv = moves[v]
-                for q in range(8):
-                    if (mv >> q) & 1:
-                        j = local[v + dy[q] * nx + dx[q]]
-                        if j >= 0 and not done[j]:
-                            nd = d + length[q]
-                            if nd < best[j] - 1e-12:
-                                if best[j] == np.inf:
-                                    seen[n_seen] = j
-                                    n_seen += 1
-                                best[j] = nd
-                                t = int(nd) % 3
-                                ring[t, fill[t]] = j
-                                fill[t] += 1
-                                pending += 1
-            k += 1
+        n_seen, n_settled = _bucket_search(
+            subset[s], radius, cells, local, moves, nx, dx, dy, length, best, done, seen, settled, ring, fill
+        )
+        for t in range(n_settled):
+            i = settled[t]
+            if slot[i] >= 0:
+                dist[s, slot[i]] = best[i]
         for t in range(n_seen):
             best[seen[t]] = np.inf
             done[seen[t]] = False
@@ -182,6 +213,339 @@ def _nearest(dist, k):
                 bi[p] = j
         out[i, :] = bi
     return out
+
+
+# The local search reads distances with :func:`_d` from ``dist``, ``oracle`` and ``table``. A
+# region of at most MAX_CELLS cells has its full matrix as ``dist`` (``oracle[0]`` None, the
+# table unused). A larger one has none; ``dist`` is then, per cell (float32 rows):
+#   - its x and y;
+#   - its *box*: the exact distances to the cells of the square of side 2 * BOX + 1 around it that
+#     lie within BOX_RADIUS (-1 where not);
+#   - its distances from LANDMARKS landmark cells (far apart), whose differences bound the
+#     distance between any two cells from below (the triangle inequality, as in ALT searches).
+# Other pairs live in ``table``: a hash table (float64 key, value, key, value, ...), then the
+# count of its entries, then the pairs asked for and not found (their count, then the pairs). The
+# local search never searches itself (a search inside its loops, even one never run, made
+# numba's code for them many times slower): it takes an unknown pair as endlessly far and asks
+# for it, and between its calls :func:`_learn` searches what was asked (A* guided by the
+# landmarks) and the order's own joins, so that every join of the order is always known.
+# ``oracle`` holds scalars only: (kind, half, cells, capacity, requests).
+
+#: Half the side of the square of exact distances each cell of a large region keeps.
+BOX = 3
+#: Those searches stop at this distance (further cells of the square are searched on demand).
+BOX_RADIUS = 9.0
+#: Landmarks of a large region (8 float32 per cell).
+LANDMARKS = 8
+#: Pairs a large region's local search may ask for between two of its calls.
+REQUESTS = 1 << 16
+
+
+def _dense_oracle():
+    """(oracle, table) of a region whose ``dist`` is its full matrix."""
+    return (None, 0, 0, 0, 0), np.zeros(1)
+
+
+def _sparse_oracle(cells, local, moves, nx):
+    """(dist, oracle, table, search, near) of a region too large for its matrix (see above);
+    ``search`` is what :func:`_learn` searches with, ``near`` holds each cell's NEIGHBOURS nearest
+    cells as :func:`_nearest` finds them in the full matrix (their distances are in the box or in
+    the table from the start)."""
+    n, nx = len(cells), int(nx)
+    box, near, far = _box_search(cells, local, moves, nx, BOX, float(BOX_RADIUS), NEIGHBOURS)
+    # landmarks, each the cell farthest from those before (the first: farthest from cell 0)
+    marks = np.empty((n, LANDMARKS), dtype=np.float64)
+    nearest_mark = _distances_from(cells, local, moves, nx, 0)
+    for q in range(LANDMARKS):
+        marks[:, q] = _distances_from(cells, local, moves, nx, int(np.argmax(nearest_mark)))
+        nearest_mark = np.minimum(nearest_mark, marks[:, q]) if q else marks[:, q]
+    xy = np.stack([cells % nx, cells // nx], axis=1)
+    dist = np.concatenate([xy, box, marks], axis=1).astype(np.float32)
+    cap = 1 << max(16, (8 * n).bit_length())
+    table = np.full(2 * cap + 2 + 2 * REQUESTS, -1.0)
+    table[2 * cap : 2 * cap + 2] = 0.0
+    oracle = (1, BOX, n, cap, REQUESTS)
+    _insert(table, oracle, far[:, 0].astype(np.int64), far[:, 1].astype(np.int64), far[:, 2])
+    search = (nx, cells, local, moves, np.full(n, np.inf), np.empty(n, np.int64), np.empty(8 * n + 8),
+              np.empty(8 * n + 8, np.int64))  # fmt: skip
+    return dist, oracle, table, search, near
+
+
+@kernel(inline="always")
+def _slot(oracle, a, b):
+    """(key, first probe) of the pair (a, b) in the table."""
+    key = min(a, b) * oracle[2] + max(a, b)
+    return key, (((key ^ (key >> 20)) * 40503) >> 4) & (oracle[3] - 1)
+
+
+@kernel(inline="always")
+def _in_box(dist, half, a, b):
+    """The distance from the box of cell a of a large region's ``dist``; -1 when not there."""
+    ox = int(dist[b, 0] - dist[a, 0])
+    oy = int(dist[b, 1] - dist[a, 1])
+    if -half <= ox <= half and -half <= oy <= half:
+        return dist[a, 2 + (oy + half) * (2 * half + 1) + ox + half]
+    return np.float32(-1.0)
+
+
+@kernel(inline="always")
+def _d(dist, oracle, table, a, b):
+    """The distance between cells a and b (local indices), float32 (see above; on a large region
+    inf, and asked for, while not known)."""
+    if oracle[0] is None:  # (a type, so numba compiles one branch or the other)
+        return dist[a, b]
+    half = oracle[1]
+    ox = int(dist[b, 0] - dist[a, 0])
+    oy = int(dist[b, 1] - dist[a, 1])
+    if -half <= ox <= half and -half <= oy <= half:
+        v = dist[a, 2 + (oy + half) * (2 * half + 1) + ox + half]
+        if v >= 0.0:
+            return v
+    return _in_table(table, oracle[2], oracle[3], oracle[4], a, b)
+
+
+@kernel
+def _in_table(table, n, cap, requests, a, b):
+    """:func:`_d` of a pair outside the box: the table's value, or inf and the pair asked for.
+    (Its own function: kept out of :func:`_d`, the lookup stays small enough to be inlined.)"""
+    key = min(a, b) * n + max(a, b)
+    h = (((key ^ (key >> 20)) * 40503) >> 4) & (cap - 1)
+    while table[2 * h] >= 0.0:
+        if table[2 * h] == key:
+            return np.float32(table[2 * h + 1])
+        h = (h + 1) & (cap - 1)
+    at = 2 * cap + 1
+    asked = int(table[at])
+    if asked < requests:
+        table[at + 1 + 2 * asked] = a
+        table[at + 2 + 2 * asked] = b
+        table[at] = asked + 1
+    return np.float32(np.inf)
+
+
+@kernel(inline="always")
+def _lb(dist, oracle, a, b):
+    """A lower bound of :func:`_d` that never asks: the matrix or the box where they know, else
+    :func:`_bound`. The local search prices a move with it first on a large region, and looks a
+    pair up only when the move can still pay."""
+    if oracle[0] is None:
+        return dist[a, b]
+    v = _in_box(dist, oracle[1], a, b)
+    if v >= 0.0:
+        return v
+    return np.float32(_bound(dist, 2 + (2 * oracle[1] + 1) ** 2, a, b))
+
+
+@kernel(inline="always")
+def _bound(dist, marks, a, b):
+    """The larger of the octile distance and the landmarks' bound (columns from ``marks``)
+    between cells a and b of a large region's ``dist``, shaved by a millionth so that float32
+    rounding never lifts it above the exact distance."""
+    ax = abs(float(dist[b, 0] - dist[a, 0]))
+    ay = abs(float(dist[b, 1] - dist[a, 1]))
+    out = max(ax, ay) + (math.sqrt(2.0) - 1.0) * min(ax, ay)
+    for q in range(marks, dist.shape[1]):
+        da = float(dist[a, q])
+        db = float(dist[b, q])
+        out = max(out, abs(da - db) - 1e-6 * max(da, db))
+    return out * (1.0 - 1e-6)
+
+
+@kernel(inline="always")
+def _insert_one(table, oracle, a, b, value):
+    """Put the pair (a, b) and its distance into the table unless it is there or the table is
+    half full; returns whether it went in."""
+    filled = 2 * oracle[3]
+    if 2 * table[filled] >= oracle[3]:
+        return False
+    key, h = _slot(oracle, a, b)
+    while table[2 * h] >= 0.0:
+        if table[2 * h] == key:
+            return False
+        h = (h + 1) & (oracle[3] - 1)
+    table[2 * h] = key
+    table[2 * h + 1] = value
+    table[filled] += 1
+    return True
+
+
+@kernel
+def _insert(table, oracle, a, b, values):
+    """Put the pairs (a[i], b[i]) and their distances into the table (:func:`_insert_one`)."""
+    for i in range(a.shape[0]):
+        _insert_one(table, oracle, a[i], b[i], values[i])
+
+
+@kernel(nogil=True)
+def _learn(dist, oracle, table, search, order, active):
+    """Search the pairs the local search asked for and the joins of ``order`` that the box and the
+    table do not hold, and put them in the table; the asked-for cells and their neighbours in the
+    order are marked in ``active``. Returns (pairs asked for, pairs learnt)."""
+    at = 2 * oracle[3] + 1
+    asked = int(table[at])
+    pos = np.full(dist.shape[0], -1, dtype=np.int64)
+    for t in range(order.shape[0]):
+        pos[order[t]] = t
+    marks = 2 + (2 * oracle[1] + 1) ** 2
+    learnt = 0
+    for r in range(asked + max(order.shape[0] - 1, 0)):
+        if r < asked:
+            a = int(table[at + 1 + 2 * r])
+            b = int(table[at + 2 + 2 * r])
+            for x in (a, b):
+                active[x] = True
+                t = pos[x]
+                if t > 0:
+                    active[order[t - 1]] = True
+                if 0 <= t < order.shape[0] - 1:
+                    active[order[t + 1]] = True
+        else:
+            a = order[r - asked]
+            b = order[r - asked + 1]
+        if _in_box(dist, oracle[1], a, b) >= 0.0:
+            continue
+        key, h = _slot(oracle, a, b)
+        known = False
+        while table[2 * h] >= 0.0:
+            if table[2 * h] == key:
+                known = True
+                break
+            h = (h + 1) & (oracle[3] - 1)
+        if not known and _insert_one(table, oracle, a, b, _astar(dist, marks, search, a, b)):
+            learnt += 1
+    table[at] = 0.0
+    return asked, learnt
+
+
+@kernel
+def _astar(dist, marks, search, a, b):
+    """Shortest path length from cell a to cell b (local indices) of a large region, by A* with
+    :func:`_bound` as its guide (a lower bound, so the first time b comes out its length is
+    exact); float32 as the matrix holds it, inf if there is no path."""
+    nx, cells, local, moves, g, seen, hd, hv = search
+    g[a] = 0.0
+    seen[0] = a
+    n_seen = 1
+    size = heap_push(hd, hv, 0, _bound(dist, marks, a, b), a)
+    out = np.inf
+    while size > 0:
+        f, i, size = heap_pop(hd, hv, size)
+        if i == b:
+            out = g[b]
+            break
+        gi = g[i]
+        if f > gi + _bound(dist, marks, i, b) + 1e-9:
+            continue  # a stale entry of a label that improved
+        v = cells[i]
+        mv = moves[v]
+        for q in range(8):
+            if (mv >> q) & 1:
+                j = local[v + _DY[q] * nx + _DX[q]]
+                if j >= 0:
+                    nd = gi + _LEN[q]
+                    if nd < g[j] - 1e-12:
+                        if g[j] == np.inf:
+                            seen[n_seen] = j
+                            n_seen += 1
+                        g[j] = nd
+                        size = heap_push(hd, hv, size, nd + _bound(dist, marks, j, b), j)
+    for t in range(n_seen):
+        g[seen[t]] = np.inf
+    return float(np.float32(out))
+
+
+@kernel(nogil=True)
+def _distances_from(cells, local, moves, nx, source):
+    """Shortest path lengths (float64) from local cell ``source`` to every cell of the region."""
+    n = cells.shape[0]
+    best = np.full(n, np.inf)
+    hd = np.empty(8 * n + 8)
+    hv = np.empty(8 * n + 8, dtype=np.int64)
+    best[source] = 0.0
+    size = heap_push(hd, hv, 0, 0.0, source)
+    while size > 0:
+        d, i, size = heap_pop(hd, hv, size)
+        if d > best[i]:
+            continue
+        v = cells[i]
+        for q in range(8):
+            if (moves[v] >> q) & 1:
+                j = local[v + _DY[q] * nx + _DX[q]]
+                if j >= 0 and d + _LEN[q] < best[j] - 1e-12:
+                    best[j] = d + _LEN[q]
+                    size = heap_push(hd, hv, size, best[j], j)
+    return best
+
+
+@kernel(nogil=True)
+def _box_search(cells, local, moves, nx, half, radius, k):
+    """(box, near, far) of :func:`_sparse_oracle`: from each cell a search to ``radius``
+    (:func:`_bucket_search`) fills its square of exact distances and gives its k nearest cells,
+    ordered as :func:`_nearest` orders them (distance, then index; a cell with fewer than k
+    cells within ``radius`` searches the whole region); ``far`` lists (cell, near cell, distance)
+    of the near cells outside the box."""
+    n = cells.shape[0]
+    side = 2 * half + 1
+    box = np.full((n, side * side), -1.0, dtype=np.float32)
+    k = min(k, n - 1)
+    near = np.empty((n, max(k, 0)), dtype=np.int64)
+    best = np.full(n, np.inf)
+    done = np.zeros(n, dtype=np.bool_)
+    seen = np.empty(n, dtype=np.int64)
+    settled = np.empty(n, dtype=np.int64)
+    ring = np.empty((3, 8 * n + 8), dtype=np.int64)
+    fill = np.zeros(3, dtype=np.int64)
+    bd = np.empty(max(k, 1), dtype=np.float32)
+    bi = np.empty(max(k, 1), dtype=np.int64)
+    far = np.empty((n * max(k, 1), 3))
+    n_far = 0
+    for s in range(n):
+        sx = cells[s] % nx
+        sy = cells[s] // nx
+        n_seen, n_settled = _bucket_search(s, radius, cells, local, moves, nx, _DX, _DY, _LEN, best, done, seen,
+                                           settled, ring, fill)  # fmt: skip
+        if n_settled - 1 < k:  # too few within the radius: the whole region
+            for t in range(n_seen):
+                best[seen[t]] = np.inf
+                done[seen[t]] = False
+            n_seen, n_settled = _bucket_search(s, np.inf, cells, local, moves, nx, _DX, _DY, _LEN, best, done, seen,
+                                               settled, ring, fill)  # fmt: skip
+        # the k nearest, by (distance as float32, index)
+        for q in range(k):
+            bd[q] = np.inf
+            bi[q] = n
+        for t in range(n_settled):
+            j = settled[t]
+            if j == s:
+                continue
+            dj = np.float32(best[j])
+            if dj < bd[k - 1] or (dj == bd[k - 1] and j < bi[k - 1]):
+                p = k - 1
+                while p > 0 and (bd[p - 1] > dj or (bd[p - 1] == dj and bi[p - 1] > j)):
+                    bd[p] = bd[p - 1]
+                    bi[p] = bi[p - 1]
+                    p -= 1
+                bd[p] = dj
+                bi[p] = j
+            ox = cells[j] % nx - sx
+            oy = cells[j] // nx - sy
+            if -half <= ox <= half and -half <= oy <= half and best[j] <= radius:
+                box[s, (oy + half) * side + ox + half] = np.float32(best[j])
+        box[s, half * side + half] = 0.0
+        for q in range(k):
+            j = bi[q]
+            near[s, q] = j
+            ox = cells[j] % nx - sx
+            oy = cells[j] // nx - sy
+            if not (-half <= ox <= half and -half <= oy <= half and best[j] <= radius):
+                far[n_far, 0] = s
+                far[n_far, 1] = j
+                far[n_far, 2] = bd[q]
+                n_far += 1
+        for t in range(n_seen):
+            best[seen[t]] = np.inf
+            done[seen[t]] = False
+    return box, near, far[:n_far]
 
 
 @kernel(inline="always")
@@ -218,12 +582,12 @@ def _turn_here(order, pos, tv, xy, h0, x):
 
 
 @kernel
-def _cost(order, dist, xy, h0, tw):
+def _cost(order, dist, oracle, table, xy, h0, tw):
     """Length of the order plus ``tw`` per radian of turning (the robot's time in cell lengths)."""
     c = 0.0
     n = order.shape[0]
     for t in range(n - 1):
-        c += float(dist[order[t], order[t + 1]])  # float(): a double sum, compiled or not
+        c += float(_d(dist, oracle, table, order[t], order[t + 1]))  # float(): a double sum, compiled or not
     if tw > 0.0:
         for t in range(n - 1):
             c += tw * _turn(xy, h0, order[t - 1] if t > 0 else -1, order[t], order[t + 1])
@@ -266,7 +630,7 @@ def _reversal_turns(order, lo, hi, xy, h0):
 
 
 @kernel
-def _two_opt(order, pos, dist, near, eps, xy, h0, tw, tv, active, touched):
+def _two_opt(order, pos, dist, oracle, table, near, eps, xy, h0, tw, tv, active, touched):
     """One pass of 2-opt moves; returns how many were applied. With ``tw`` > 0 a move must also
     pay for the turning it adds at the four cells whose neighbours change (the stretch reversed
     turns by the same angles backwards); it can save at most the turning those four have now
@@ -281,10 +645,10 @@ def _two_opt(order, pos, dist, near, eps, xy, h0, tw, tv, active, touched):
         if not active[a]:
             continue
         b = order[i + 1]
-        dab = dist[a, b]
+        dab = _d(dist, oracle, table, a, b)
         for q in range(near.shape[1]):
             c = near[a, q]
-            dac = dist[a, c]
+            dac = _d(dist, oracle, table, a, c)
             if float(dac) >= float(dab) + slack:  # float(): compared as doubles, compiled or not
                 break  # neighbours come nearest first: no later one can help
             j = pos[c]
@@ -292,21 +656,38 @@ def _two_opt(order, pos, dist, near, eps, xy, h0, tw, tv, active, touched):
             if j > i + 1:  # new edges (a, c) and (b, after c): reverse order[i+1 .. j]
                 e = _at(order, j + 1)
                 raw = dac - dab
+                saving = 0.0
+                if tw > 0.0:
+                    saving = tv[a] + tv[b] + tv[c] + (tv[e] if e >= 0 else 0.0)
                 if e >= 0:
-                    raw += dist[b, e] - dist[c, e]
+                    dce = _d(dist, oracle, table, c, e)
+                    if (
+                        oracle[0] is not None
+                        and float(raw + _lb(dist, oracle, b, e) - dce) - tw * saving >= -eps
+                    ):
+                        continue  # (a large region: not even the bound of (b, e) pays)
+                    raw += _d(dist, oracle, table, b, e) - dce
                 delta = float(raw)  # (summed as the distances are, compiled or not)
                 lo, hi = i + 1, j
                 if tw > 0.0:
-                    saving = tv[a] + tv[b] + tv[c] + (tv[e] if e >= 0 else 0.0)
                     if delta - tw * saving >= -eps:
                         continue
                     delta += tw * _reversal_turns(order, lo, hi, xy, h0)
             elif j + 1 < i and j >= 0:  # new edges (c, a) and (after c, b): reverse order[j+1 .. i]
                 f = order[j + 1]
-                delta = float(dac + dist[f, b] - dist[c, f] - dab)  # (as before turning counted)
+                dcf = _d(dist, oracle, table, c, f)
+                saving = 0.0
+                if tw > 0.0:
+                    saving = tv[c] + tv[f] + tv[a] + tv[b]
+                if (
+                    oracle[0] is not None
+                    and float(dac + _lb(dist, oracle, f, b) - dcf - dab) - tw * saving >= -eps
+                ):
+                    continue
+                delta = float(dac + _d(dist, oracle, table, f, b) - dcf - dab)  # (as before turning counted)
                 lo, hi = j + 1, i
                 if tw > 0.0:
-                    if delta - tw * (tv[c] + tv[f] + tv[a] + tv[b]) >= -eps:
+                    if delta - tw * saving >= -eps:
                         continue
                     delta += tw * _reversal_turns(order, lo, hi, xy, h0)
             if lo >= 0 and delta < -eps:
@@ -414,7 +795,7 @@ def _insert_turns(order, tv, i, length, t, rev, xy, h0, limit):
 
 
 @kernel
-def _or_opt(order, pos, dist, near, eps, scratch, xy, h0, tw, tv, active, touched):
+def _or_opt(order, pos, dist, oracle, table, near, eps, scratch, xy, h0, tw, tv, active, touched):
     """One pass of Or-opt moves (runs of 1-3 cells, never the start); returns how many were
     applied. With ``tw`` > 0 a move also pays for the turning it adds, from the turns at the
     six cells whose neighbours change (:func:`_removal_turns` once per run, then
@@ -432,9 +813,9 @@ def _or_opt(order, pos, dist, near, eps, scratch, xy, h0, tw, tv, active, touche
             if not (active[s0] or active[s1] or active[p] or (nxt_cell >= 0 and active[nxt_cell])):
                 i += 1
                 continue
-            gain = dist[p, s0]
+            gain = _d(dist, oracle, table, p, s0)
             if nxt_cell >= 0:
-                gain += dist[s1, nxt_cell] - dist[p, nxt_cell]
+                gain += _d(dist, oracle, table, s1, nxt_cell) - _d(dist, oracle, table, p, nxt_cell)
             best = -eps
             where = -1
             flip = False
@@ -454,9 +835,19 @@ def _or_opt(order, pos, dist, near, eps, scratch, xy, h0, tw, tv, active, touche
                     for rev in range(2):
                         first = s0 if rev == 0 else s1
                         last = s1 if rev == 0 else s0
-                        add = dist[c, first]
+                        dcd = _d(dist, oracle, table, c, d_next) if d_next >= 0 else np.float32(0.0)
+                        if oracle[0] is not None:  # a large region: the bound first (see _lb)
+                            bound = _lb(dist, oracle, c, first)
+                            if d_next >= 0:
+                                bound += _lb(dist, oracle, last, d_next) - dcd
+                            turn_bound = 0.0
+                            if tw > 0.0:
+                                turn_bound = tw * (removal - tv[c] - (tv[d_next] if d_next >= 0 else 0.0))
+                            if float(bound - gain) + turn_bound >= best:
+                                continue
+                        add = _d(dist, oracle, table, c, first)
                         if d_next >= 0:
-                            add += dist[last, d_next] - dist[c, d_next]
+                            add += _d(dist, oracle, table, last, d_next) - dcd
                         delta = float(add - gain)
                         if tw > 0.0:
                             # at best the new turns are straight: no dearer than `best`, skip
@@ -475,22 +866,25 @@ def _or_opt(order, pos, dist, near, eps, scratch, xy, h0, tw, tv, active, touche
                             where = t
                             flip = rev == 1
             if where >= 0:
-                # rebuild: order without the run, the run inserted after position `where`
-                m = 0
-                for t in range(n):
-                    if i <= t < i + length:
-                        continue
-                    scratch[m] = order[t]
-                    m += 1
-                    if t == where:
-                        for r in range(length):
-                            scratch[m] = order[i + length - 1 - r] if flip else order[i + r]
-                            m += 1
+                # the run moves after position `where`: only the cells between shift (by its
+                # length), so a move costs what it displaces, not the whole order
                 c_old = order[where]
                 d_old = _at(order, where + 1)
-                for t in range(n):
-                    order[t] = scratch[t]
-                    pos[order[t]] = t
+                for r in range(length):
+                    scratch[r] = order[i + length - 1 - r] if flip else order[i + r]
+                if where > i:  # forward: order[i + length .. where] moves back
+                    for t in range(i + length, where + 1):
+                        order[t - length] = order[t]
+                        pos[order[t - length]] = t - length
+                    base = where - length + 1
+                else:  # backward: order[where + 1 .. i - 1] moves on
+                    for t in range(i - 1, where, -1):
+                        order[t + length] = order[t]
+                        pos[order[t + length]] = t + length
+                    base = where + 1
+                for r in range(length):
+                    order[base + r] = scratch[r]
+                    pos[scratch[r]] = base + r
                 for x in (p, nxt_cell, s0, s1, c_old, d_old):  # the cells whose neighbours changed
                     if x >= 0:
                         active[x] = True
@@ -503,7 +897,7 @@ def _or_opt(order, pos, dist, near, eps, scratch, xy, h0, tw, tv, active, touche
 
 
 @kernel(nogil=True)
-def _improve_order(order, dist, near, max_passes, xy, h0, tw, active, quiet):
+def _improve_order(order, dist, oracle, table, near, max_passes, xy, h0, tw, active, quiet):
     """2-opt and Or-opt passes until neither makes the order cheaper (length, plus ``tw`` per
     radian of turning at the cells ``xy``, arriving with heading ``h0``); returns (passes, moves
     applied). ``active`` has one flag per cell of ``dist``: the cells tried. With ``quiet``
@@ -516,7 +910,7 @@ def _improve_order(order, dist, near, max_passes, xy, h0, tw, active, quiet):
     pos = np.full(cells, -1, dtype=np.int64)  # -1: not in the order (the moves skip such cells)
     for t in range(n):
         pos[order[t]] = t
-    scratch = np.empty(n, dtype=np.int64)
+    scratch = np.empty(3, dtype=np.int64)  # an Or-opt run on its way
     tv = np.zeros(cells)  # the turning at each cell now
     if tw > 0.0:
         for t in range(n):
@@ -527,8 +921,8 @@ def _improve_order(order, dist, near, max_passes, xy, h0, tw, active, quiet):
     passes = 0
     while passes < max_passes:
         passes += 1
-        got = _two_opt(order, pos, dist, near, eps, xy, h0, tw, tv, active, touched)
-        got += _or_opt(order, pos, dist, near, eps, scratch, xy, h0, tw, tv, active, touched)
+        got = _two_opt(order, pos, dist, oracle, table, near, eps, xy, h0, tw, tv, active, touched)
+        got += _or_opt(order, pos, dist, oracle, table, near, eps, scratch, xy, h0, tw, tv, active, touched)
         moves += got
         if got == 0:
             break
@@ -537,6 +931,31 @@ def _improve_order(order, dist, near, max_passes, xy, h0, tw, active, quiet):
                 active[v] = touched[v]
                 touched[v] = False
     return passes, moves
+
+
+def _rounds(order, dist, oracle, table, search, near, xy, h0, tw, active, out_of_time) -> tuple[int, int]:
+    """The local search of a large region (from the cells marked in ``active``), in rounds: each
+    a call of :func:`_improve_order` with don't-look bits, after which :func:`_learn` searches the
+    pairs it asked for. The next round tries every cell again while the last moved more than
+    ROUND_STOP of them, else only the cells that asked; the rounds end when one moves fewer and
+    asks for nothing new, or the time is out. The joins of the order are known at the end.
+    (Full passes, as small regions run them, cost about a second per 100,000 cells, most of them
+    finding nothing; one round alone misses moves the next finds: 1.035 against 1.0002 x the
+    cells on a maze.)"""
+    passes = applied = 0
+    n = dist.shape[0]
+    _learn(dist, oracle, table, search, order, np.zeros(n, np.bool_))
+    while True:
+        p, m = _improve_order(order, dist, oracle, table, near, ROUND_PASSES, xy, h0, tw, active, True)
+        passes, applied = passes + p, applied + m
+        active = np.zeros(n, np.bool_)
+        asked, learnt = _learn(dist, oracle, table, search, order, active)
+        if out_of_time():
+            return passes, applied
+        if m > ROUND_STOP * n:
+            active[:] = True
+        elif asked == 0 or learnt == 0:
+            return passes, applied
 
 
 @kernel(nogil=True)
@@ -612,8 +1031,8 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
     (:func:`mission_time`) among those no longer than the first path - or the first path itself
     when none is quicker: never longer, never slower, with or without turning time. ``moves`` are
     the flat allowed moves, ``region`` the flat mask of the robot's cells. Regions above
-    :data:`MAX_CELLS` cells have the first path improved a window at a time
-    (:func:`_improve_in_windows`; the record says how many windows). ``kicks`` bounds the kicks of
+    :data:`MAX_CELLS` cells have the first path improved, on distances found as they are needed
+    (:func:`_sparse_oracle`) and in rounds (:func:`_rounds`). ``kicks`` bounds the kicks of
     the iterated local search (fewer on large regions, see :data:`KICK_WORK`; 0 for a quick estimate).
     ``time_limit`` (seconds, optional) ends the improvement once that much time has passed, after
     the first candidate's local search at the least (anytime: the best path so far is kept, and
@@ -644,8 +1063,9 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
     if len(cells) < 3:
         record["skipped"] = "region too small"
         return best, paths[best], record
-    if len(cells) > MAX_CELLS:
-        # too large for one distance matrix: the first candidate, a window of its order at a time
+    if len(cells) > WINDOW_CELLS:
+        # too large for the local search on the whole order: the first candidate, a window of
+        # its order at a time
         record["method"] = f"2-opt + or-opt in windows of {WINDOW} cells"
 
         from covcli.plan.greedy import candidate_stats
@@ -672,14 +1092,22 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
     local = np.full(region.shape[0], -1, dtype=np.int64)
     local[cells] = np.arange(len(cells))
     flat_moves = np.ascontiguousarray(moves, dtype=np.uint8)
-    dist = _region_distances(cells, local, flat_moves, int(nx), _DX, _DY, _LEN)
-    near = _nearest(dist, NEIGHBOURS)
+    large = len(cells) > MAX_CELLS
+    if large:
+        # too large for one distance matrix: the first candidate, distances on demand
+        dist, oracle, table, search, near = _sparse_oracle(cells, local, flat_moves, int(nx))
+        paths = paths[:1]
+        record["method"] = "2-opt + or-opt (length + turning), distances on demand"
+    else:
+        matrix = _region_distances(cells, local, flat_moves, int(nx), _DX, _DY, _LEN)
+        near = _nearest(matrix, NEIGHBOURS)
+        (oracle, table), dist = _dense_oracle(), matrix
     xy, h0, tw = _turning(cells, int(nx), heading_deg, cell_size, speed, turn_rate)
     winner, winner_time, winner_order = paths[0], base_time, None
 
     def consider(order, index, passes, applied) -> None:
         nonlocal winner, winner_time, winner_order
-        new = _expand(order, cells, local, flat_moves, int(nx), dist)
+        new = _expand(order, cells, local, flat_moves, int(nx), None if large else dist)
         m, t = measure(new)
         # never longer than the first path (the mission time without turning time), and quicker
         # with the turning time
@@ -693,16 +1121,20 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
             break
         first = list(dict.fromkeys(int(v) for v in path))  # the order of first visits
         order = local[np.array(first, dtype=np.int64)]
-        passes, applied = _improve_order(
-            order, dist, near, MAX_PASSES, xy, h0, tw, np.ones(len(dist), np.bool_), False
-        )
+        if large:
+            passes, applied = _rounds(order, dist, oracle, table, search, near, xy, h0, tw,
+                                      np.ones(len(cells), np.bool_), out_of_time)  # fmt: skip
+        else:
+            passes, applied = _improve_order(
+                order, dist, oracle, table, near, MAX_PASSES, xy, h0, tw, np.ones(len(cells), np.bool_), False
+            )
         record["tried"] += 1
         consider(order, index, passes, applied)
     if winner_order is not None:
         # iterated local search from the kept order: a random segment swap, local search again;
         # the kicked order is kept when it is shorter (then judged by the robot's time as above)
         rng = np.random.default_rng(len(cells))
-        best, best_cost = winner_order.copy(), _cost(winner_order, dist, xy, h0, tw)
+        best, best_cost = winner_order.copy(), _cost(winner_order, dist, oracle, table, xy, h0, tw)
         budget, kicks = kicks, 0
         while kicks < min(budget, KICK_WORK // len(best)) and len(best) >= 8:
             if out_of_time():  # also when the candidates above ran out of it
@@ -710,10 +1142,15 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
             kicks += 1
             a, b, c = np.sort(rng.choice(np.arange(1, len(best)), size=3, replace=False))
             trial = np.concatenate([best[:a], best[b:c], best[a:b], best[c:]])
-            passes, applied = _improve_order(
-                trial, dist, near, MAX_PASSES, xy, h0, tw, _kicked(trial, a, b, c, len(dist)), True
-            )
-            cost = _cost(trial, dist, xy, h0, tw)
+            if large:
+                passes, applied = _rounds(trial, dist, oracle, table, search, near, xy, h0, tw,
+                                          _kicked(trial, a, b, c, len(cells)), out_of_time)  # fmt: skip
+            else:
+                passes, applied = _improve_order(
+                    trial, dist, oracle, table, near, MAX_PASSES, xy, h0, tw, _kicked(trial, a, b, c, len(cells)),
+                    True,
+                )  # fmt: skip
+            cost = _cost(trial, dist, oracle, table, xy, h0, tw)
             if cost < best_cost - 1e-6:
                 best, best_cost = trial, cost
                 consider(
@@ -818,7 +1255,7 @@ def _length(cells, nx: int) -> float:
     return float(np.count_nonzero(~diagonal) + math.sqrt(2.0) * np.count_nonzero(diagonal))
 
 
-#: Consecutive first visits improved together when a region is above MAX_CELLS cells.
+#: Consecutive first visits improved together when a region is above WINDOW_CELLS cells.
 WINDOW = 3000
 #: Exact distances between a window's cells up to this many cells apart; beyond, a lower bound.
 WINDOW_RADIUS = 8.0
@@ -867,14 +1304,15 @@ def _improve_in_windows(path, region, moves, nx, kicks, out_of_time, robot_time)
             dist[:, -1] += big
             dist[-1, -1] = 0.0
         near = _nearest(dist, NEIGHBOURS)
+        oracle, table = _dense_oracle()
         order = np.arange(len(subset), dtype=np.int64)
         # windows count length only; the robot's turning judges each window's stretch below
         xy, h0, tw = np.zeros((len(subset), 2)), np.array([1.0, 0.0]), 0.0
         passes, applied = _improve_order(
-            order, dist, near, MAX_PASSES, xy, h0, tw, np.ones(len(dist), np.bool_), False
+            order, dist, oracle, table, near, MAX_PASSES, xy, h0, tw, np.ones(len(dist), np.bool_), False
         )
         rng = np.random.default_rng(len(subset) + lo)
-        best, best_cost = order.copy(), _cost(order, dist, xy, h0, tw)
+        best, best_cost = order.copy(), _cost(order, dist, oracle, table, xy, h0, tw)
         budget = min(kicks, KICK_WORK // len(first))  # the whole region's budget, in each window
         done = 0
         while done < budget and len(best) >= 8 and not out_of_time():
@@ -882,10 +1320,20 @@ def _improve_in_windows(path, region, moves, nx, kicks, out_of_time, robot_time)
             a, b, c = np.sort(rng.choice(np.arange(1, len(best) - 1), size=3, replace=False))
             trial = np.concatenate([best[:a], best[b:c], best[a:b], best[c:]])
             p2, a2 = _improve_order(
-                trial, dist, near, MAX_PASSES, xy, h0, tw, _kicked(trial, a, b, c, len(dist)), True
+                trial,
+                dist,
+                oracle,
+                table,
+                near,
+                MAX_PASSES,
+                xy,
+                h0,
+                tw,
+                _kicked(trial, a, b, c, len(dist)),
+                True,
             )
             passes, applied = passes + p2, applied + a2
-            cost = _cost(trial, dist, xy, h0, tw)
+            cost = _cost(trial, dist, oracle, table, xy, h0, tw)
             if cost < best_cost - 1e-6:
                 best, best_cost = trial, cost
         # the window's new stretch, kept only when no longer than the path's own stretch and
