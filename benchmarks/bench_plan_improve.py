@@ -3,8 +3,9 @@
 Regions: every map of ``../shared/maps`` (Moving AI and LS-MCPP at 1 m cells, radius 0.25 m; the
 ROS map at radius 0.2 m) and the JetBot arena at 0.1 m and 0.2 m, divided among 1, 2 and 4 robots
 at seeded random joined cells (``--ignore-unreachable``); each robot's region is one case, up to
-covcli.plan.improve.MAX_CELLS cells (larger ones are counted and skipped: the improved planner
-leaves them as greedy made them).
+covcli.plan.improve.WINDOW_CELLS cells (larger ones, improved a window at a time, are counted and
+skipped: benchmarks/bench_plan_large.py measures them). Regions above MAX_CELLS get their
+distances on demand; the summary gives them again on their own.
 
 Per region: cells, then for the greedy plan (``--planner greedy``, the report's rule over its 55
 candidates) and the improved one (``--planner improved``): path length in cells, revisits, turns,
@@ -31,7 +32,7 @@ def main() -> None:
     from covcli.maps import load_map
     from covcli.movemap import movement_map
     from covcli.plan import plan
-    from covcli.plan.improve import MAX_CELLS
+    from covcli.plan.improve import MAX_CELLS, WINDOW_CELLS
 
     rows, skipped = [], 0
     header = (f"{'region':34} {'cells':>6} | {'greedy len':>10} {'rev':>5} {'turns':>5} {'action':>8} | "
@@ -49,7 +50,7 @@ def main() -> None:
             t2 = time.perf_counter()
             for g, i in zip(greedy.robots, improved.robots):
                 cells = g.region_cells
-                if cells > MAX_CELLS:
+                if cells > WINDOW_CELLS:
                     skipped += 1
                     continue
                 step = d.grid.cell_size
@@ -63,12 +64,18 @@ def main() -> None:
                       f"{i.metrics.action_cost:8.1f} | {gl / lb:8.3f} {il / lb:6.3f} | {t1 - t0:5.2f} {t2 - t1:5.2f}", flush=True)  # fmt: skip
 
     print()
-    print(f"{len(rows)} regions ({skipped} above {MAX_CELLS} cells skipped)")
-    print("improved / greedy: length " + spread([r["il"] / r["gl"] for r in rows])
-          + "; turns " + spread([r["i"].turns / max(r["g"].turns, 1) for r in rows])
-          + "; action cost " + spread([r["i"].action_cost / r["g"].action_cost for r in rows]))  # fmt: skip
-    print("length / lower bound (cells - 1): greedy " + spread([r["gl"] / r["lb"] for r in rows])
-          + "; improved " + spread([r["il"] / r["lb"] for r in rows]))  # fmt: skip
+    large = [r for r in rows if r["cells"] > MAX_CELLS]
+    print(
+        f"{len(rows)} regions ({skipped} above {WINDOW_CELLS} cells skipped; {len(large)} above {MAX_CELLS})"
+    )
+    for label, group in (("", rows), (f"above {MAX_CELLS} cells: ", large)):
+        if not group:
+            continue
+        print(label + "improved / greedy: length " + spread([r["il"] / r["gl"] for r in group])
+              + "; turns " + spread([r["i"].turns / max(r["g"].turns, 1) for r in group])
+              + "; action cost " + spread([r["i"].action_cost / r["g"].action_cost for r in group]))  # fmt: skip
+        print(label + "length / lower bound (cells - 1): greedy " + spread([r["gl"] / r["lb"] for r in group])
+              + "; improved " + spread([r["il"] / r["lb"] for r in group]))  # fmt: skip
     print("regions where improved is longer than greedy: "
           f"{sum(r['il'] > r['gl'] + 1e-9 for r in rows)}; with more turns: {sum(r['i'].turns > r['g'].turns for r in rows)}")  # fmt: skip
 

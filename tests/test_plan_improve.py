@@ -199,14 +199,15 @@ def test_the_improved_order_is_no_dearer_than_the_greedy_and_no_cheaper_than_the
     xy = np.stack([cells % n, cells // n], axis=1).astype(float)
     h0 = np.array([1.0, 0.0])
     before = plain_order_cost(first, dist, xy, 0.0, tw)
-    oracle, table = I._dense_oracle()
-    assert I._cost(first, dist, oracle, table, xy, h0, tw) == pytest.approx(before)
+    oracle, table, search = I._dense_oracle()
+    assert I._cost(first, dist, oracle, table, search, xy, h0, tw) == pytest.approx(before)
     order = first.copy()
     I._improve_order(
         order,
         dist,
         oracle,
         table,
+        search,
         I._nearest(dist, I.NEIGHBOURS),
         I.MAX_PASSES,
         xy,
@@ -297,54 +298,41 @@ def _region_arrays(seed: int, n: int, p: float = 0.25):
 
 
 @kernel
-def _every_pair(dist, oracle, table, m):
+def _every_pair(dist, oracle, table, search, m):
     """(distance, lower bound) of every pair of a region's oracle, as the local search asks."""
     out = np.empty((m, m), dtype=np.float32)
     low = np.empty((m, m), dtype=np.float32)
     for a in range(m):
         for b in range(m):
-            out[a, b] = I._d(dist, oracle, table, a, b)
+            out[a, b] = I._d(dist, oracle, table, search, a, b)
             low[a, b] = I._lb(dist, oracle, a, b)
     return out, low
-
-
-def _no_order():
-    return np.empty(0, dtype=np.int64)
 
 
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 10_000), st.sampled_from([(13, 0.25), (16, 0.35), (12, 0.1), (9, 0.25)]))
 def test_distances_on_demand_equal_the_full_matrix(seed, shape):
-    """A large region's distances (the box around each cell, then the table): what the local
-    search is told is the full matrix's to the bit, or inf while unknown, and an unknown pair is
-    asked for; once _learn has searched what was asked (A* guided by landmarks), every pair is
-    the matrix's. The lower bound the local search prices moves with first never exceeds it, and
-    the nearest cells are those _nearest finds in the full matrix. Small regions run
-    interpreted, as a process does before its work is worth numba."""
+    """A large region's distances (the box around each cell, else A* guided by landmarks, kept in
+    a hash table): every pair's equals the full matrix's to the bit, the lower bound the local
+    search prices moves with first never exceeds it, and the nearest cells are those _nearest
+    finds in the full matrix. Small regions run interpreted, as a process does before its work
+    is worth numba."""
     region, moves, n, _start, cells, local = _region_arrays(seed, *shape)
     m = len(cells)
     assume(m > I.NEIGHBOURS)
     matrix = I._region_distances(cells, local, moves, n, I._DX, I._DY, I._LEN)
     with _jit.mode("interpreted" if n < 10 else "compiled"):
         dist, oracle, table, search, near = I._sparse_oracle(cells, local, moves, n)
-        first, low = _every_pair(dist, oracle, table, m)
-        asked, learnt = I._learn(dist, oracle, table, search, _no_order(), np.zeros(m, bool))
-        again, _ = _every_pair(dist, oracle, table, m)
-    known = np.isfinite(first)
-    assert np.array_equal(first[known], matrix[known])
-    assert asked == min(int((~known).sum()), I.REQUESTS) and learnt == len(
-        {(min(a, b), max(a, b)) for a, b in zip(*np.nonzero(~known))}
-    )
-    assert np.array_equal(again, matrix)
+        got, low = _every_pair(dist, oracle, table, search, m)
+        again, _ = _every_pair(dist, oracle, table, search, m)  # now from the table
+    assert np.array_equal(got, matrix) and np.array_equal(again, matrix)
     assert np.all(low <= matrix)
     assert np.array_equal(near, I._nearest(matrix, I.NEIGHBOURS))
-    assert all(np.isfinite(first[a, near[a]]).all() for a in range(m))  # near pairs known from the start
 
 
-def test_an_unknown_pair_is_asked_for_searched_once_and_kept():
-    """A wall with a gap at the top: cells side by side across it are 24 moves apart, beyond the
-    box; the local search's lookup says inf and asks, _learn searches it once, then both
-    directions read it from the table."""
+def test_a_pair_outside_the_box_is_searched_once_and_kept():
+    """A wall with a gap at the top: cells side by side across it are 24 moves apart, outside the
+    box; the first lookup searches it and keeps it, the other direction reads it back."""
     n = 12
     free = np.ones((n, n), dtype=bool)
     free[1:, 6] = False
@@ -369,21 +357,19 @@ def test_an_unknown_pair_is_asked_for_searched_once_and_kept():
     with _jit.mode("compiled"):
         dist, oracle, table, search, _near = I._sparse_oracle(cells, local, flat, n)
         a, b = local[(n - 1) * n + 5], local[(n - 1) * n + 7]
-        assert I._d(dist, oracle, table, a, b) == np.inf
-        filled = table[2 * oracle[3]]
-        assert I._learn(dist, oracle, table, search, _no_order(), np.zeros(len(cells), bool)) == (1, 1)
+        kept = table[-1]
         ref = _dijkstra(free.ravel(), flat, n, int(cells[a]))[int(cells[b])]
-        assert ref == 24.0 and I._d(dist, oracle, table, a, b) == np.float32(ref)
-        assert I._d(dist, oracle, table, b, a) == np.float32(ref) and table[2 * oracle[3]] == filled + 1
+        assert ref == 24.0 and I._d(dist, oracle, table, search, a, b) == np.float32(ref)  # up, across, down
+        assert table[-1] == kept + 1
+        assert I._d(dist, oracle, table, search, b, a) == np.float32(ref) and table[-1] == kept + 1
         assert I._lb(dist, oracle, a, b) <= ref
 
 
 @settings(max_examples=25, deadline=None)
-@given(st.integers(0, 10_000), st.sampled_from([0.0, 0.5]))
-def test_the_rounds_of_a_large_region_end_where_no_move_pays(seed, tw):
-    """A large region's local search (rounds of don't-look bits, pairs learnt between them), run
-    until a round moves nothing and asks for nothing, ends at an order in which a full pass of
-    the local search on the full matrix finds no move; it is no dearer than where it began."""
+@given(st.integers(0, 10_000), st.sampled_from([0.0, 0.5]), st.booleans())
+def test_the_local_search_makes_the_same_moves_on_distances_on_demand(seed, tw, quiet):
+    """The local search on a large region's distances on demand makes the moves it makes on the
+    full matrix: the same order, passes and moves (full passes, or don't-look bits)."""
     region, moves, n, start, cells, local = _region_arrays(seed, 14)
     assume(len(cells) >= 20)
     matrix = I._region_distances(cells, local, moves, n, I._DX, I._DY, I._LEN)
@@ -391,29 +377,42 @@ def test_the_rounds_of_a_large_region_end_where_no_move_pays(seed, tw):
     first = local[np.array(list(dict.fromkeys(int(v) for v in greedy)), dtype=np.int64)]
     xy = np.stack([cells % n, cells // n], axis=1).astype(float)
     h0 = np.array([1.0, 0.0])
-    dense, dense_table = I._dense_oracle()
+    with _jit.mode("compiled"):
+        dist, oracle, table, search, near = I._sparse_oracle(cells, local, moves, n)
+        dense, sparse = first.copy(), first.copy()
+        on_matrix = I._improve_order(dense, matrix, *I._dense_oracle(), I._nearest(matrix, I.NEIGHBOURS), I.MAX_PASSES,
+                                     xy, h0, tw, np.ones(len(cells), bool), quiet)  # fmt: skip
+        on_demand = I._improve_order(sparse, dist, oracle, table, search, near, I.MAX_PASSES, xy, h0, tw,
+                                     np.ones(len(cells), bool), quiet)  # fmt: skip
+    assert on_matrix == on_demand and np.array_equal(dense, sparse)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000), st.sampled_from([0.0, 0.5]))
+def test_the_rounds_of_a_large_region_end_where_no_move_pays(seed, tw):
+    """A large region's local search (rounds of don't-look bits), run until a round moves
+    nothing, ends at an order in which a full pass on the full matrix finds no move."""
+    region, moves, n, start, cells, local = _region_arrays(seed, 14)
+    assume(len(cells) >= 20)
+    matrix = I._region_distances(cells, local, moves, n, I._DX, I._DY, I._LEN)
+    greedy = _greedy(region, moves, n, start)
+    first = local[np.array(list(dict.fromkeys(int(v) for v in greedy)), dtype=np.int64)]
+    xy = np.stack([cells % n, cells // n], axis=1).astype(float)
+    h0 = np.array([1.0, 0.0])
+    dense = I._dense_oracle()
     with _jit.mode("compiled"):
         dist, oracle, table, search, near = I._sparse_oracle(cells, local, moves, n)
         order = first.copy()
         old = I.ROUND_STOP
         I.ROUND_STOP = 0.0
         try:
-            I._rounds(
-                order, dist, oracle, table, search, near, xy, h0, tw, np.ones(len(cells), bool), lambda: False
-            )
+            I._rounds(order, dist, oracle, table, search, near, xy, h0, tw, lambda: False)
         finally:
             I.ROUND_STOP = old
-        check = order.copy()
-        passes, applied = I._improve_order(check, matrix, dense, dense_table, I._nearest(matrix, I.NEIGHBOURS), 1, xy,
-                                           h0, tw, np.ones(len(cells), bool), False)  # fmt: skip
+        _passes, applied = I._improve_order(order.copy(), matrix, *dense, I._nearest(matrix, I.NEIGHBOURS), 1, xy, h0,
+                                            tw, np.ones(len(cells), bool), False)  # fmt: skip
         assert applied == 0
-        assert (
-            I._cost(order, matrix, dense, dense_table, xy, h0, tw)
-            <= I._cost(first, matrix, dense, dense_table, xy, h0, tw) + 1e-9
-        )
-        assert I._cost(order, dist, oracle, table, xy, h0, tw) == pytest.approx(
-            I._cost(order, matrix, dense, dense_table, xy, h0, tw)
-        )
+        assert I._cost(order, matrix, *dense, xy, h0, tw) <= I._cost(first, matrix, *dense, xy, h0, tw) + 1e-9
 
 
 @settings(max_examples=40, deadline=None)
@@ -628,13 +627,24 @@ def test_an_order_that_skips_cells_of_the_region_is_improved_within_its_arrays()
     dist = np.abs(xy[:, None, :] - xy[None, :, :]).sum(axis=2).astype(np.float32)
     order = np.concatenate(([0], rng.permutation(np.arange(1, 8)))).astype(np.int64)  # cell 8 left out
     near = I._nearest(dist, I.NEIGHBOURS)
-    oracle, table = I._dense_oracle()
-    before = I._cost(order, dist, oracle, table, xy, np.array([1.0, 0.0]), 0.5)
+    oracle, table, search = I._dense_oracle()
+    before = I._cost(order, dist, oracle, table, search, xy, np.array([1.0, 0.0]), 0.5)
     I._improve_order(
-        order, dist, oracle, table, near, I.MAX_PASSES, xy, np.array([1.0, 0.0]), 0.5, np.ones(9, bool), True
+        order,
+        dist,
+        oracle,
+        table,
+        search,
+        near,
+        I.MAX_PASSES,
+        xy,
+        np.array([1.0, 0.0]),
+        0.5,
+        np.ones(9, bool),
+        True,
     )
     assert sorted(order.tolist()) == list(range(8)) and order[0] == 0
-    assert I._cost(order, dist, oracle, table, xy, np.array([1.0, 0.0]), 0.5) <= before + 1e-9
+    assert I._cost(order, dist, oracle, table, search, xy, np.array([1.0, 0.0]), 0.5) <= before + 1e-9
 
 
 def _expand_loop(order, cells, local, moves, n, dist=None):

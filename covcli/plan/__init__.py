@@ -34,7 +34,7 @@ from covcli.grid import MOVE_DX, MOVE_DY
 #: Bumped whenever the plan of the same inputs changes (part of the `run` cache key).
 # 2: least-turning escapes; 3: lower bounds in metres in the team metrics; 4: STC sub-cells may
 # touch obstacles; 5: regions above 5,000 cells improved in windows; 6: the local search prices
-# turning (robot time), with don't-look bits; 7: regions of 5,000-60,000 cells improved as a whole
+# turning (robot time), with don't-look bits; 7: regions of 5,000-120,000 cells improved as a whole
 # on distances on demand (no windows)
 STAGE_VERSION = 7
 
@@ -223,7 +223,7 @@ def region_mission_times(
 IMPROVE_FROM = 5
 #: Robots improved at once at most (threads): each may hold a distance matrix of 4 N^2 bytes, up
 #: to 100 MB (covcli.plan.improve.MAX_CELLS), a large region's distances on demand (about 300
-#: bytes a cell: 18 MB at 60,000 cells) or a window's matrix of 36 MB.
+#: bytes a cell: 36 MB at 120,000 cells) or a window's matrix of 36 MB.
 IMPROVE_THREADS = 4
 
 

@@ -42,10 +42,11 @@ from covcli.plan.metrics import mission_time
 #: Largest region improved with its full distance matrix (4 N^2 bytes: 100 MB at 5,000 cells);
 #: larger ones get their distances on demand (_sparse_oracle).
 MAX_CELLS = 5000
-#: Largest region whose whole order is improved at once; larger ones a window at a time (there a
-#: full pass of the local search on distances on demand costs seconds, and the 1024 x 1024 map's
-#: regions took 100 s against 34 s in windows).
-WINDOW_CELLS = 60_000
+#: Largest region whose whole order is improved at once; larger ones a window at a time. (A full
+#: pass of the local search on distances on demand costs about 5 us a cell: 98,000 cells are
+#: improved in 13 s to 1.040 x their cells against 1.127 x in windows, but the 1024 x 1024 map's
+#: four regions of 236,000 took 76 s against 34 s.)
+WINDOW_CELLS = 120_000
 #: New neighbours tried per cell in 2-opt and Or-opt.
 NEIGHBOURS = 10
 #: Passes over the order at most (each pass tries every cell once).
@@ -215,21 +216,19 @@ def _nearest(dist, k):
     return out
 
 
-# The local search reads distances with :func:`_d` from ``dist``, ``oracle`` and ``table``. A
-# region of at most MAX_CELLS cells has its full matrix as ``dist`` (``oracle[0]`` None, the
-# table unused). A larger one has none; ``dist`` is then, per cell (float32 rows):
+# The local search reads distances with :func:`_d` from ``dist``, ``oracle``, ``table`` and
+# ``search``. A region of at most MAX_CELLS cells has its full matrix as ``dist`` (``oracle[0]``
+# None; the rest unused). A larger one has none; ``dist`` is then, per cell (float32 rows):
 #   - its x and y;
 #   - its *box*: the exact distances to the cells of the square of side 2 * BOX + 1 around it that
 #     lie within BOX_RADIUS (-1 where not);
 #   - its distances from LANDMARKS landmark cells (far apart), whose differences bound the
 #     distance between any two cells from below (the triangle inequality, as in ALT searches).
-# Other pairs live in ``table``: a hash table (float64 key, value, key, value, ...), then the
-# count of its entries, then the pairs asked for and not found (their count, then the pairs). The
-# local search never searches itself (a search inside its loops, even one never run, made
-# numba's code for them many times slower): it takes an unknown pair as endlessly far and asks
-# for it, and between its calls :func:`_learn` searches what was asked (A* guided by the
-# landmarks) and the order's own joins, so that every join of the order is always known.
-# ``oracle`` holds scalars only: (kind, half, cells, capacity, requests).
+# Any other pair is searched the first time it is asked for (A* guided by that bound, with the
+# arrays of ``search``) and kept in ``table``, a hash table (float64: key, value, key, value, ...,
+# then its count; cleared when half full). Both give the same exact distances. ``oracle`` holds
+# scalars only: (kind, half, cells, capacity). (The lookup is small and inlined; the search is a
+# call made on a miss only.)
 
 #: Half the side of the square of exact distances each cell of a large region keeps.
 BOX = 3
@@ -237,22 +236,20 @@ BOX = 3
 BOX_RADIUS = 9.0
 #: Landmarks of a large region (8 float32 per cell).
 LANDMARKS = 8
-#: Pairs a large region's local search may ask for between two of its calls.
-REQUESTS = 1 << 16
 
 
 def _dense_oracle():
-    """(oracle, table) of a region whose ``dist`` is its full matrix."""
-    return (None, 0, 0, 0, 0), np.zeros(1)
+    """(oracle, table, search) of a region whose ``dist`` is its full matrix (all unused)."""
+    i64, f64 = np.zeros(0, np.int64), np.zeros(0)
+    return (None, 0, 0, 0), f64, (0, i64, i64, np.zeros(0, np.uint8), f64, i64, f64, i64)
 
 
 def _sparse_oracle(cells, local, moves, nx):
     """(dist, oracle, table, search, near) of a region too large for its matrix (see above);
-    ``search`` is what :func:`_learn` searches with, ``near`` holds each cell's NEIGHBOURS nearest
-    cells as :func:`_nearest` finds them in the full matrix (their distances are in the box or in
-    the table from the start)."""
+    ``near`` holds each cell's NEIGHBOURS nearest cells as :func:`_nearest` finds them in the
+    full matrix."""
     n, nx = len(cells), int(nx)
-    box, near, far = _box_search(cells, local, moves, nx, BOX, float(BOX_RADIUS), NEIGHBOURS)
+    box, near = _box_search(cells, local, moves, nx, BOX, float(BOX_RADIUS), NEIGHBOURS)
     # landmarks, each the cell farthest from those before (the first: farthest from cell 0)
     marks = np.empty((n, LANDMARKS), dtype=np.float64)
     nearest_mark = _distances_from(cells, local, moves, nx, 0)
@@ -262,36 +259,16 @@ def _sparse_oracle(cells, local, moves, nx):
     xy = np.stack([cells % nx, cells // nx], axis=1)
     dist = np.concatenate([xy, box, marks], axis=1).astype(np.float32)
     cap = 1 << max(16, (8 * n).bit_length())
-    table = np.full(2 * cap + 2 + 2 * REQUESTS, -1.0)
-    table[2 * cap : 2 * cap + 2] = 0.0
-    oracle = (1, BOX, n, cap, REQUESTS)
-    _insert(table, oracle, far[:, 0].astype(np.int64), far[:, 1].astype(np.int64), far[:, 2])
+    table = np.full(2 * cap + 1, -1.0)
+    table[2 * cap] = 0.0
     search = (nx, cells, local, moves, np.full(n, np.inf), np.empty(n, np.int64), np.empty(8 * n + 8),
               np.empty(8 * n + 8, np.int64))  # fmt: skip
-    return dist, oracle, table, search, near
+    return dist, (1, BOX, n, cap), table, search, near
 
 
 @kernel(inline="always")
-def _slot(oracle, a, b):
-    """(key, first probe) of the pair (a, b) in the table."""
-    key = min(a, b) * oracle[2] + max(a, b)
-    return key, (((key ^ (key >> 20)) * 40503) >> 4) & (oracle[3] - 1)
-
-
-@kernel(inline="always")
-def _in_box(dist, half, a, b):
-    """The distance from the box of cell a of a large region's ``dist``; -1 when not there."""
-    ox = int(dist[b, 0] - dist[a, 0])
-    oy = int(dist[b, 1] - dist[a, 1])
-    if -half <= ox <= half and -half <= oy <= half:
-        return dist[a, 2 + (oy + half) * (2 * half + 1) + ox + half]
-    return np.float32(-1.0)
-
-
-@kernel(inline="always")
-def _d(dist, oracle, table, a, b):
-    """The distance between cells a and b (local indices), float32 (see above; on a large region
-    inf, and asked for, while not known)."""
+def _d(dist, oracle, table, search, a, b):
+    """The distance between cells a and b (local indices), float32 (see above)."""
     if oracle[0] is None:  # (a type, so numba compiles one branch or the other)
         return dist[a, b]
     half = oracle[1]
@@ -301,39 +278,45 @@ def _d(dist, oracle, table, a, b):
         v = dist[a, 2 + (oy + half) * (2 * half + 1) + ox + half]
         if v >= 0.0:
             return v
-    return _in_table(table, oracle[2], oracle[3], oracle[4], a, b)
+    return _far(dist, oracle, table, search, a, b)
 
 
 @kernel
-def _in_table(table, n, cap, requests, a, b):
-    """:func:`_d` of a pair outside the box: the table's value, or inf and the pair asked for.
-    (Its own function: kept out of :func:`_d`, the lookup stays small enough to be inlined.)"""
+def _far(dist, oracle, table, search, a, b):
+    """:func:`_d` of a pair outside the box: the table's value, else searched and kept."""
+    n, cap = oracle[2], oracle[3]
     key = min(a, b) * n + max(a, b)
     h = (((key ^ (key >> 20)) * 40503) >> 4) & (cap - 1)
     while table[2 * h] >= 0.0:
         if table[2 * h] == key:
             return np.float32(table[2 * h + 1])
         h = (h + 1) & (cap - 1)
-    at = 2 * cap + 1
-    asked = int(table[at])
-    if asked < requests:
-        table[at + 1 + 2 * asked] = a
-        table[at + 2 + 2 * asked] = b
-        table[at] = asked + 1
-    return np.float32(np.inf)
+    d = _astar(dist, 2 + (2 * oracle[1] + 1) ** 2, search, min(a, b), max(a, b))
+    if 2 * table[2 * cap] >= cap:  # half full: start again (a cache, not a record)
+        table[:] = -1.0
+        table[2 * cap] = 0.0
+        h = (((key ^ (key >> 20)) * 40503) >> 4) & (cap - 1)
+    table[2 * h] = key
+    table[2 * h + 1] = d
+    table[2 * cap] += 1.0
+    return np.float32(d)
 
 
 @kernel(inline="always")
 def _lb(dist, oracle, a, b):
-    """A lower bound of :func:`_d` that never asks: the matrix or the box where they know, else
-    :func:`_bound`. The local search prices a move with it first on a large region, and looks a
-    pair up only when the move can still pay."""
+    """A lower bound of :func:`_d` that never searches: the matrix or the box where they know,
+    else :func:`_bound`. The local search prices a move with it first on a large region, and
+    looks a far pair up only when the move can still pay: the same moves as on the matrix."""
     if oracle[0] is None:
         return dist[a, b]
-    v = _in_box(dist, oracle[1], a, b)
-    if v >= 0.0:
-        return v
-    return np.float32(_bound(dist, 2 + (2 * oracle[1] + 1) ** 2, a, b))
+    half = oracle[1]
+    ox = int(dist[b, 0] - dist[a, 0])
+    oy = int(dist[b, 1] - dist[a, 1])
+    if -half <= ox <= half and -half <= oy <= half:
+        v = dist[a, 2 + (oy + half) * (2 * half + 1) + ox + half]
+        if v >= 0.0:
+            return v
+    return np.float32(_bound(dist, 2 + (2 * half + 1) ** 2, a, b))
 
 
 @kernel(inline="always")
@@ -349,72 +332,6 @@ def _bound(dist, marks, a, b):
         db = float(dist[b, q])
         out = max(out, abs(da - db) - 1e-6 * max(da, db))
     return out * (1.0 - 1e-6)
-
-
-@kernel(inline="always")
-def _insert_one(table, oracle, a, b, value):
-    """Put the pair (a, b) and its distance into the table unless it is there or the table is
-    half full; returns whether it went in."""
-    filled = 2 * oracle[3]
-    if 2 * table[filled] >= oracle[3]:
-        return False
-    key, h = _slot(oracle, a, b)
-    while table[2 * h] >= 0.0:
-        if table[2 * h] == key:
-            return False
-        h = (h + 1) & (oracle[3] - 1)
-    table[2 * h] = key
-    table[2 * h + 1] = value
-    table[filled] += 1
-    return True
-
-
-@kernel
-def _insert(table, oracle, a, b, values):
-    """Put the pairs (a[i], b[i]) and their distances into the table (:func:`_insert_one`)."""
-    for i in range(a.shape[0]):
-        _insert_one(table, oracle, a[i], b[i], values[i])
-
-
-@kernel(nogil=True)
-def _learn(dist, oracle, table, search, order, active):
-    """Search the pairs the local search asked for and the joins of ``order`` that the box and the
-    table do not hold, and put them in the table; the asked-for cells and their neighbours in the
-    order are marked in ``active``. Returns (pairs asked for, pairs learnt)."""
-    at = 2 * oracle[3] + 1
-    asked = int(table[at])
-    pos = np.full(dist.shape[0], -1, dtype=np.int64)
-    for t in range(order.shape[0]):
-        pos[order[t]] = t
-    marks = 2 + (2 * oracle[1] + 1) ** 2
-    learnt = 0
-    for r in range(asked + max(order.shape[0] - 1, 0)):
-        if r < asked:
-            a = int(table[at + 1 + 2 * r])
-            b = int(table[at + 2 + 2 * r])
-            for x in (a, b):
-                active[x] = True
-                t = pos[x]
-                if t > 0:
-                    active[order[t - 1]] = True
-                if 0 <= t < order.shape[0] - 1:
-                    active[order[t + 1]] = True
-        else:
-            a = order[r - asked]
-            b = order[r - asked + 1]
-        if _in_box(dist, oracle[1], a, b) >= 0.0:
-            continue
-        key, h = _slot(oracle, a, b)
-        known = False
-        while table[2 * h] >= 0.0:
-            if table[2 * h] == key:
-                known = True
-                break
-            h = (h + 1) & (oracle[3] - 1)
-        if not known and _insert_one(table, oracle, a, b, _astar(dist, marks, search, a, b)):
-            learnt += 1
-    table[at] = 0.0
-    return asked, learnt
 
 
 @kernel
@@ -451,7 +368,7 @@ def _astar(dist, marks, search, a, b):
                         size = heap_push(hd, hv, size, nd + _bound(dist, marks, j, b), j)
     for t in range(n_seen):
         g[seen[t]] = np.inf
-    return float(np.float32(out))
+    return np.float32(out)
 
 
 @kernel(nogil=True)
@@ -479,11 +396,10 @@ def _distances_from(cells, local, moves, nx, source):
 
 @kernel(nogil=True)
 def _box_search(cells, local, moves, nx, half, radius, k):
-    """(box, near, far) of :func:`_sparse_oracle`: from each cell a search to ``radius``
+    """(box, near) of :func:`_sparse_oracle`: from each cell a search to ``radius``
     (:func:`_bucket_search`) fills its square of exact distances and gives its k nearest cells,
     ordered as :func:`_nearest` orders them (distance, then index; a cell with fewer than k
-    cells within ``radius`` searches the whole region); ``far`` lists (cell, near cell, distance)
-    of the near cells outside the box."""
+    cells within ``radius`` searches the whole region)."""
     n = cells.shape[0]
     side = 2 * half + 1
     box = np.full((n, side * side), -1.0, dtype=np.float32)
@@ -497,8 +413,6 @@ def _box_search(cells, local, moves, nx, half, radius, k):
     fill = np.zeros(3, dtype=np.int64)
     bd = np.empty(max(k, 1), dtype=np.float32)
     bi = np.empty(max(k, 1), dtype=np.int64)
-    far = np.empty((n * max(k, 1), 3))
-    n_far = 0
     for s in range(n):
         sx = cells[s] % nx
         sy = cells[s] // nx
@@ -533,19 +447,11 @@ def _box_search(cells, local, moves, nx, half, radius, k):
                 box[s, (oy + half) * side + ox + half] = np.float32(best[j])
         box[s, half * side + half] = 0.0
         for q in range(k):
-            j = bi[q]
-            near[s, q] = j
-            ox = cells[j] % nx - sx
-            oy = cells[j] // nx - sy
-            if not (-half <= ox <= half and -half <= oy <= half and best[j] <= radius):
-                far[n_far, 0] = s
-                far[n_far, 1] = j
-                far[n_far, 2] = bd[q]
-                n_far += 1
+            near[s, q] = bi[q]
         for t in range(n_seen):
             best[seen[t]] = np.inf
             done[seen[t]] = False
-    return box, near, far[:n_far]
+    return box, near
 
 
 @kernel(inline="always")
@@ -582,12 +488,14 @@ def _turn_here(order, pos, tv, xy, h0, x):
 
 
 @kernel
-def _cost(order, dist, oracle, table, xy, h0, tw):
+def _cost(order, dist, oracle, table, search, xy, h0, tw):
     """Length of the order plus ``tw`` per radian of turning (the robot's time in cell lengths)."""
     c = 0.0
     n = order.shape[0]
     for t in range(n - 1):
-        c += float(_d(dist, oracle, table, order[t], order[t + 1]))  # float(): a double sum, compiled or not
+        c += float(
+            _d(dist, oracle, table, search, order[t], order[t + 1])
+        )  # float(): a double sum, compiled or not
     if tw > 0.0:
         for t in range(n - 1):
             c += tw * _turn(xy, h0, order[t - 1] if t > 0 else -1, order[t], order[t + 1])
@@ -630,7 +538,7 @@ def _reversal_turns(order, lo, hi, xy, h0):
 
 
 @kernel
-def _two_opt(order, pos, dist, oracle, table, near, eps, xy, h0, tw, tv, active, touched):
+def _two_opt(order, pos, dist, oracle, table, search, near, eps, xy, h0, tw, tv, active, touched):
     """One pass of 2-opt moves; returns how many were applied. With ``tw`` > 0 a move must also
     pay for the turning it adds at the four cells whose neighbours change (the stretch reversed
     turns by the same angles backwards); it can save at most the turning those four have now
@@ -645,10 +553,10 @@ def _two_opt(order, pos, dist, oracle, table, near, eps, xy, h0, tw, tv, active,
         if not active[a]:
             continue
         b = order[i + 1]
-        dab = _d(dist, oracle, table, a, b)
+        dab = _d(dist, oracle, table, search, a, b)
         for q in range(near.shape[1]):
             c = near[a, q]
-            dac = _d(dist, oracle, table, a, c)
+            dac = _d(dist, oracle, table, search, a, c)
             if float(dac) >= float(dab) + slack:  # float(): compared as doubles, compiled or not
                 break  # neighbours come nearest first: no later one can help
             j = pos[c]
@@ -660,13 +568,13 @@ def _two_opt(order, pos, dist, oracle, table, near, eps, xy, h0, tw, tv, active,
                 if tw > 0.0:
                     saving = tv[a] + tv[b] + tv[c] + (tv[e] if e >= 0 else 0.0)
                 if e >= 0:
-                    dce = _d(dist, oracle, table, c, e)
+                    dce = _d(dist, oracle, table, search, c, e)
                     if (
                         oracle[0] is not None
                         and float(raw + _lb(dist, oracle, b, e) - dce) - tw * saving >= -eps
                     ):
                         continue  # (a large region: not even the bound of (b, e) pays)
-                    raw += _d(dist, oracle, table, b, e) - dce
+                    raw += _d(dist, oracle, table, search, b, e) - dce
                 delta = float(raw)  # (summed as the distances are, compiled or not)
                 lo, hi = i + 1, j
                 if tw > 0.0:
@@ -675,7 +583,7 @@ def _two_opt(order, pos, dist, oracle, table, near, eps, xy, h0, tw, tv, active,
                     delta += tw * _reversal_turns(order, lo, hi, xy, h0)
             elif j + 1 < i and j >= 0:  # new edges (c, a) and (after c, b): reverse order[j+1 .. i]
                 f = order[j + 1]
-                dcf = _d(dist, oracle, table, c, f)
+                dcf = _d(dist, oracle, table, search, c, f)
                 saving = 0.0
                 if tw > 0.0:
                     saving = tv[c] + tv[f] + tv[a] + tv[b]
@@ -684,7 +592,9 @@ def _two_opt(order, pos, dist, oracle, table, near, eps, xy, h0, tw, tv, active,
                     and float(dac + _lb(dist, oracle, f, b) - dcf - dab) - tw * saving >= -eps
                 ):
                     continue
-                delta = float(dac + _d(dist, oracle, table, f, b) - dcf - dab)  # (as before turning counted)
+                delta = float(
+                    dac + _d(dist, oracle, table, search, f, b) - dcf - dab
+                )  # (as before turning counted)
                 lo, hi = j + 1, i
                 if tw > 0.0:
                     if delta - tw * saving >= -eps:
@@ -795,7 +705,7 @@ def _insert_turns(order, tv, i, length, t, rev, xy, h0, limit):
 
 
 @kernel
-def _or_opt(order, pos, dist, oracle, table, near, eps, scratch, xy, h0, tw, tv, active, touched):
+def _or_opt(order, pos, dist, oracle, table, search, near, eps, scratch, xy, h0, tw, tv, active, touched):
     """One pass of Or-opt moves (runs of 1-3 cells, never the start); returns how many were
     applied. With ``tw`` > 0 a move also pays for the turning it adds, from the turns at the
     six cells whose neighbours change (:func:`_removal_turns` once per run, then
@@ -813,9 +723,11 @@ def _or_opt(order, pos, dist, oracle, table, near, eps, scratch, xy, h0, tw, tv,
             if not (active[s0] or active[s1] or active[p] or (nxt_cell >= 0 and active[nxt_cell])):
                 i += 1
                 continue
-            gain = _d(dist, oracle, table, p, s0)
+            gain = _d(dist, oracle, table, search, p, s0)
             if nxt_cell >= 0:
-                gain += _d(dist, oracle, table, s1, nxt_cell) - _d(dist, oracle, table, p, nxt_cell)
+                gain += _d(dist, oracle, table, search, s1, nxt_cell) - _d(
+                    dist, oracle, table, search, p, nxt_cell
+                )
             best = -eps
             where = -1
             flip = False
@@ -835,7 +747,7 @@ def _or_opt(order, pos, dist, oracle, table, near, eps, scratch, xy, h0, tw, tv,
                     for rev in range(2):
                         first = s0 if rev == 0 else s1
                         last = s1 if rev == 0 else s0
-                        dcd = _d(dist, oracle, table, c, d_next) if d_next >= 0 else np.float32(0.0)
+                        dcd = _d(dist, oracle, table, search, c, d_next) if d_next >= 0 else np.float32(0.0)
                         if oracle[0] is not None:  # a large region: the bound first (see _lb)
                             bound = _lb(dist, oracle, c, first)
                             if d_next >= 0:
@@ -845,9 +757,9 @@ def _or_opt(order, pos, dist, oracle, table, near, eps, scratch, xy, h0, tw, tv,
                                 turn_bound = tw * (removal - tv[c] - (tv[d_next] if d_next >= 0 else 0.0))
                             if float(bound - gain) + turn_bound >= best:
                                 continue
-                        add = _d(dist, oracle, table, c, first)
+                        add = _d(dist, oracle, table, search, c, first)
                         if d_next >= 0:
-                            add += _d(dist, oracle, table, last, d_next) - dcd
+                            add += _d(dist, oracle, table, search, last, d_next) - dcd
                         delta = float(add - gain)
                         if tw > 0.0:
                             # at best the new turns are straight: no dearer than `best`, skip
@@ -897,7 +809,7 @@ def _or_opt(order, pos, dist, oracle, table, near, eps, scratch, xy, h0, tw, tv,
 
 
 @kernel(nogil=True)
-def _improve_order(order, dist, oracle, table, near, max_passes, xy, h0, tw, active, quiet):
+def _improve_order(order, dist, oracle, table, search, near, max_passes, xy, h0, tw, active, quiet):
     """2-opt and Or-opt passes until neither makes the order cheaper (length, plus ``tw`` per
     radian of turning at the cells ``xy``, arriving with heading ``h0``); returns (passes, moves
     applied). ``active`` has one flag per cell of ``dist``: the cells tried. With ``quiet``
@@ -921,8 +833,10 @@ def _improve_order(order, dist, oracle, table, near, max_passes, xy, h0, tw, act
     passes = 0
     while passes < max_passes:
         passes += 1
-        got = _two_opt(order, pos, dist, oracle, table, near, eps, xy, h0, tw, tv, active, touched)
-        got += _or_opt(order, pos, dist, oracle, table, near, eps, scratch, xy, h0, tw, tv, active, touched)
+        got = _two_opt(order, pos, dist, oracle, table, search, near, eps, xy, h0, tw, tv, active, touched)
+        got += _or_opt(
+            order, pos, dist, oracle, table, search, near, eps, scratch, xy, h0, tw, tv, active, touched
+        )
         moves += got
         if got == 0:
             break
@@ -933,28 +847,19 @@ def _improve_order(order, dist, oracle, table, near, max_passes, xy, h0, tw, act
     return passes, moves
 
 
-def _rounds(order, dist, oracle, table, search, near, xy, h0, tw, active, out_of_time) -> tuple[int, int]:
-    """The local search of a large region (from the cells marked in ``active``), in rounds: each
-    a call of :func:`_improve_order` with don't-look bits, after which :func:`_learn` searches the
-    pairs it asked for. The next round tries every cell again while the last moved more than
-    ROUND_STOP of them, else only the cells that asked; the rounds end when one moves fewer and
-    asks for nothing new, or the time is out. The joins of the order are known at the end.
-    (Full passes, as small regions run them, cost about a second per 100,000 cells, most of them
-    finding nothing; one round alone misses moves the next finds: 1.035 against 1.0002 x the
-    cells on a maze.)"""
+def _rounds(order, dist, oracle, table, search, near, xy, h0, tw, out_of_time) -> tuple[int, int]:
+    """The local search of a large region, in rounds: each tries every cell once, then only the
+    cells whose neighbours changed (don't-look bits), until a pass changes nothing; rounds go on
+    until one moves fewer than ROUND_STOP of the cells or the time is out. Returns (passes,
+    moves). (Full passes, as small regions run them, cost a second per 100,000 cells or so, most
+    of them finding nothing; one round alone misses moves that the next finds: 1.035 against
+    1.0002 x the cells on a maze.)"""
     passes = applied = 0
-    n = dist.shape[0]
-    _learn(dist, oracle, table, search, order, np.zeros(n, np.bool_))
     while True:
-        p, m = _improve_order(order, dist, oracle, table, near, ROUND_PASSES, xy, h0, tw, active, True)
+        p, m = _improve_order(order, dist, oracle, table, search, near, ROUND_PASSES, xy, h0, tw,
+                              np.ones(dist.shape[0], np.bool_), True)  # fmt: skip
         passes, applied = passes + p, applied + m
-        active = np.zeros(n, np.bool_)
-        asked, learnt = _learn(dist, oracle, table, search, order, active)
-        if out_of_time():
-            return passes, applied
-        if m > ROUND_STOP * n:
-            active[:] = True
-        elif asked == 0 or learnt == 0:
+        if m <= ROUND_STOP * dist.shape[0] or out_of_time():
             return passes, applied
 
 
@@ -1101,7 +1006,7 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
     else:
         matrix = _region_distances(cells, local, flat_moves, int(nx), _DX, _DY, _LEN)
         near = _nearest(matrix, NEIGHBOURS)
-        (oracle, table), dist = _dense_oracle(), matrix
+        (oracle, table, search), dist = _dense_oracle(), matrix
     xy, h0, tw = _turning(cells, int(nx), heading_deg, cell_size, speed, turn_rate)
     winner, winner_time, winner_order = paths[0], base_time, None
 
@@ -1122,11 +1027,21 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
         first = list(dict.fromkeys(int(v) for v in path))  # the order of first visits
         order = local[np.array(first, dtype=np.int64)]
         if large:
-            passes, applied = _rounds(order, dist, oracle, table, search, near, xy, h0, tw,
-                                      np.ones(len(cells), np.bool_), out_of_time)  # fmt: skip
+            passes, applied = _rounds(order, dist, oracle, table, search, near, xy, h0, tw, out_of_time)
         else:
             passes, applied = _improve_order(
-                order, dist, oracle, table, near, MAX_PASSES, xy, h0, tw, np.ones(len(cells), np.bool_), False
+                order,
+                dist,
+                oracle,
+                table,
+                search,
+                near,
+                MAX_PASSES,
+                xy,
+                h0,
+                tw,
+                np.ones(len(cells), np.bool_),
+                False,
             )
         record["tried"] += 1
         consider(order, index, passes, applied)
@@ -1134,7 +1049,7 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
         # iterated local search from the kept order: a random segment swap, local search again;
         # the kicked order is kept when it is shorter (then judged by the robot's time as above)
         rng = np.random.default_rng(len(cells))
-        best, best_cost = winner_order.copy(), _cost(winner_order, dist, oracle, table, xy, h0, tw)
+        best, best_cost = winner_order.copy(), _cost(winner_order, dist, oracle, table, search, xy, h0, tw)
         budget, kicks = kicks, 0
         while kicks < min(budget, KICK_WORK // len(best)) and len(best) >= 8:
             if out_of_time():  # also when the candidates above ran out of it
@@ -1142,15 +1057,9 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
             kicks += 1
             a, b, c = np.sort(rng.choice(np.arange(1, len(best)), size=3, replace=False))
             trial = np.concatenate([best[:a], best[b:c], best[a:b], best[c:]])
-            if large:
-                passes, applied = _rounds(trial, dist, oracle, table, search, near, xy, h0, tw,
-                                          _kicked(trial, a, b, c, len(cells)), out_of_time)  # fmt: skip
-            else:
-                passes, applied = _improve_order(
-                    trial, dist, oracle, table, near, MAX_PASSES, xy, h0, tw, _kicked(trial, a, b, c, len(cells)),
-                    True,
-                )  # fmt: skip
-            cost = _cost(trial, dist, oracle, table, xy, h0, tw)
+            passes, applied = _improve_order(trial, dist, oracle, table, search, near, MAX_PASSES, xy, h0, tw,
+                                             _kicked(trial, a, b, c, len(cells)), True)  # fmt: skip
+            cost = _cost(trial, dist, oracle, table, search, xy, h0, tw)
             if cost < best_cost - 1e-6:
                 best, best_cost = trial, cost
                 consider(
@@ -1304,15 +1213,26 @@ def _improve_in_windows(path, region, moves, nx, kicks, out_of_time, robot_time)
             dist[:, -1] += big
             dist[-1, -1] = 0.0
         near = _nearest(dist, NEIGHBOURS)
-        oracle, table = _dense_oracle()
+        oracle, table, search = _dense_oracle()
         order = np.arange(len(subset), dtype=np.int64)
         # windows count length only; the robot's turning judges each window's stretch below
         xy, h0, tw = np.zeros((len(subset), 2)), np.array([1.0, 0.0]), 0.0
         passes, applied = _improve_order(
-            order, dist, oracle, table, near, MAX_PASSES, xy, h0, tw, np.ones(len(dist), np.bool_), False
+            order,
+            dist,
+            oracle,
+            table,
+            search,
+            near,
+            MAX_PASSES,
+            xy,
+            h0,
+            tw,
+            np.ones(len(dist), np.bool_),
+            False,
         )
         rng = np.random.default_rng(len(subset) + lo)
-        best, best_cost = order.copy(), _cost(order, dist, oracle, table, xy, h0, tw)
+        best, best_cost = order.copy(), _cost(order, dist, oracle, table, search, xy, h0, tw)
         budget = min(kicks, KICK_WORK // len(first))  # the whole region's budget, in each window
         done = 0
         while done < budget and len(best) >= 8 and not out_of_time():
@@ -1324,6 +1244,7 @@ def _improve_in_windows(path, region, moves, nx, kicks, out_of_time, robot_time)
                 dist,
                 oracle,
                 table,
+                search,
                 near,
                 MAX_PASSES,
                 xy,
@@ -1333,7 +1254,7 @@ def _improve_in_windows(path, region, moves, nx, kicks, out_of_time, robot_time)
                 True,
             )
             passes, applied = passes + p2, applied + a2
-            cost = _cost(trial, dist, oracle, table, xy, h0, tw)
+            cost = _cost(trial, dist, oracle, table, search, xy, h0, tw)
             if cost < best_cost - 1e-6:
                 best, best_cost = trial, cost
         # the window's new stretch, kept only when no longer than the path's own stretch and
