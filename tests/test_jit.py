@@ -57,28 +57,36 @@ def test_division_and_plan_are_the_same_both_ways(few_kicks, case, planner):
     assert slow == fast
 
 
-@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(division_cases())
-def test_plans_of_large_regions_are_the_same_both_ways(few_kicks, case):
-    """The improvement of regions above MAX_CELLS (distances on demand, rounds), with a small
-    limit so that every generated region is one."""
+def _improved_plans_both_ways(case, **limits):
+    """(interpreted, compiled) improved plans of a generated division with the improvement's
+    size limits set to ``limits`` (None when the case gives no division)."""
     from covcli.plan import improve
 
     if case is None:
-        return
+        return None
     mm, poses, variant = case
     params = DarpParams(**variant, max_iter=60, second_run_iter=60, final_iter=60, patience=30)
     try:
         division = divide(mm, poses, params=params)
     except Exception:  # noqa: BLE001 - refusals are the division test's business
-        return
-    saved = improve.MAX_CELLS
-    improve.MAX_CELLS = 4
+        return None
+    saved = {name: getattr(improve, name) for name in limits}
+    for name, value in limits.items():
+        setattr(improve, name, value)
     try:
-        slow, fast = _both(lambda: to_text(plan(division, planner="improved", jobs=1)))
+        return _both(lambda: to_text(plan(division, planner="improved", jobs=1)))
     finally:
-        improve.MAX_CELLS = saved
-    assert slow == fast
+        for name, value in saved.items():
+            setattr(improve, name, value)
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(division_cases())
+def test_plans_of_large_regions_are_the_same_both_ways(few_kicks, case):
+    """The improvement of regions above MAX_CELLS (distances on demand, rounds), with a small
+    limit so that every generated region is one."""
+    both = _improved_plans_both_ways(case, MAX_CELLS=4)
+    assert both is None or both[0] == both[1]
 
 
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -86,23 +94,8 @@ def test_plans_of_large_regions_are_the_same_both_ways(few_kicks, case):
 def test_plans_in_windows_are_the_same_both_ways(few_kicks, case):
     """The improvement of regions above WINDOW_CELLS (windows), with small limits so that every
     generated region is one."""
-    from covcli.plan import improve
-
-    if case is None:
-        return
-    mm, poses, variant = case
-    params = DarpParams(**variant, max_iter=60, second_run_iter=60, final_iter=60, patience=30)
-    try:
-        division = divide(mm, poses, params=params)
-    except Exception:  # noqa: BLE001 - refusals are the division test's business
-        return
-    saved = improve.WINDOW_CELLS, improve.WINDOW
-    improve.WINDOW_CELLS, improve.WINDOW = 4, 12
-    try:
-        slow, fast = _both(lambda: to_text(plan(division, planner="improved", jobs=1)))
-    finally:
-        improve.WINDOW_CELLS, improve.WINDOW = saved
-    assert slow == fast
+    both = _improved_plans_both_ways(case, WINDOW_CELLS=4, WINDOW=12)
+    assert both is None or both[0] == both[1]
 
 
 @pytest.fixture(scope="module")

@@ -28,11 +28,9 @@ from covcli.plan.metrics import path_metrics
 from .conftest import ARENA
 
 
-def _region(seed: int, n: int = 9, p: float = 0.25):
-    """(region, moves, n, start): the largest connected part of a random n x n grid with 8-moves
-    (no move cuts a blocked corner), and its lowest cell."""
-    rng = np.random.default_rng(seed)
-    free = rng.random((n, n)) > p
+def _grid_moves(free: np.ndarray) -> np.ndarray:
+    """The 8-moves of a square grid of free cells (no move cuts a blocked corner), n x n."""
+    n = free.shape[0]
     moves = np.zeros((n, n), dtype=np.uint8)
     for y in range(n):
         for x in range(n):
@@ -42,6 +40,15 @@ def _region(seed: int, n: int = 9, p: float = 0.25):
                 tx, ty = x + MOVE_DX[k], y + MOVE_DY[k]
                 if 0 <= tx < n and 0 <= ty < n and free[ty, tx] and free[y, tx] and free[ty, x]:
                     moves[y, x] |= 1 << k
+    return moves
+
+
+def _region(seed: int, n: int = 9, p: float = 0.25):
+    """(region, moves, n, start): the largest connected part of a random n x n grid with 8-moves
+    (no move cuts a blocked corner), and its lowest cell."""
+    rng = np.random.default_rng(seed)
+    free = rng.random((n, n)) > p
+    moves = _grid_moves(free)
     flat = moves.ravel().copy()
     best: set = set()
     for source in np.flatnonzero(free.ravel()):
@@ -115,20 +122,7 @@ def test_bucket_distances_are_inf_between_parts():
     n = 7
     free = np.zeros((n, n), dtype=bool)
     free[1:3, 1:3] = free[4:6, 3:7] = True
-    moves = np.zeros((n, n), dtype=np.uint8)
-    for y in range(n):
-        for x in range(n):
-            for k in range(8):
-                tx, ty = x + MOVE_DX[k], y + MOVE_DY[k]
-                if (
-                    free[y, x]
-                    and 0 <= tx < n
-                    and 0 <= ty < n
-                    and free[ty, tx]
-                    and free[y, tx]
-                    and free[ty, x]
-                ):
-                    moves[y, x] |= 1 << k
+    moves = _grid_moves(free)
     cells = np.flatnonzero(free).astype(np.int64)
     local = np.full(free.size, -1, dtype=np.int64)
     local[cells] = np.arange(len(cells))
@@ -336,20 +330,7 @@ def test_a_pair_outside_the_box_is_searched_once_and_kept():
     n = 12
     free = np.ones((n, n), dtype=bool)
     free[1:, 6] = False
-    moves = np.zeros((n, n), dtype=np.uint8)
-    for y in range(n):
-        for x in range(n):
-            for k in range(8):
-                tx, ty = x + MOVE_DX[k], y + MOVE_DY[k]
-                if (
-                    free[y, x]
-                    and 0 <= tx < n
-                    and 0 <= ty < n
-                    and free[ty, tx]
-                    and free[y, tx]
-                    and free[ty, x]
-                ):
-                    moves[y, x] |= 1 << k
+    moves = _grid_moves(free)
     flat = moves.ravel()
     cells = np.flatnonzero(free).astype(np.int64)
     local = np.full(free.size, -1, dtype=np.int64)

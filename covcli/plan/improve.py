@@ -23,6 +23,9 @@ an open travelling-salesman path from the start cell under the region's shortest
    start, in rounds: :func:`_rounds`);
 3. :func:`_expand` - consecutive cells joined again by a shortest path (Dijkstra).
 
+Regions above :data:`WINDOW_CELLS` cells are improved a window of their order at a time
+(:func:`_improve_in_windows`): there a whole-order search costs more time than issue 14 allows.
+
 :func:`improve_paths` keeps a result only if it is no longer than the greedy path and quicker
 for the trajectory stage's robot (length at its speed plus turning at its turn rate), so the
 greedy path is never made slower, with or without turning time.
@@ -371,26 +374,20 @@ def _astar(dist, marks, search, a, b):
     return np.float32(out)
 
 
-@kernel(nogil=True)
 def _distances_from(cells, local, moves, nx, source):
-    """Shortest path lengths (float64) from local cell ``source`` to every cell of the region."""
-    n = cells.shape[0]
+    """Shortest path lengths (float64) from local cell ``source`` to every cell of the region
+    (:func:`_bucket_search` over the whole region)."""
+    n = len(cells)
     best = np.full(n, np.inf)
-    hd = np.empty(8 * n + 8)
-    hv = np.empty(8 * n + 8, dtype=np.int64)
-    best[source] = 0.0
-    size = heap_push(hd, hv, 0, 0.0, source)
-    while size > 0:
-        d, i, size = heap_pop(hd, hv, size)
-        if d > best[i]:
-            continue
-        v = cells[i]
-        for q in range(8):
-            if (moves[v] >> q) & 1:
-                j = local[v + _DY[q] * nx + _DX[q]]
-                if j >= 0 and d + _LEN[q] < best[j] - 1e-12:
-                    best[j] = d + _LEN[q]
-                    size = heap_push(hd, hv, size, best[j], j)
+    scratch = (
+        np.empty(n, np.int64),
+        np.empty(n, np.int64),
+        np.empty((3, 8 * n + 8), np.int64),
+        np.zeros(3, np.int64),
+    )
+    _bucket_search(
+        source, np.inf, cells, local, moves, nx, _DX, _DY, _LEN, best, np.zeros(n, np.bool_), *scratch
+    )
     return best
 
 
