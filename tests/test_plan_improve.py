@@ -346,18 +346,24 @@ def test_a_pair_outside_the_box_is_searched_once_and_kept():
         assert I._lb(dist, oracle, a, b) <= ref
 
 
-@settings(max_examples=25, deadline=None)
-@given(st.integers(0, 10_000), st.sampled_from([0.0, 0.5]), st.booleans())
-def test_the_local_search_makes_the_same_moves_on_distances_on_demand(seed, tw, quiet):
-    """The local search on a large region's distances on demand makes the moves it makes on the
-    full matrix: the same order, passes and moves (full passes, or don't-look bits)."""
+def _local_search_case(seed: int):
+    """(moves, n, cells, local, matrix, first, xy, h0) of a 14 x 14 region: its greedy order of
+    first visits, the full matrix and the turning inputs of the local search."""
     region, moves, n, start, cells, local = _region_arrays(seed, 14)
     assume(len(cells) >= 20)
     matrix = I._region_distances(cells, local, moves, n, I._DX, I._DY, I._LEN)
     greedy = _greedy(region, moves, n, start)
     first = local[np.array(list(dict.fromkeys(int(v) for v in greedy)), dtype=np.int64)]
     xy = np.stack([cells % n, cells // n], axis=1).astype(float)
-    h0 = np.array([1.0, 0.0])
+    return moves, n, cells, local, matrix, first, xy, np.array([1.0, 0.0])
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000), st.sampled_from([0.0, 0.5]), st.booleans())
+def test_the_local_search_makes_the_same_moves_on_distances_on_demand(seed, tw, quiet):
+    """The local search on a large region's distances on demand makes the moves it makes on the
+    full matrix: the same order, passes and moves (full passes, or don't-look bits)."""
+    moves, n, cells, local, matrix, first, xy, h0 = _local_search_case(seed)
     with _jit.mode("compiled"):
         dist, oracle, table, search, near = I._sparse_oracle(cells, local, moves, n)
         dense, sparse = first.copy(), first.copy()
@@ -373,13 +379,7 @@ def test_the_local_search_makes_the_same_moves_on_distances_on_demand(seed, tw, 
 def test_the_rounds_of_a_large_region_end_where_no_move_pays(seed, tw):
     """A large region's local search (rounds of don't-look bits), run until a round moves
     nothing, ends at an order in which a full pass on the full matrix finds no move."""
-    region, moves, n, start, cells, local = _region_arrays(seed, 14)
-    assume(len(cells) >= 20)
-    matrix = I._region_distances(cells, local, moves, n, I._DX, I._DY, I._LEN)
-    greedy = _greedy(region, moves, n, start)
-    first = local[np.array(list(dict.fromkeys(int(v) for v in greedy)), dtype=np.int64)]
-    xy = np.stack([cells % n, cells // n], axis=1).astype(float)
-    h0 = np.array([1.0, 0.0])
+    moves, n, cells, local, matrix, first, xy, h0 = _local_search_case(seed)
     dense = I._dense_oracle()
     with _jit.mode("compiled"):
         dist, oracle, table, search, near = I._sparse_oracle(cells, local, moves, n)
