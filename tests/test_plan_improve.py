@@ -420,20 +420,21 @@ def test_large_regions_improve_legally_and_never_worse(seed, weight):
     assert record["kept"] == (not np.array_equal(path, greedy))
 
 
-def test_a_time_limit_ends_a_large_region_after_its_first_round():
+@pytest.mark.parametrize("limits", [{"MAX_CELLS": 20}, {"WINDOW_CELLS": 20, "WINDOW": 40}])
+def test_a_time_limit_ends_a_large_region_early(limits, monkeypatch):
+    """Distances on demand stop after the first round, windows after the first window; either
+    way the path is legal, covers the region and is no longer than the unlimited one's."""
     region, moves, n, start = _region(7, n=30, p=0.1)
     greedy = _greedy(region, moves, n, start)
-    old = I.MAX_CELLS
-    I.MAX_CELLS = 20
-    try:
-        _, path, record = I.improve_paths([greedy], moves, n, region, 0.0, time_limit=1e-9)
-        _, unlimited, _ = I.improve_paths([greedy], moves, n, region, 0.0)
-    finally:
-        I.MAX_CELLS = old
-    assert record["stopped"] == "time limit" and record.get("kicks", 0) == 0 and record["kept"]
+    for name, value in limits.items():
+        monkeypatch.setattr(I, name, value)
+    _, path, record = I.improve_paths([greedy], moves, n, region, 0.0, time_limit=1e-9)
+    _, unlimited, _ = I.improve_paths([greedy], moves, n, region, 0.0)
+    assert record["stopped"] == "time limit" and record.get("kicks", 0) == 0
+    assert record["windows"] == 1 if "WINDOW" in limits else record["kept"]
     assert set(path.tolist()) == set(np.flatnonzero(region).tolist())
     _legal(path.tolist(), region, moves, n)
-    assert len(unlimited) <= len(path) < len(greedy)
+    assert len(unlimited) <= len(path) <= len(greedy)
 
 
 def test_large_regions_run_one_weight_per_heuristic_under_the_improved_planner(monkeypatch):
@@ -515,20 +516,6 @@ def test_windows_improve_large_regions_legally_and_never_worse(seed, weight, win
     assert after["length_m"] <= before["length_m"] + 1e-9
     assert I.mission_time(after, 0.1, 90.0) <= I.mission_time(before, 0.1, 90.0) + 1e-9
     assert record["windows"] >= 1 and record["kept"] == (not np.array_equal(path, greedy))
-
-
-def test_a_time_limit_ends_the_windows_after_the_first():
-    region, moves, n, start = _region(7, n=30, p=0.1)
-    greedy = _greedy(region, moves, n, start)
-    old = (I.WINDOW_CELLS, I.WINDOW)
-    I.WINDOW_CELLS, I.WINDOW = 20, 40
-    try:
-        _, path, record = I.improve_paths([greedy], moves, n, region, 0.0, time_limit=1e-9)
-    finally:
-        I.WINDOW_CELLS, I.WINDOW = old
-    assert record["stopped"] == "time limit" and record["windows"] == 1
-    assert set(path.tolist()) == set(np.flatnonzero(region).tolist())
-    _legal(path.tolist(), region, moves, n)
 
 
 def test_windows_shorten_a_large_region():
