@@ -146,6 +146,15 @@ def _legal(path, region, moves, n):
         assert (moves[a] >> k) & 1 and region[a] and region[b]
 
 
+def _assert_covers_legally_never_worse(path, greedy, region, moves, n):
+    """The improved path covers the region by legal moves, no longer and no slower than greedy's."""
+    assert set(path.tolist()) == set(np.flatnonzero(region).tolist())
+    _legal(path.tolist(), region, moves, n)
+    before, after = path_metrics(greedy, n, 1.0, 0.0), path_metrics(path, n, 1.0, 0.0)
+    assert after["length_m"] <= before["length_m"] + 1e-9
+    assert I.mission_time(after, 0.1, 90.0) <= I.mission_time(before, 0.1, 90.0) + 1e-9
+
+
 @settings(max_examples=60, deadline=None)
 @given(st.integers(0, 10_000), st.sampled_from([0.1, 0.5, 1.5]))
 def test_improved_paths_cover_the_same_cells_legally_and_are_never_worse(seed, weight):
@@ -412,11 +421,7 @@ def test_large_regions_improve_legally_and_never_worse(seed, weight):
         I.MAX_CELLS = old
     assert index == 0 and path[0] == greedy[0] and record["method"].endswith("distances on demand")
     assert record["tried"] == 1  # the first candidate only
-    assert set(path.tolist()) == set(np.flatnonzero(region).tolist())
-    _legal(path.tolist(), region, moves, n)
-    before, after = path_metrics(greedy, n, 1.0, 0.0), path_metrics(path, n, 1.0, 0.0)
-    assert after["length_m"] <= before["length_m"] + 1e-9
-    assert I.mission_time(after, 0.1, 90.0) <= I.mission_time(before, 0.1, 90.0) + 1e-9
+    _assert_covers_legally_never_worse(path, greedy, region, moves, n)
     assert record["kept"] == (not np.array_equal(path, greedy))
 
 
@@ -510,11 +515,7 @@ def test_windows_improve_large_regions_legally_and_never_worse(seed, weight, win
     finally:
         I.WINDOW_CELLS, I.WINDOW = old
     assert index == 0 and path[0] == greedy[0] and record["method"].endswith(f"windows of {window} cells")
-    assert set(path.tolist()) == set(np.flatnonzero(region).tolist())
-    _legal(path.tolist(), region, moves, n)
-    before, after = path_metrics(greedy, n, 1.0, 0.0), path_metrics(path, n, 1.0, 0.0)
-    assert after["length_m"] <= before["length_m"] + 1e-9
-    assert I.mission_time(after, 0.1, 90.0) <= I.mission_time(before, 0.1, 90.0) + 1e-9
+    _assert_covers_legally_never_worse(path, greedy, region, moves, n)
     assert record["windows"] >= 1 and record["kept"] == (not np.array_equal(path, greedy))
 
 

@@ -312,6 +312,8 @@ def _lb(dist, oracle, a, b):
     looks a far pair up only when the move can still pay: the same moves as on the matrix."""
     if oracle[0] is None:
         return dist[a, b]
+    # (the box lookup of _d, written out again: as a shared helper returning -1 it made the large
+    # regions' local search about 20 % slower)
     half = oracle[1]
     ox = int(dist[b, 0] - dist[a, 0])
     oy = int(dist[b, 1] - dist[a, 1])
