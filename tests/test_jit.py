@@ -164,3 +164,24 @@ def test_expect_and_modes():
         assert not _jit.compiled()
     with pytest.raises(ValueError, match="mode must be"):
         _jit.mode("fast")
+
+
+def test_kernels_marked_inline_are_inlined_into_compiled_callers():
+    """numba inlines a callee marked inline="always" only if the global it calls has
+    `targetoptions` (covcli's Kernel wrapper lacked it, and every such kernel stayed a call): in
+    the compiled _cost the distance lookup _d is inlined, no call to it is left."""
+    import io
+    import re
+
+    from covcli.plan import improve
+
+    assert improve._d.targetoptions == {"inline": "always"} and improve._cost.targetoptions == {}
+    with _jit.mode("compiled"):
+        improve._cost(np.arange(3, dtype=np.int64), np.zeros((3, 3), np.float32), *improve._dense_oracle(),
+                      np.zeros((3, 2)), np.array([1.0, 0.0]), 0.0)  # fmt: skip
+        text = io.StringIO()
+        improve._cost.compiled.inspect_types(file=text)
+    lines = text.getvalue().splitlines()
+    loads = [m.group(1) for line in lines if (m := re.search(r"(\$\S+) = global\(_d:", line))]
+    assert loads, "the typed code no longer names _d: the check below would pass for nothing"
+    assert not [line for line in lines for var in loads if f"call {var}(" in line]
