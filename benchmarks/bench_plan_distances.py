@@ -5,8 +5,8 @@ region up to MAX_CELLS cells: one shortest-path search from each cell. Every mov
 long, so covcli searches with a ring of three buckets of width 1 (``_bucket_distances``) instead
 of a binary heap (``_heap_distances``, which it was before). Both must give the same matrix to
 the bit; this benchmark checks that on every region and prints the seconds of each and their
-ratio: the full matrices of regions up to MAX_CELLS, and, on regions above it, a window's
-searches (its first WINDOW cells in grid order, each search ending at WINDOW_RADIUS).
+ratio, on the full matrices of regions of 200 cells up to MAX_CELLS (larger regions have no
+matrix: their distances are found on demand).
 
 Regions: each robot's region of divisions of maps of ../shared/maps (Moving AI and LS-MCPP at 1 m
 cells, radius 0.25 m) and of the generated maps, 1, 3 and 8 robots at random joined cells (seed 1),
@@ -78,21 +78,18 @@ def main() -> None:
                     continue
                 local = np.full(a.size, -1, dtype=np.int64)
                 local[cells] = np.arange(len(cells))
-                window = len(cells) > I.MAX_CELLS
-                subset = np.arange(min(len(cells), I.WINDOW) if window else len(cells), dtype=np.int64)
-                radius = float(I.WINDOW_RADIUS) if window else np.inf
-                search = (subset, cells, local, moves, nx, I._DX, I._DY, I._LEN, radius)
+                if len(cells) > I.MAX_CELLS:
+                    continue
+                search = (cells, local, moves, nx, I._DX, I._DY, I._LEN)
                 heap_s, heap = _best(I._heap_distances, search, repeat)
                 bucket_s, bucket = _best(I._bucket_distances, search, repeat)
                 same = bool(np.array_equal(heap, bucket))
-                rows.append((name, k, r.index, len(cells), heap_s, bucket_s, same, window))
-                kind = "window" if window else "matrix"
-                print(f"{name:<26} k={k:<2} robot {r.index:<2} {len(cells):>6} cells {kind}  heap {heap_s:7.3f} s  "
+                rows.append((name, k, r.index, len(cells), heap_s, bucket_s, same))
+                print(f"{name:<26} k={k:<2} robot {r.index:<2} {len(cells):>6} cells  heap {heap_s:7.3f} s  "
                       f"bucket {bucket_s:7.3f} s  heap / bucket {heap_s / bucket_s:5.2f}  "
                       f"{'same matrix' if same else 'DIFFERENT'}", flush=True)  # fmt: skip
     ratios = [r[4] / r[5] for r in rows]
-    big = [r[4] / r[5] for r in rows if r[3] >= 1000 and not r[7]]
-    windows = [r[4] / r[5] for r in rows if r[7]]
+    big = [r[4] / r[5] for r in rows if r[3] >= 1000]
     print(f"\n{len(rows)} regions; identical matrices: {sum(r[6] for r in rows)}/{len(rows)}")
     print(
         f"heap / bucket: median {statistics.median(ratios):.2f}, worst {min(ratios):.2f}, best {max(ratios):.2f}"
@@ -100,9 +97,6 @@ def main() -> None:
     if big:
         print(f"full matrices of 1,000 cells or more ({len(big)}): median {statistics.median(big):.2f}, "
               f"worst {min(big):.2f}")  # fmt: skip
-    if windows:
-        print(f"windows of regions above {I.MAX_CELLS} cells ({len(windows)}): "
-              f"median {statistics.median(windows):.2f}, worst {min(windows):.2f}")  # fmt: skip
     print(f"seconds in all: heap {sum(r[4] for r in rows):.1f}, bucket {sum(r[5] for r in rows):.1f}")
     if not all(r[6] for r in rows):
         sys.exit("bench_plan_distances.py: the two searches disagree")

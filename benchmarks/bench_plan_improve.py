@@ -2,10 +2,10 @@
 
 Regions: every map of ``../shared/maps`` (Moving AI and LS-MCPP at 1 m cells, radius 0.25 m; the
 ROS map at radius 0.2 m) and the JetBot arena at 0.1 m and 0.2 m, divided among 1, 2 and 4 robots
-at seeded random joined cells (``--ignore-unreachable``); each robot's region is one case, up to
-covcli.plan.improve.WINDOW_CELLS cells (larger ones, improved a window at a time, are counted and
-skipped: benchmarks/bench_plan_large.py measures them). Regions above MAX_CELLS get their
-distances on demand; the summary gives them again on their own.
+at seeded random joined cells (``--ignore-unreachable``); each robot's region is one case (the
+largest regions of these maps have about 90,000 cells; benchmarks/bench_plan_large.py measures
+larger ones). Regions above MAX_CELLS get their distances on demand; the summary gives them again
+on their own.
 
 Per region: cells, then for the greedy plan (``--planner greedy``, the report's rule over its 55
 candidates) and the improved one (``--planner improved``): path length in cells, revisits, turns,
@@ -32,9 +32,9 @@ def main() -> None:
     from covcli.maps import load_map
     from covcli.movemap import movement_map
     from covcli.plan import plan
-    from covcli.plan.improve import MAX_CELLS, WINDOW_CELLS
+    from covcli.plan.improve import MAX_CELLS
 
-    rows, skipped = [], 0
+    rows = []
     header = (f"{'region':34} {'cells':>6} | {'greedy len':>10} {'rev':>5} {'turns':>5} {'action':>8} | "
               f"{'improved len':>12} {'rev':>5} {'turns':>5} {'action':>8} | {'len/LB g':>8} {'i':>6} | {'s g':>5} {'s i':>5}")  # fmt: skip
     print(header)
@@ -50,9 +50,6 @@ def main() -> None:
             t2 = time.perf_counter()
             for g, i in zip(greedy.robots, improved.robots):
                 cells = g.region_cells
-                if cells > WINDOW_CELLS:
-                    skipped += 1
-                    continue
                 step = d.grid.cell_size
                 gl, il = g.metrics.length_m / step, i.metrics.length_m / step
                 lb = max(cells - 1, 1)
@@ -65,9 +62,7 @@ def main() -> None:
 
     print()
     large = [r for r in rows if r["cells"] > MAX_CELLS]
-    print(
-        f"{len(rows)} regions ({skipped} above {WINDOW_CELLS} cells skipped; {len(large)} above {MAX_CELLS})"
-    )
+    print(f"{len(rows)} regions ({len(large)} above {MAX_CELLS} cells)")
     for label, group in (("", rows), (f"above {MAX_CELLS} cells: ", large)):
         if not group:
             continue

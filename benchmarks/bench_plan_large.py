@@ -1,9 +1,9 @@
 """Coverage paths on regions too large for one distance matrix: greedy against improved.
 
 Regions above covcli.plan.improve.MAX_CELLS cells are improved on distances found on demand
-(covcli.plan.improve._sparse_oracle), and those above WINDOW_CELLS a window of their order of
-first visits at a time (covcli.plan.improve._improve_in_windows), starting from the best of one
-greedy candidate per heuristic (covcli.plan._candidates_per_robot). This benchmark puts that beside the
+(covcli.plan.improve._sparse_oracle), in rounds of the local search (one round above
+ONE_ROUND_CELLS: covcli.plan.improve._rounds), starting from the best of one greedy candidate per
+heuristic (covcli.plan._candidates_per_robot). This benchmark puts that beside the
 report's greedy planner (all 55 candidates, the reference), in one process, per region:
 
 - generated maps with 10 % random obstacles (whole map as one robot's region, 80^2 to 330^2
@@ -54,7 +54,7 @@ def main() -> None:
     from covcli.divide import divide, random_starts
     from covcli.divide.darp import DarpParams
     from covcli.plan import plan
-    from covcli.plan.improve import MAX_CELLS, WINDOW_CELLS
+    from covcli.plan.improve import MAX_CELLS, ONE_ROUND_CELLS
 
     _jit.expect(10**12)  # compiled kernels from the start: this is about large regions
     quick = "--quick" in sys.argv
@@ -62,7 +62,7 @@ def main() -> None:
     header = (f"{'case':<22} {'cells':>8} | {'greedy: length':>14} {'revisits':>8} {'turns':>7} {'time s':>8} {'secs':>6} | "
               f"{'improved: length':>16} {'revisits':>8} {'turns':>7} {'time s':>8} {'secs':>6} | length x  time x")  # fmt: skip
     print(
-        f"regions above {MAX_CELLS} cells are improved on distances on demand, above {WINDOW_CELLS} in windows"
+        f"regions above {MAX_CELLS} cells are improved on distances on demand, above {ONE_ROUND_CELLS} in one round"
     )
     print(header)
     for name, mm, k in cases(quick):

@@ -368,9 +368,9 @@ class Improvement(_Strict):
         data = handler(self)
         if data.get("seconds") is None:
             data.pop("seconds", None)
-        for key in ("stopped", "windows", "windows_kept"):
+        for key in ("stopped", "rounds", "windows", "windows_kept"):
             if data.get(key) is None:
-                data.pop(key, None)  # plans without a time limit or windows keep their bytes
+                data.pop(key, None)  # plans without a time limit, rounds or windows keep their bytes
         return data
 
     skipped: str | None = None
@@ -379,14 +379,22 @@ class Improvement(_Strict):
         description="'time limit': the plan's time_limit ended the improvement early (such a plan "
         "depends on the machine's speed)",
     )
+    rounds: int | None = Field(
+        default=None,
+        ge=1,
+        description="regions above covcli.plan.improve.MAX_CELLS cells (plan stage 8 on): rounds "
+        "of the local search on distances on demand (one above ONE_ROUND_CELLS)",
+    )
     windows: int | None = Field(
         default=None,
         ge=0,
-        description="regions above covcli.plan.improve.WINDOW_CELLS cells (5,000 in plans before "
-        "plan stage 7): windows of consecutive cells of the order improved one at a time "
-        "(covcli.plan.improve.WINDOW cells each)",
+        description="only in plans of stages 5-7, whose regions above WINDOW_CELLS cells (5,000 "
+        "before stage 7, 120,000 in it) were improved a window of consecutive cells of the order "
+        "at a time; read and kept",
     )
-    windows_kept: int | None = Field(default=None, ge=0, description="windows whose new stretch was shorter")
+    windows_kept: int | None = Field(
+        default=None, ge=0, description="stages 5-7: windows whose new stretch was shorter"
+    )
 
 
 class RobotPath(_Strict):

@@ -91,10 +91,10 @@ def test_plans_of_large_regions_are_the_same_both_ways(few_kicks, case):
 
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(division_cases())
-def test_plans_in_windows_are_the_same_both_ways(few_kicks, case):
-    """The improvement of regions above WINDOW_CELLS (windows), with small limits so that every
-    generated region is one."""
-    both = _improved_plans_both_ways(case, WINDOW_CELLS=4, WINDOW=12)
+def test_plans_of_regions_in_one_round_are_the_same_both_ways(few_kicks, case):
+    """The improvement of regions above ONE_ROUND_CELLS (distances on demand, a single round),
+    with small limits so that every generated region is one."""
+    both = _improved_plans_both_ways(case, MAX_CELLS=4, ONE_ROUND_CELLS=4)
     assert both is None or both[0] == both[1]
 
 

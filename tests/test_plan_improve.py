@@ -106,14 +106,13 @@ def test_region_distances_match_plain_dijkstra(seed):
 @given(st.integers(0, 10_000))
 def test_bucket_distances_equal_the_heap_search(seed):
     """The bucket-queue matrix (_bucket_distances, what _region_distances uses) is the heap
-    search's (_heap_distances of every cell, infinite radius) to the bit."""
+    search's (_heap_distances) to the bit."""
     region, moves, n, _start = _region(seed, n=13)
     cells = np.flatnonzero(region).astype(np.int64)
     local = np.full(region.size, -1, dtype=np.int64)
     local[cells] = np.arange(len(cells))
-    every = np.arange(len(cells), dtype=np.int64)
-    heap = I._heap_distances(every, cells, local, moves, n, I._DX, I._DY, I._LEN, np.inf)
-    bucket = I._bucket_distances(every, cells, local, moves, n, I._DX, I._DY, I._LEN, np.inf)
+    heap = I._heap_distances(cells, local, moves, n, I._DX, I._DY, I._LEN)
+    bucket = I._bucket_distances(cells, local, moves, n, I._DX, I._DY, I._LEN)
     assert bucket.dtype == heap.dtype and np.array_equal(bucket, heap)
 
 
@@ -127,9 +126,8 @@ def test_bucket_distances_are_inf_between_parts():
     local = np.full(free.size, -1, dtype=np.int64)
     local[cells] = np.arange(len(cells))
     flat = moves.ravel()
-    every = np.arange(len(cells), dtype=np.int64)
-    bucket = I._bucket_distances(every, cells, local, flat, n, I._DX, I._DY, I._LEN, np.inf)
-    heap = I._heap_distances(every, cells, local, flat, n, I._DX, I._DY, I._LEN, np.inf)
+    bucket = I._bucket_distances(cells, local, flat, n, I._DX, I._DY, I._LEN)
+    heap = I._heap_distances(cells, local, flat, n, I._DX, I._DY, I._LEN)
     assert np.array_equal(bucket, heap)
     assert np.isinf(bucket[0, -1]) and bucket[0, 3] == np.float32(math.sqrt(2)) and bucket[4, 5] == 1.0
 
@@ -425,10 +423,10 @@ def test_large_regions_improve_legally_and_never_worse(seed, weight):
     assert record["kept"] == (not np.array_equal(path, greedy))
 
 
-@pytest.mark.parametrize("limits", [{"MAX_CELLS": 20}, {"WINDOW_CELLS": 20, "WINDOW": 40}])
+@pytest.mark.parametrize("limits", [{"MAX_CELLS": 20}, {"MAX_CELLS": 20, "ONE_ROUND_CELLS": 20}])
 def test_a_time_limit_ends_a_large_region_early(limits, monkeypatch):
-    """Distances on demand stop after the first round, windows after the first window; either
-    way the path is legal, covers the region and is no longer than the unlimited one's."""
+    """Distances on demand stop after the first round, with or without more rounds to come; the
+    path is legal, covers the region and is no longer than the unlimited one's."""
     region, moves, n, start = _region(7, n=30, p=0.1)
     greedy = _greedy(region, moves, n, start)
     for name, value in limits.items():
@@ -436,7 +434,7 @@ def test_a_time_limit_ends_a_large_region_early(limits, monkeypatch):
     _, path, record = I.improve_paths([greedy], moves, n, region, 0.0, time_limit=1e-9)
     _, unlimited, _ = I.improve_paths([greedy], moves, n, region, 0.0)
     assert record["stopped"] == "time limit" and record.get("kicks", 0) == 0
-    assert record["windows"] == 1 if "WINDOW" in limits else record["kept"]
+    assert record["rounds"] == 1 and record["kept"]
     assert set(path.tolist()) == set(np.flatnonzero(region).tolist())
     _legal(path.tolist(), region, moves, n)
     assert len(unlimited) <= len(path) <= len(greedy)
@@ -475,61 +473,24 @@ def test_a_large_region_is_improved_about_as_much_as_with_its_matrix():
     assert length <= 1.02 * path_metrics(with_matrix, n, 1.0, 0.0)["length_m"]
 
 
-@settings(max_examples=40, deadline=None)
-@given(st.integers(0, 10_000), st.floats(1.0, 6.0))
-def test_window_distances_are_exact_near_and_a_lower_bound_beyond(seed, radius):
-    region, moves, n, _start = _region(seed, n=11)
-    cells = np.flatnonzero(region).astype(np.int64)
-    local = np.full(region.size, -1, dtype=np.int64)
-    local[cells] = np.arange(len(cells))
-    subset = np.arange(0, len(cells), 2, dtype=np.int64)
-    dist = I._bucket_distances(subset, cells, local, moves, n, I._DX, I._DY, I._LEN, radius)
-    # the same, to the bit, as the heap search it replaced
-    assert np.array_equal(
-        dist, I._heap_distances(subset, cells, local, moves, n, I._DX, I._DY, I._LEN, radius)
-    )
-    for i, si in enumerate(subset):
-        ref = _dijkstra(region, moves, n, int(cells[si]))
-        for j, sj in enumerate(subset):
-            true = ref.get(int(cells[sj]), math.inf)
-            if true <= radius:
-                assert math.isclose(dist[i, j], true, rel_tol=1e-6, abs_tol=1e-6)
-            else:
-                ddx, ddy = abs(cells[sj] % n - cells[si] % n), abs(cells[sj] // n - cells[si] // n)
-                octile = max(ddx, ddy) + (math.sqrt(2) - 1) * min(ddx, ddy)
-                assert dist[i, j] == np.float32(max(radius, octile)) and dist[i, j] <= true + 1e-6
-
-
-@settings(max_examples=40, deadline=None)
-@given(st.integers(0, 10_000), st.sampled_from([0.1, 0.5, 1.5]), st.integers(4, 30))
-def test_windows_improve_large_regions_legally_and_never_worse(seed, weight, window):
-    """Regions above WINDOW_CELLS: improved a window of the order at a time (here small windows
-    on small regions, so that many windows and their seams are exercised)."""
-    region, moves, n, start = _region(seed, n=12)
-    assume(region.sum() >= 10)
-    greedy = _greedy(region, moves, n, start, weight=weight)
-    old = (I.WINDOW_CELLS, I.WINDOW)
-    I.WINDOW_CELLS, I.WINDOW = 5, window
-    try:
-        index, path, record = I.improve_paths([greedy], moves, n, region, 0.0)
-    finally:
-        I.WINDOW_CELLS, I.WINDOW = old
-    assert index == 0 and path[0] == greedy[0] and record["method"].endswith(f"windows of {window} cells")
-    _assert_covers_legally_never_worse(path, greedy, region, moves, n)
-    assert record["windows"] >= 1 and record["kept"] == (not np.array_equal(path, greedy))
-
-
-def test_windows_shorten_a_large_region():
+def test_regions_above_one_round_cells_get_one_round_and_most_of_the_gain():
+    """1,300 cells as a large region: above ONE_ROUND_CELLS a single round (the record says
+    so), legal, and within 1 % of the length that rounds until ROUND_STOP reach."""
     region, moves, n, start = _region(11, n=40, p=0.15)
     greedy = _greedy(region, moves, n, start)
-    old = I.WINDOW_CELLS
-    I.WINDOW_CELLS = 200
+    old = (I.MAX_CELLS, I.ONE_ROUND_CELLS)
+    I.MAX_CELLS = 200
     try:
+        _, rounds, many = I.improve_paths([greedy], moves, n, region, 0.0)
+        I.ONE_ROUND_CELLS = 200
         _, path, record = I.improve_paths([greedy], moves, n, region, 0.0)
     finally:
-        I.WINDOW_CELLS = old
-    ratio = path_metrics(path, n, 1.0, 0.0)["length_m"] / path_metrics(greedy, n, 1.0, 0.0)["length_m"]
-    assert record["kept"] and ratio < 0.95
+        I.MAX_CELLS, I.ONE_ROUND_CELLS = old
+    assert record["rounds"] == 1 and many["rounds"] > 1 and record["kept"]
+    _assert_covers_legally_never_worse(path, greedy, region, moves, n)
+    length = path_metrics(path, n, 1.0, 0.0)["length_m"]
+    assert length < 0.95 * path_metrics(greedy, n, 1.0, 0.0)["length_m"]
+    assert length <= 1.01 * path_metrics(rounds, n, 1.0, 0.0)["length_m"]
 
 
 def test_improved_plans_are_byte_identical_reruns_and_old_ones_with_seconds_still_read():

@@ -35,8 +35,8 @@ from covcli.grid import MOVE_DX, MOVE_DY
 # 2: least-turning escapes; 3: lower bounds in metres in the team metrics; 4: STC sub-cells may
 # touch obstacles; 5: regions above 5,000 cells improved in windows; 6: the local search prices
 # turning (robot time), with don't-look bits; 7: regions of 5,000-120,000 cells improved as a whole
-# on distances on demand (no windows)
-STAGE_VERSION = 7
+# on distances on demand (no windows); 8: larger regions too, in one round (no windows at all)
+STAGE_VERSION = 8
 
 #: The planners: the report's greedy one, greedy + 2-opt/Or-opt improvement, spanning-tree coverage.
 PLANNERS = ("greedy", "improved", "stc")
@@ -222,8 +222,8 @@ def region_mission_times(
 #: Greedy candidates (best first by the report's rule) that the improved planner starts from.
 IMPROVE_FROM = 5
 #: Robots improved at once at most (threads): each may hold a distance matrix of 4 N^2 bytes, up
-#: to 100 MB (covcli.plan.improve.MAX_CELLS), a large region's distances on demand (about 300
-#: bytes a cell: 36 MB at 120,000 cells) or a window's matrix of 36 MB.
+#: to 100 MB (covcli.plan.improve.MAX_CELLS), or a large region's distances on demand (about 600
+#: bytes a cell, 1 KB while they are set up: 240 MB at 236,000 cells).
 IMPROVE_THREADS = 4
 
 
@@ -282,7 +282,7 @@ def _candidates_per_robot(division, a, pairs, planner: str) -> dict[int, list]:
     that the improved planner, on a region above covcli.plan.improve.MAX_CELLS cells, runs one
     weight per heuristic, the lowest asked for (on large regions the sweeps of the heuristic
     decide, and the lowest weights have won there): it improves only the best of them there (on
-    distances on demand, or a window at a time above WINDOW_CELLS), and 55 greedy paths over
+    distances on demand), and 55 greedy paths over
     250,000 cells take most of a minute."""
     from covcli.plan.improve import MAX_CELLS
 

@@ -23,8 +23,8 @@ an open travelling-salesman path from the start cell under the region's shortest
    start, in rounds: :func:`_rounds`);
 3. :func:`_expand` - consecutive cells joined again by a shortest path (Dijkstra).
 
-Regions above :data:`WINDOW_CELLS` cells are improved a window of their order at a time
-(:func:`_improve_in_windows`): there a whole-order search costs more time than issue 14 allows.
+Regions above :data:`ONE_ROUND_CELLS` cells get one round of that search (the later rounds of a
+236,000-cell region gain half a percent for as long again).
 
 :func:`improve_paths` keeps a result only if it is no longer than the greedy path and quicker
 for the trajectory stage's robot (length at its speed plus turning at its turn rate), so the
@@ -45,11 +45,10 @@ from covcli.plan.metrics import mission_time
 #: Largest region improved with its full distance matrix (4 N^2 bytes: 100 MB at 5,000 cells);
 #: larger ones get their distances on demand (_sparse_oracle).
 MAX_CELLS = 5000
-#: Largest region whose whole order is improved at once; larger ones a window at a time. (A full
-#: pass of the local search on distances on demand costs about 5 us a cell: 98,000 cells are
-#: improved in 13 s to 1.040 x their cells against 1.127 x in windows, but the 1024 x 1024 map's
-#: four regions of 236,000 took 76 s against 34 s.)
-WINDOW_CELLS = 120_000
+#: Regions above this many cells get a single round of the local search (_rounds): on the 1024 x
+#: 1024 map's four regions of 236,000 cells the first round takes about 8 s each and cuts the greedy
+#: path's mission time by 16 %, the three rounds after it as long again for 0.5 % more.
+ONE_ROUND_CELLS = 120_000
 #: New neighbours tried per cell in 2-opt and Or-opt.
 NEIGHBOURS = 10
 #: Passes over the order at most (each pass tries every cell once).
@@ -81,8 +80,7 @@ for _a in np.ndindex(3, 3, 3, 3):
 
 def _region_distances(cells, local, moves, nx, dx, dy, length):
     """dist[i, j]: shortest path length from cells[i] to cells[j] over the moves (inf if none)."""
-    every = np.arange(cells.shape[0], dtype=np.int64)
-    return _bucket_distances(every, cells, local, moves, nx, dx, dy, length, np.inf)
+    return _bucket_distances(cells, local, moves, nx, dx, dy, length)
 
 
 @kernel(inline="always")
@@ -142,52 +140,26 @@ def _bucket_search(
 
 
 @kernel(nogil=True)
-def _beyond_radius(subset, cells, nx, radius):
-    """The distance matrix of the subset before its searches: inf (an infinite radius: exact, inf
-    if none), or with a finite radius the lower bound each search leaves where it does not reach,
-    the larger of ``radius`` and the octile distance."""
-    m = subset.shape[0]
-    dist = np.full((m, m), np.inf, dtype=np.float32)
-    if radius < np.inf:
-        sq = math.sqrt(2.0) - 1.0
-        for i in range(m):
-            xi = cells[subset[i]] % nx
-            yi = cells[subset[i]] // nx
-            for j in range(m):
-                ddx = abs(cells[subset[j]] % nx - xi)
-                ddy = abs(cells[subset[j]] // nx - yi)
-                dist[i, j] = max(radius, max(ddx, ddy) + sq * min(ddx, ddy))
-    return dist
-
-
-@kernel(nogil=True)
-def _bucket_distances(subset, cells, local, moves, nx, dx, dy, length, radius):
-    """dist[i, j]: shortest path length from cells[subset[i]] to cells[subset[j]] over the moves
-    through ``cells`` when it is at most ``radius``; otherwise a lower bound of it, the larger of
-    ``radius`` and the octile distance (each search ends at ``radius``, which keeps the work
-    near each cell). With ``radius`` inf: every distance exact, inf where there is no path.
-    :func:`_bucket_search` from each cell of the subset: 1.5-3 x quicker than a heap on regions
-    of thousands of cells, where these matrices are most of the improvement's time."""
-    m = subset.shape[0]
+def _bucket_distances(cells, local, moves, nx, dx, dy, length):
+    """dist[i, j]: shortest path length from cells[i] to cells[j] over the moves through
+    ``cells``, inf where there is no path: :func:`_bucket_search` from each cell, 1.5-3 x quicker
+    than a heap on regions of thousands of cells, where these matrices are most of the
+    improvement's time."""
     n = cells.shape[0]
-    dist = _beyond_radius(subset, cells, nx, radius)
-    slot = np.full(n, -1, dtype=np.int64)
-    for i in range(m):
-        slot[subset[i]] = i
+    dist = np.full((n, n), np.inf, dtype=np.float32)
     best = np.full(n, np.inf)
     done = np.zeros(n, dtype=np.bool_)
     seen = np.empty(n, dtype=np.int64)
     settled = np.empty(n, dtype=np.int64)
     ring = np.empty((3, 8 * n + 8), dtype=np.int64)
     fill = np.zeros(3, dtype=np.int64)
-    for s in range(m):
+    for s in range(n):
         n_seen, n_settled = _bucket_search(
-            subset[s], radius, cells, local, moves, nx, dx, dy, length, best, done, seen, settled, ring, fill
+            s, np.inf, cells, local, moves, nx, dx, dy, length, best, done, seen, settled, ring, fill
         )
         for t in range(n_settled):
             i = settled[t]
-            if slot[i] >= 0:
-                dist[s, slot[i]] = best[i]
+            dist[s, i] = best[i]
         for t in range(n_seen):
             best[seen[t]] = np.inf
             done[seen[t]] = False
@@ -235,8 +207,10 @@ def _nearest(dist, k):
 
 #: Half the side of the square of exact distances each cell of a large region keeps.
 BOX = 3
-#: Those searches stop at this distance (further cells of the square are searched on demand).
-BOX_RADIUS = 9.0
+#: Those searches stop at this distance (further cells of the square are searched on demand; the
+#: square's corners are 3 sqrt 2 = 4.24 away in the open). 9 cost a 236,000-cell region 4.2 s of
+#: searches against 1.9 s, and the same rounds took as long: few pairs of the square need a detour.
+BOX_RADIUS = 5.0
 #: Landmarks of a large region (8 float32 per cell).
 LANDMARKS = 8
 
@@ -570,9 +544,10 @@ def _two_opt(order, pos, dist, oracle, table, search, near, eps, xy, h0, tw, tv,
                     dce = _d(dist, oracle, table, search, c, e)
                     if (
                         oracle[0] is not None
-                        and float(raw + _lb(dist, oracle, b, e) - dce) - tw * saving >= -eps
+                        and float(raw + (_lb(dist, oracle, b, e) - dce)) - tw * saving >= -eps
                     ):
-                        continue  # (a large region: not even the bound of (b, e) pays)
+                        continue  # (a large region: not even the bound of (b, e) pays; summed as
+                        # below, so that rounding never prunes a move the exact sum would take)
                     raw += _d(dist, oracle, table, search, b, e) - dce
                 delta = float(raw)  # (summed as the distances are, compiled or not)
                 lo, hi = i + 1, j
@@ -743,10 +718,10 @@ def _or_opt(order, pos, dist, oracle, table, search, near, eps, scratch, xy, h0,
                     # insert between order[t] and order[t+1] (or after the last cell); t + 1 is
                     # never in the run, since t != i - 1
                     d_next = order[t + 1] if t + 1 < n else -1
+                    dcd = _d(dist, oracle, table, search, c, d_next) if d_next >= 0 else np.float32(0.0)
                     for rev in range(2):
                         first = s0 if rev == 0 else s1
                         last = s1 if rev == 0 else s0
-                        dcd = _d(dist, oracle, table, search, c, d_next) if d_next >= 0 else np.float32(0.0)
                         if oracle[0] is not None:  # a large region: the bound first (see _lb)
                             bound = _lb(dist, oracle, c, first)
                             if d_next >= 0:
@@ -846,20 +821,20 @@ def _improve_order(order, dist, oracle, table, search, near, max_passes, xy, h0,
     return passes, moves
 
 
-def _rounds(order, dist, oracle, table, search, near, xy, h0, tw, out_of_time) -> tuple[int, int]:
+def _rounds(order, dist, oracle, table, search, near, xy, h0, tw, out_of_time, max_rounds=None):
     """The local search of a large region, in rounds: each tries every cell once, then only the
     cells whose neighbours changed (don't-look bits), until a pass changes nothing; rounds go on
-    until one moves fewer than ROUND_STOP of the cells or the time is out. Returns (passes,
-    moves). (Full passes, as small regions run them, cost a second per 100,000 cells or so, most
-    of them finding nothing; one round alone misses moves that the next finds: 1.035 against
-    1.0002 x the cells on a maze.)"""
-    passes = applied = 0
+    until one moves fewer than ROUND_STOP of the cells, ``max_rounds`` have run or the time is
+    out. Returns (passes, moves, rounds). (Full passes, as small regions run them, cost a second
+    per 100,000 cells or so, most of them finding nothing; one round alone misses moves that the
+    next finds: 1.035 against 1.0002 x the cells on a maze.)"""
+    passes = applied = rounds = 0
     while True:
         p, m = _improve_order(order, dist, oracle, table, search, near, ROUND_PASSES, xy, h0, tw,
                               np.ones(dist.shape[0], np.bool_), True)  # fmt: skip
-        passes, applied = passes + p, applied + m
-        if m <= ROUND_STOP * dist.shape[0] or out_of_time():
-            return passes, applied
+        passes, applied, rounds = passes + p, applied + m, rounds + 1
+        if m <= ROUND_STOP * dist.shape[0] or rounds == max_rounds or out_of_time():
+            return passes, applied, rounds
 
 
 @kernel(nogil=True)
@@ -967,32 +942,6 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
     if len(cells) < 3:
         record["skipped"] = "region too small"
         return best, paths[best], record
-    if len(cells) > WINDOW_CELLS:
-        # too large for the local search on the whole order: the first candidate, a window of
-        # its order at a time
-        record["method"] = f"2-opt + or-opt in windows of {WINDOW} cells"
-
-        from covcli.plan.greedy import candidate_stats
-
-        def robot_time(stretch, before):
-            lead = [] if before is None else [before]
-            cells_ = np.concatenate([lead, stretch]).astype(np.int64)
-            # entered from `before`: the turn at the stretch's first cell belongs to it; the move
-            # into it (measured from heading 0 here) is the same for both stretches
-            _n, _revisits, length, _action, _turns, turning = candidate_stats(
-                cells_, int(nx), heading_deg if before is None else 0.0
-            )
-            return mission_time({"length_m": length * cell_size, "turning_deg": math.degrees(turning)}, speed,
-                                turn_rate)  # fmt: skip
-
-        new, stats = _improve_in_windows(paths[0], region, np.ascontiguousarray(moves, dtype=np.uint8), int(nx),
-                                         kicks, out_of_time, robot_time)  # fmt: skip
-        record.update(tried=1, **stats)
-        m, t = measure(new)
-        if m["length_m"] <= base["length_m"] + 1e-9 and t < base_time - 1e-9:
-            record.update(kept=True, action_cost_after=m["action_cost"], mission_time_after=t)
-            return 0, new, record
-        return 0, paths[0], record
     local = np.full(region.shape[0], -1, dtype=np.int64)
     local[cells] = np.arange(len(cells))
     flat_moves = np.ascontiguousarray(moves, dtype=np.uint8)
@@ -1026,7 +975,9 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
         first = list(dict.fromkeys(int(v) for v in path))  # the order of first visits
         order = local[np.array(first, dtype=np.int64)]
         if large:
-            passes, applied = _rounds(order, dist, oracle, table, search, near, xy, h0, tw, out_of_time)
+            passes, applied, rounds = _rounds(order, dist, oracle, table, search, near, xy, h0, tw, out_of_time,
+                                              1 if len(cells) > ONE_ROUND_CELLS else None)  # fmt: skip
+            record["rounds"] = rounds
         else:
             passes, applied = _improve_order(
                 order,
@@ -1069,34 +1020,27 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
 
 
 @kernel(nogil=True)
-def _heap_distances(subset, cells, local, moves, nx, dx, dy, length, radius):
+def _heap_distances(cells, local, moves, nx, dx, dy, length):
     """:func:`_bucket_distances` by Dijkstra with a binary heap: what covcli searched with until
     session 17, kept as the bucket search's reference (tests/test_plan_improve.py and
     benchmarks/bench_plan_distances.py compare the two to the bit)."""
-    m = subset.shape[0]
     n = cells.shape[0]
-    dist = _beyond_radius(subset, cells, nx, radius)
+    dist = np.full((n, n), np.inf, dtype=np.float32)
     best = np.full(n, np.inf)
-    slot = np.full(n, -1, dtype=np.int64)
-    for i in range(m):
-        slot[subset[i]] = i
     seen = np.empty(n, dtype=np.int64)
     hd = np.empty(8 * n + 8, dtype=np.float64)
     hv = np.empty(8 * n + 8, dtype=np.int64)
-    for s in range(m):
+    for s in range(n):
         n_seen = 0
-        best[subset[s]] = 0.0
-        seen[n_seen] = subset[s]
+        best[s] = 0.0
+        seen[n_seen] = s
         n_seen += 1
-        size = heap_push(hd, hv, 0, 0.0, subset[s])
+        size = heap_push(hd, hv, 0, 0.0, s)
         while size > 0:
             d, i, size = heap_pop(hd, hv, size)
             if d > best[i]:
                 continue
-            if d > radius:
-                break
-            if slot[i] >= 0:
-                dist[s, slot[i]] = d
+            dist[s, i] = d
             v = cells[i]
             mv = moves[v]
             for k in range(8):
@@ -1113,24 +1057,6 @@ def _heap_distances(subset, cells, local, moves, nx, dx, dy, length, radius):
         for t in range(n_seen):
             best[seen[t]] = np.inf
     return dist
-
-
-@kernel(nogil=True)
-def _grow_mask(mask, region, moves, nx, dx, dy, rings):
-    """``mask`` and the region's cells up to ``rings`` moves from it."""
-    out = mask.copy()
-    for _ in range(rings):
-        nxt = out.copy()
-        for v in range(out.shape[0]):
-            if out[v]:
-                mv = moves[v]
-                for k in range(8):
-                    if (mv >> k) & 1:
-                        t = v + dy[k] * nx + dx[k]
-                        if region[t]:
-                            nxt[t] = True
-        out = nxt
-    return out
 
 
 def _kicked(trial, a: int, b: int, c: int, cells: int) -> np.ndarray:
@@ -1154,126 +1080,6 @@ def _turning(cells, nx: int, heading_deg: float, cell_size: float, speed: float,
     h0 = np.array([math.cos(h), math.sin(h)])
     tw = math.degrees(1.0) / turn_rate / (cell_size / speed)
     return xy, h0, float(tw)
-
-
-def _length(cells, nx: int) -> float:
-    """Length (cells) of a path of flat cell indices joined by moves."""
-    c = np.asarray(cells, dtype=np.int64)
-    diagonal = (np.diff(c % nx) != 0) & (np.diff(c // nx) != 0)
-    return float(np.count_nonzero(~diagonal) + math.sqrt(2.0) * np.count_nonzero(diagonal))
-
-
-#: Consecutive first visits improved together when a region is above WINDOW_CELLS cells.
-WINDOW = 3000
-#: Exact distances between a window's cells up to this many cells apart; beyond, a lower bound.
-WINDOW_RADIUS = 8.0
-#: Rings of cells around a window that its shortest paths may also use.
-WINDOW_RINGS = 1
-
-
-def _improve_in_windows(path, region, moves, nx, kicks, out_of_time, robot_time):
-    """The path with its order of first visits improved a window of :data:`WINDOW` consecutive
-    cells at a time: each window an open path from its first cell to the next window's first
-    cell (both kept), on distances through the window's cells, the cells the path walks between
-    them and :data:`WINDOW_RINGS` rings around them (exact up to :data:`WINDOW_RADIUS`, a lower
-    bound beyond); 2-opt, Or-opt and kicks as for a whole region. A window's new stretch replaces
-    the path's own only when it is no longer and quicker: ``robot_time(cells, before)``, the
-    seconds of a stretch entered from cell ``before`` (None at the start). Returns (path, stats):
-    passes and moves of the kept windows, kicks of all."""
-    first_at = {}
-    for t, v in enumerate(path.tolist()):
-        first_at.setdefault(v, t)
-    first = np.fromiter(first_at.keys(), dtype=np.int64)
-    at = np.fromiter(first_at.values(), dtype=np.int64)
-    out = [int(first[0])]
-    stats = {"passes": 0, "moves": 0, "kicks": 0, "windows": 0, "windows_kept": 0}
-    n = len(first)
-    lo = 0
-    while lo < n - 1:
-        hi = min(lo + WINDOW, n - 1)
-        if stats["windows"] and out_of_time():
-            # the rest as the path had it
-            out.extend(int(v) for v in path[at[lo] + 1 :])
-            break
-        stats["windows"] += 1
-        mask = np.zeros(region.shape[0], dtype=np.bool_)
-        mask[first[lo : hi + 1]] = True
-        mask[path[at[lo] : at[hi] + 1]] = True
-        mask = _grow_mask(mask, region, moves, nx, _DX, _DY, WINDOW_RINGS)
-        cells = np.flatnonzero(mask).astype(np.int64)
-        local = np.full(region.shape[0], -1, dtype=np.int64)
-        local[cells] = np.arange(len(cells))
-        subset = local[first[lo : hi + 1]]
-        dist = _bucket_distances(subset, cells, local, moves, nx, _DX, _DY, _LEN, float(WINDOW_RADIUS))
-        if hi < n - 1:
-            # the window's last cell stays last: each path edge at it costs `big` more
-            big = np.float32(4.0 * float(dist.max()) + 10.0)  # (every entry is finite: a bound at worst)
-            dist[-1, :] += big
-            dist[:, -1] += big
-            dist[-1, -1] = 0.0
-        near = _nearest(dist, NEIGHBOURS)
-        oracle, table, search = _dense_oracle()
-        order = np.arange(len(subset), dtype=np.int64)
-        # windows count length only; the robot's turning judges each window's stretch below
-        xy, h0, tw = np.zeros((len(subset), 2)), np.array([1.0, 0.0]), 0.0
-        passes, applied = _improve_order(
-            order,
-            dist,
-            oracle,
-            table,
-            search,
-            near,
-            MAX_PASSES,
-            xy,
-            h0,
-            tw,
-            np.ones(len(dist), np.bool_),
-            False,
-        )
-        rng = np.random.default_rng(len(subset) + lo)
-        best, best_cost = order.copy(), _cost(order, dist, oracle, table, search, xy, h0, tw)
-        budget = min(kicks, KICK_WORK // len(first))  # the whole region's budget, in each window
-        done = 0
-        while done < budget and len(best) >= 8 and not out_of_time():
-            done += 1
-            a, b, c = np.sort(rng.choice(np.arange(1, len(best) - 1), size=3, replace=False))
-            trial = np.concatenate([best[:a], best[b:c], best[a:b], best[c:]])
-            p2, a2 = _improve_order(
-                trial,
-                dist,
-                oracle,
-                table,
-                search,
-                near,
-                MAX_PASSES,
-                xy,
-                h0,
-                tw,
-                _kicked(trial, a, b, c, len(dist)),
-                True,
-            )
-            passes, applied = passes + p2, applied + a2
-            cost = _cost(trial, dist, oracle, table, search, xy, h0, tw)
-            if cost < best_cost - 1e-6:
-                best, best_cost = trial, cost
-        # the window's new stretch, kept only when no longer than the path's own stretch and
-        # quicker for the robot (arriving with the heading the path has so far)
-        old = path[at[lo] : at[hi] + 1]
-        stretch = _expand(
-            subset[best], cells, local, moves, nx
-        )  # (the cells join: they hold the path's walk)
-        before = out[-2] if len(out) > 1 else None
-        length_new, length_old = _length(stretch, nx), _length(old, nx)
-        if length_new <= length_old + 1e-9 and robot_time(stretch, before) < robot_time(old, before) - 1e-9:
-            out.extend(int(v) for v in stretch[1:])
-            stats["windows_kept"] += 1
-            stats["passes"] += int(passes)
-            stats["moves"] += int(applied)
-        else:
-            out.extend(int(v) for v in old[1:])
-        stats["kicks"] += done
-        lo = hi
-    return np.array(out, dtype=np.int64), stats
 
 
 __all__ = ["improve_paths", "MAX_CELLS"]
