@@ -14,6 +14,8 @@ setup:
 		|| $(BIN)/python -m pip install --quiet -e '.[dev]'
 	# bytecode now, for shells that set PYTHONDONTWRITEBYTECODE (every command would compile covcli)
 	$(BIN)/python -m compileall -q covcli
+	# numba's machine code now (about 40 s), not in the first run (37 s for the quick start's)
+	$(BIN)/covcli warmup
 
 test:
 	$(BIN)/python -m pytest -q -m "not slow"

@@ -1185,6 +1185,17 @@ def maps_command(
         typer.echo(f"{path.name}: {x1 - x0:g} m x {y1 - y0:g} m, start sets: {sets}\n  {path}")
 
 
+@app.command("warmup")
+def warmup_command(quiet: QuietOpt = False) -> None:
+    """Compile covcli's numba kernels now (once per install, about 40 s on two cores): else the
+    first run on a fresh install compiles them as it goes. `make setup` runs it."""
+    from covcli.warmup import compile_kernels
+
+    seconds = compile_kernels(None if quiet else lambda line: typer.echo(f"  {line}", err=True))
+    if not quiet:
+        typer.echo(f"covcli's kernels are compiled and cached ({seconds:.0f} s)", err=True)
+
+
 @app.command("schemas")
 def schemas_command(
     folder: Annotated[Path, typer.Argument(help="Folder to write schemas/<kind>.v<N>.json into.")] = Path(
