@@ -365,14 +365,21 @@ def _local_search_case(seed: int):
     return moves, n, cells, local, matrix, first, xy, np.array([1.0, 0.0])
 
 
-@settings(max_examples=25, deadline=None)
-@given(st.integers(0, 10_000), st.sampled_from([0.0, 0.5]), st.booleans())
-def test_the_local_search_makes_the_same_moves_on_distances_on_demand(seed, tw, quiet):
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10_000), st.sampled_from([0.0, 0.5]), st.booleans(), st.sampled_from([1.5, 5.0, 9.0]))
+def test_the_local_search_makes_the_same_moves_on_distances_on_demand(seed, tw, quiet, radius):
     """The local search on a large region's distances on demand makes the moves it makes on the
-    full matrix: the same order, passes and moves (full passes, or don't-look bits)."""
+    full matrix: the same order, passes and moves (full passes, or don't-look bits), whatever
+    part of the pairs its squares hold (BOX_RADIUS) and the rest is bounded first, then searched."""
     moves, n, cells, local, matrix, first, xy, h0 = _local_search_case(seed)
+    old = I.BOX_RADIUS
+    I.BOX_RADIUS = radius
+    try:
+        with _jit.mode("compiled"):
+            dist, oracle, table, search, near = I._sparse_oracle(cells, local, moves, n)
+    finally:
+        I.BOX_RADIUS = old
     with _jit.mode("compiled"):
-        dist, oracle, table, search, near = I._sparse_oracle(cells, local, moves, n)
         dense, sparse = first.copy(), first.copy()
         on_matrix = I._improve_order(dense, matrix, *I._dense_oracle(), I._nearest(matrix, I.NEIGHBOURS), I.MAX_PASSES,
                                      xy, h0, tw, np.ones(len(cells), bool), quiet)  # fmt: skip
