@@ -7,10 +7,11 @@ arena at 0.2 m, three robots) took 37 s on a fresh checkout, 31 s of it compilin
 plan 23 s), and 1.5 s once compiled.
 
 :func:`compile_kernels` runs the stages on small inputs with compiled kernels, so that the
-kernels (and the argument types) that the stages use are compiled and cached once: the division's
-iterations and every step of its finisher (a dock of robots in the bundled maze needs them all),
-the planners (the improvement with its full matrix and with distances on demand), the trajectory
-with and without turning. What a process compiles later is only what these runs did not reach.
+kernels (and the argument types) that the stages use are compiled and cached once: the movement
+map of a raster map, the division's iterations (both updates, geodesic and straight-line
+distances) and the steps of its finisher (a dock of robots in the bundled maze; the anneal on its
+own), the planners (the improvement with its full matrix and with distances on demand), the
+trajectory with and without turning. A process compiles later only what these runs did not reach.
 """
 
 from __future__ import annotations
@@ -43,8 +44,8 @@ _RASTER = "type octile\nheight 12\nwidth 16\nmap\n" + "\n".join(
 
 
 def _divisions(say) -> None:
-    """The movement map's raster kernels and the division's: the iterations (both updates), the
-    finisher's steps, the anneal."""
+    """The movement map's raster kernels and the division's: the iterations (both updates, both
+    distances), the finisher's steps, the anneal."""
     import tempfile
     from pathlib import Path
 
@@ -67,6 +68,8 @@ def _divisions(say) -> None:
     arena, good = _arena()
     division = _step(say, "divide", lambda: divide(arena, good))
     _step(say, "divide (the report's update)", lambda: divide(arena, good, params=DarpParams(update="darp")))
+    straight = DarpParams(distance="euclidean", connectivity="euclidean")
+    _step(say, "divide (straight-line distances)", lambda: divide(arena, good, params=straight))
     maze = _movemap("maze")
     _step(say, "divide (a dock: lanes, balance, re-split)", lambda: divide(maze, _dock(maze, 6)))
     a = np.array(division.assignment).ravel()
