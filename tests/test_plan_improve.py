@@ -410,6 +410,22 @@ def test_the_rounds_of_a_large_region_end_where_no_move_pays(seed, tw):
         assert I._cost(order, matrix, *dense, xy, h0, tw) <= I._cost(first, matrix, *dense, xy, h0, tw) + 1e-9
 
 
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000), st.sampled_from([0.0, 0.5]), st.sampled_from([1, 2, 4]))
+def test_rounds_in_chunks_make_the_same_moves(seed, tw, chunk):
+    """Under a time limit a round runs a few passes per call (the time is looked at between
+    them); with time to spare it makes the same moves, in the same rounds, as in one call."""
+    moves, n, cells, local, _matrix, first, xy, h0 = _local_search_case(seed)
+    with _jit.mode("compiled"):
+        dist, oracle, table, search, near = I._sparse_oracle(cells, local, moves, n)
+        whole, chunked = first.copy(), first.copy()
+        _p1, m1, r1 = I._rounds(whole, dist, oracle, table, search, near, xy, h0, tw, lambda: False)
+        _p2, m2, r2 = I._rounds(
+            chunked, dist, oracle, table, search, near, xy, h0, tw, lambda: False, None, chunk
+        )
+    assert (m1, r1) == (m2, r2) and np.array_equal(whole, chunked)
+
+
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 10_000), st.sampled_from([0.1, 0.5, 1.5]))
 def test_large_regions_improve_legally_and_never_worse(seed, weight):

@@ -55,6 +55,9 @@ NEIGHBOURS = 10
 MAX_PASSES = 60
 #: Passes of a round of a large region's local search at most (most try a few cells: see _rounds).
 ROUND_PASSES = 1200
+#: Passes per call of a large region's round under a time limit (the time is looked at between
+#: calls; each call costs a look at every cell, 12 ms at 236,000 cells).
+TIMED_PASSES = 1
 #: A large region's rounds end once one moves fewer than this share of its cells (the last rounds
 #: of 98,000 cells cost 2 s each for a few dozen moves).
 ROUND_STOP = 0.001
@@ -821,19 +824,27 @@ def _improve_order(order, dist, oracle, table, search, near, max_passes, xy, h0,
     return passes, moves
 
 
-def _rounds(order, dist, oracle, table, search, near, xy, h0, tw, out_of_time, max_rounds=None):
+def _rounds(order, dist, oracle, table, search, near, xy, h0, tw, out_of_time, max_rounds=None, chunk=None):
     """The local search of a large region, in rounds: each tries every cell once, then only the
     cells whose neighbours changed (don't-look bits), until a pass changes nothing; rounds go on
     until one moves fewer than ROUND_STOP of the cells, ``max_rounds`` have run or the time is
     out. Returns (passes, moves, rounds). (Full passes, as small regions run them, cost a second
     per 100,000 cells or so, most of them finding nothing; one round alone misses moves that the
-    next finds: 1.035 against 1.0002 x the cells on a maze.)"""
+    next finds: 1.035 against 1.0002 x the cells on a maze.) With ``chunk``, a round runs that
+    many passes per call and the time is looked at between calls (a round of 236,000 cells takes
+    8 s): the same moves, except that the pass which ends a chunk and finds nothing is run twice."""
     passes = applied = rounds = 0
     while True:
-        p, m = _improve_order(order, dist, oracle, table, search, near, ROUND_PASSES, xy, h0, tw,
-                              np.ones(dist.shape[0], np.bool_), True)  # fmt: skip
-        passes, applied, rounds = passes + p, applied + m, rounds + 1
-        if m <= ROUND_STOP * dist.shape[0] or rounds == max_rounds or out_of_time():
+        active = np.ones(dist.shape[0], np.bool_)  # (the don't-look bits, kept from call to call)
+        moved = done = 0
+        while done < ROUND_PASSES:
+            step = ROUND_PASSES - done if chunk is None else min(chunk, ROUND_PASSES - done)
+            p, m = _improve_order(order, dist, oracle, table, search, near, step, xy, h0, tw, active, True)
+            done, moved = done + p, moved + m
+            if p < step or m == 0 or out_of_time():
+                break
+        passes, applied, rounds = passes + done, applied + moved, rounds + 1
+        if moved <= ROUND_STOP * dist.shape[0] or rounds == max_rounds or out_of_time():
             return passes, applied, rounds
 
 
@@ -976,7 +987,8 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
         order = local[np.array(first, dtype=np.int64)]
         if large:
             passes, applied, rounds = _rounds(order, dist, oracle, table, search, near, xy, h0, tw, out_of_time,
-                                              1 if len(cells) > ONE_ROUND_CELLS else None)  # fmt: skip
+                                              1 if len(cells) > ONE_ROUND_CELLS else None,
+                                              None if deadline is None else TIMED_PASSES)  # fmt: skip
             record["rounds"] = rounds
         else:
             passes, applied = _improve_order(
