@@ -18,6 +18,7 @@ from __future__ import annotations
 import os
 import sys
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Literal
 
@@ -641,10 +642,38 @@ REGISTRY: dict[str, dict[int, type[Envelope]]] = {
 }
 
 
+#: id -> (artefact, its content hash) while a remembered_hashes() block runs, else None
+_remembered: dict[int, tuple[Any, str]] | None = None
+
+
+@contextmanager
+def remembered_hashes():
+    """Within this block :func:`content_hash` hashes each artefact object once. A run hashes every
+    artefact again and again (it is the next stage's input, the cache key, the pictures' source):
+    2-3 s each time for the plan of a 1024 x 1024 map. The artefacts must not change inside the
+    block (covcli's stages make new ones; a changed copy is a new object)."""
+    global _remembered
+    outer = _remembered is not None
+    if not outer:
+        _remembered = {}
+    try:
+        yield
+    finally:
+        if not outer:
+            _remembered = None
+
+
 def content_hash(artefact: Envelope | dict) -> str:
     """sha256 of an artefact's RFC 8785 canonical JSON."""
-    data = artefact if isinstance(artefact, dict) else artefact.model_dump(mode="json")
-    return sha256_of_data(data)
+    if isinstance(artefact, dict):
+        return sha256_of_data(artefact)
+    memo = _remembered
+    if memo is not None and id(artefact) in memo and memo[id(artefact)][0] is artefact:
+        return memo[id(artefact)][1]
+    digest = sha256_of_data(artefact.model_dump(mode="json"))
+    if memo is not None:
+        memo[id(artefact)] = (artefact, digest)  # (the artefact kept, so that its id is not reused)
+    return digest
 
 
 def to_text(artefact: Envelope) -> str:

@@ -10,6 +10,7 @@ any JSON library prints floats.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import math
 from typing import Any
@@ -143,8 +144,12 @@ def dumps_jcs(data: Any) -> str:
             "{" + ",".join(json.dumps(k, ensure_ascii=False) + ":" + dumps_jcs(data[k]) for k in keys) + "}"
         )
     if isinstance(data, (list, tuple)):
-        if all(type(v) is int and -(2**53) < v < 2**53 for v in data):  # grid rows: the hot case
+        # the hot cases, a million items in a large map's artefacts: grid rows, and lists of cells
+        # [ix, iy] (paths, regions); JSON writes such integers as JCS does (types checked in C)
+        if _safe_ints(data):
             return "[" + ",".join(map(str, data)) + "]"
+        if set(map(type, data)) == {list} and _safe_ints(list(itertools.chain.from_iterable(data))):
+            return json.dumps(data, separators=(",", ":"))
         return "[" + ",".join(dumps_jcs(v) for v in data) + "]"
     if isinstance(data, bool) or data is None:
         return json.dumps(data)
@@ -153,6 +158,11 @@ def dumps_jcs(data: Any) -> str:
     if isinstance(data, str):
         return json.dumps(data, ensure_ascii=False)
     raise CovcliError(f"cannot hash a {type(data).__name__}")
+
+
+def _safe_ints(items) -> bool:
+    """Are all items ints (not bools) that JSON numbers hold exactly (|v| < 2**53)?"""
+    return set(map(type, items)) <= {int} and (not items or (min(items) > -(2**53) and max(items) < 2**53))
 
 
 def sha256_of_data(data: Any) -> str:

@@ -16,6 +16,7 @@ half-written file.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import time
@@ -24,7 +25,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from covcli import CovcliError, __version__, _memory
-from covcli.artefacts import content_hash, current_umask, parse_artefact, to_text, write_text_atomic
+from covcli.artefacts import (
+    content_hash,
+    current_umask,
+    parse_artefact,
+    remembered_hashes,
+    to_text,
+    write_text_atomic,
+)
 from covcli.canonical import sha256_of_bytes, sha256_of_data
 
 #: Parameters of every stage, with their defaults; a YAML config may set them per stage.
@@ -375,6 +383,18 @@ def cached_movemap(map_model, movemap_params: dict, cache_dir: Path | None):
     return movemap, lambda: cache.put(key, "json", blob, meta)
 
 
+def _remembering_hashes(fn):
+    """``fn`` run inside covcli.artefacts.remembered_hashes()."""
+
+    @functools.wraps(fn)
+    def inside(*args, **kwargs):
+        with remembered_hashes():
+            return fn(*args, **kwargs)
+
+    return inside
+
+
+@_remembering_hashes
 def run(
     map_path: str | Path,
     out_dir: str | Path,

@@ -125,3 +125,22 @@ def test_schema_names_kind_and_version():
     schema = json_schema("covcli.movemap", 1)
     assert schema["properties"]["kind"]["const"] == "covcli.movemap"
     assert schema["properties"]["version"]["const"] == 1
+
+
+def test_remembered_hashes_hash_each_artefact_once_and_only_inside_the_block(arena_movemap, monkeypatch):
+    from covcli import artefacts
+
+    plain = content_hash(arena_movemap)
+    copy = arena_movemap.model_copy(update={"params": {**arena_movemap.params, "note": 1}})
+    dumps = []
+    real = type(arena_movemap).model_dump
+    monkeypatch.setattr(
+        type(arena_movemap), "model_dump", lambda self, **kw: dumps.append(1) or real(self, **kw)
+    )
+    with artefacts.remembered_hashes():
+        with artefacts.remembered_hashes():  # (nested: the outer block's memory)
+            assert content_hash(arena_movemap) == plain
+        assert content_hash(arena_movemap) == plain and len(dumps) == 1
+        assert content_hash(copy) != plain and len(dumps) == 2  # another object, hashed for itself
+    assert content_hash(arena_movemap) == plain and len(dumps) == 3  # outside: hashed every time
+    assert artefacts._remembered is None

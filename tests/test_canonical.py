@@ -76,3 +76,35 @@ def test_hash_does_not_depend_on_layout_or_key_order():
     b = dict(reversed(list(b.items())))
     assert sha256_of_data(a) == sha256_of_data(b)
     assert sha256_of_data(a) != sha256_of_data({**a, "x": 1.5})
+
+
+def _jcs_item_by_item(data):
+    """The canonical text written item by item, without dumps_jcs's fast paths for lists."""
+    if isinstance(data, dict):
+        keys = sorted(data, key=lambda k: k.encode("utf-16-be"))
+        return (
+            "{"
+            + ",".join(json.dumps(k, ensure_ascii=False) + ":" + _jcs_item_by_item(data[k]) for k in keys)
+            + "}"
+        )
+    if isinstance(data, (list, tuple)):
+        return "[" + ",".join(_jcs_item_by_item(v) for v in data) + "]"
+    return dumps_jcs(data)
+
+
+_ints = st.one_of(
+    st.integers(-(2**53) - 3, 2**53 + 3),
+    st.booleans(),
+    st.floats(-1e3, 1e3),
+    st.sampled_from([2**60, -(2**60)]),
+)
+
+
+@given(
+    st.lists(st.one_of(st.lists(_ints, max_size=4), _ints), max_size=8)
+    | st.lists(st.lists(st.integers(-5, 5), max_size=3))
+)
+def test_the_fast_paths_for_lists_of_integers_write_what_item_by_item_writes(data):
+    """Grid rows and lists of cells take a quicker path (a million of them in a large plan);
+    the text is the same, also with bools, floats and integers beyond 2**53 among them."""
+    assert dumps_jcs(data) == _jcs_item_by_item(data)
