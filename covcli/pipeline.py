@@ -16,7 +16,6 @@ half-written file.
 
 from __future__ import annotations
 
-import functools
 import json
 import os
 import time
@@ -383,18 +382,7 @@ def cached_movemap(map_model, movemap_params: dict, cache_dir: Path | None):
     return movemap, lambda: cache.put(key, "json", blob, meta)
 
 
-def _remembering_hashes(fn):
-    """``fn`` run inside covcli.artefacts.remembered_hashes()."""
-
-    @functools.wraps(fn)
-    def inside(*args, **kwargs):
-        with remembered_hashes():
-            return fn(*args, **kwargs)
-
-    return inside
-
-
-@_remembering_hashes
+@remembered_hashes()  # (each artefact is hashed once in a run: it is many stages' and files' input)
 def run(
     map_path: str | Path,
     out_dir: str | Path,

@@ -56,7 +56,7 @@ MAX_PASSES = 60
 #: Passes of a round of a large region's local search at most (most try a few cells: see _rounds).
 ROUND_PASSES = 1200
 #: Passes per call of a large region's round under a time limit (the time is looked at between
-#: calls; each call costs a look at every cell, 12 ms at 236,000 cells).
+#: calls; each call also sets up the positions and turns of every cell again).
 TIMED_PASSES = 1
 #: A large region's rounds end once one moves fewer than this share of its cells (the last rounds
 #: of 98,000 cells cost 2 s each for a few dozen moves).
