@@ -93,6 +93,31 @@ def check_structure(data, where: str, max_depth: int = MAX_NESTING, max_nodes: i
         measured[id(item)] = (depth, size)
 
 
+def _check_json_structure(data, where: str, max_depth: int = MAX_NESTING, max_nodes: int = MAX_NODES) -> None:
+    """:func:`check_structure` for what ``json.loads`` made: nothing in it is shared and nothing
+    contains itself, so it is measured level by level, with the lists of plain values (most of a
+    large artefact: a million cells [ix, iy]) looked at in C. The same limits, the same errors."""
+    containers = (list, dict)
+    level = [data] if type(data) in containers else []
+    depth, nodes = 0, 1
+    while level:
+        depth += 1
+        if depth > max_depth:
+            raise CovcliError(f"{where}: lists or mappings nested more than {max_depth} deep")
+        below = []
+        for item in level:
+            values = item.values() if type(item) is dict else item
+            nodes += len(item)
+            kinds = set(map(type, values))
+            if kinds <= {list, dict}:
+                below.extend(values)
+            elif not kinds.isdisjoint(containers):
+                below.extend(v for v in values if type(v) in containers)
+        if nodes > max_nodes:
+            raise CovcliError(f"{where}: more than {max_nodes:,} values (once YAML aliases are expanded)")
+        level = below
+
+
 def _no_constants(name: str):
     raise ValueError(f"{name} is not a JSON number")
 
@@ -110,7 +135,7 @@ def parse_json(text: str | bytes, where: str):
         raise CovcliError(
             f"{where} is damaged: lists or objects nested more than {MAX_NESTING} deep"
         ) from None
-    check_structure(data, f"{where} is damaged")
+    _check_json_structure(data, f"{where} is damaged")
     return data
 
 

@@ -958,3 +958,38 @@ def test_a_spoofed_frame_of_another_version_does_not_end_a_mission():
             t.join(5)
     assert result.ok, result.reason
     assert result.robots[0].dropped["host"]["version"] > 0  # the junk arrived, and was dropped
+
+
+_json_values = st.recursive(
+    st.none()
+    | st.booleans()
+    | st.integers(-9, 9)
+    | st.floats(allow_nan=False, allow_infinity=False)
+    | st.text(max_size=3),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=2), inner, max_size=4),
+    max_leaves=40,
+)
+
+
+@given(_json_values, st.integers(1, 6), st.integers(1, 60))
+def test_the_json_structure_check_agrees_with_the_general_one(data, depth, nodes):
+    """What json.loads made is checked level by level (nothing in it is shared); it refuses
+    exactly what the general check (made for YAML's aliases) refuses, with the same message."""
+    from covcli.input_files import _check_json_structure, check_structure
+
+    def outcome(check, max_depth, max_nodes):
+        try:
+            check(json.loads(json.dumps(data)), "f", max_depth, max_nodes)
+        except CovcliError as exc:
+            return str(exc).split(":")[1].split(" ")[1]  # "lists" (too deep) or "more" (too many)
+        return None
+
+    too_deep = outcome(check_structure, depth, 10**9) is not None
+    too_many = outcome(check_structure, 10**9, nodes) is not None
+    assert too_deep == (outcome(_check_json_structure, depth, 10**9) is not None)
+    assert too_many == (outcome(_check_json_structure, 10**9, nodes) is not None)
+    got = outcome(_check_json_structure, depth, nodes)
+    if too_deep and too_many:
+        assert got in ("lists", "more")  # (which limit is met first may differ)
+    else:
+        assert got == ("lists" if too_deep else "more" if too_many else None)
