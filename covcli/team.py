@@ -18,11 +18,16 @@ in two steps:
    kept - that robot would stand at its start all mission long, in the way of the others.
 2. Handovers (local). The slowest robot hands the cells of its region nearest to a quicker
    neighbour's region over to it - a subtree of its region's breadth-first tree from its start,
-   about as many cells as half their time gap is worth, fewer if that fails - and both regions (and any region whose moves the change touches) are planned again. A handover
-   is kept only when every replanned robot is then quicker than the slowest robot was and every
-   region stays connected, so the makespan never grows. It stops when no neighbour can take cells
-   or after ``evaluations`` planned candidates. Plans are exact, not estimated: a region's time
-   depends on its shape, not only on its size.
+   about as many cells as half their time gap is worth, fewer if that fails - and both regions
+   (and any region whose moves the change touches) are planned again. A handover is kept only
+   when every replanned robot is then quicker than the slowest of them was and every region
+   stays connected: the robots' times sorted slowest first fall (leximax), so the makespan never
+   grows. When no neighbour of the slowest robot can take cells (its neighbours are nearly as
+   slow), the next slowest robot tries, and so on down: a robot boxed in by slow neighbours gets
+   cells away once they have handed some on. It stops when no robot can hand over or after
+   ``evaluations`` candidates that needed a plan (a region's time depends on its cells and moves
+   only, so each is planned once). Plans are exact, not estimated: a region's time depends on its
+   shape, not only on its size.
 
 Last, the result is planned and driven in full beside the cell-balanced division, waits that keep
 the robots apart included (:func:`balance_with_planner`'s trajectory model), and the quicker
@@ -396,43 +401,62 @@ def _hand_over(movemap, division, times, region_times, budget, say, floor_cells)
     times = dict(times)
     handed = moved = tried = 0
     before: deque = deque(maxlen=UNDO)
-    while tried < budget:
-        slow = max(times, key=lambda i: (times[i], -i))
-        done = False
-        for taker in sorted(_neighbours(owner, flat_full, nx, slow), key=lambda i: (times[i], i)):
-            gap = times[slow] - times[taker]
+    planned: dict = {}  # (robot, its cells, their moves) -> seconds
+
+    def _hand_over_from(giver: int) -> bool:
+        """One handover from ``giver`` to a quicker neighbour, kept when every replanned robot is
+        then quicker than the slowest of them was: the sorted times fall (leximax), so the
+        makespan never grows and the search ends."""
+        nonlocal owner, moves, handed, moved, tried
+        for taker in sorted(_neighbours(owner, flat_full, nx, giver), key=lambda i: (times[i], i)):
+            gap = times[giver] - times[taker]
             if gap <= 0:
                 continue
-            left = int(np.count_nonzero(owner == slow))
-            per_cell = times[slow] / max(left, 1)
+            left = int(np.count_nonzero(owner == giver))
+            per_cell = times[giver] / max(left, 1)
             # at most half the gap's worth of cells, and never below the giver's floor
-            m = max(1, min(round(gap / 2 / per_cell), int(left - floor_cells[slow])))
-            for batch in _batches(owner, moves, flat_full, nx, slow, taker, m, starts[slow]):
+            m = max(1, min(round(gap / 2 / per_cell), int(left - floor_cells[giver])))
+            for batch in _batches(owner, moves, flat_full, nx, giver, taker, m, starts[giver]):
                 if tried >= budget:
-                    break
-                if left - len(batch) < floor_cells[slow]:
+                    return False
+                if left - len(batch) < floor_cells[giver]:
                     continue
                 trial = owner.copy()
                 trial[batch] = taker
                 trial_moves = region_moves(trial.reshape(ny, nx), full).ravel()
-                touched = {slow, taker} | {int(r) for r in unique(trial[trial_moves != moves]) if r >= 0}
+                touched = {giver, taker} | {int(r) for r in unique(trial[trial_moves != moves]) if r >= 0}
                 if not all(_connected(trial, trial_moves, nx, r, starts[r]) for r in touched):
                     continue
-                tried += 1
-                new = region_times(
-                    division, trial.reshape(ny, nx), trial_moves.reshape(ny, nx), sorted(touched)
-                )
-                if max(new.values()) < times[slow] - 1e-9:
+                new = {}
+                for r in touched:
+                    cells = np.flatnonzero(trial == r)
+                    new[r] = planned.get((r, cells.tobytes(), trial_moves[cells].tobytes()))
+                unknown = sorted(r for r, t in new.items() if t is None)
+                if unknown:  # a region's time depends on its cells and moves only: plan each once
+                    tried += 1
+                    for r, t in region_times(
+                        division, trial.reshape(ny, nx), trial_moves.reshape(ny, nx), unknown
+                    ).items():
+                        cells = np.flatnonzero(trial == r)
+                        planned[(r, cells.tobytes(), trial_moves[cells].tobytes())] = new[r] = t
+                if max(new.values()) < max(times[r] for r in touched) - 1e-9:
                     before.append((owner.reshape(ny, nx), dict(times), handed, moved))
                     owner, moves = trial, trial_moves
                     times.update(new)
                     handed += 1
                     moved += len(batch)
-                    done = True
-                    say(f"time balance, handover {handed}: {len(batch)} cells from robot {slow} to "
+                    say(f"time balance, handover {handed}: {len(batch)} cells from robot {giver} to "
                         f"robot {taker}, makespan {max(times.values()):.1f} s")  # fmt: skip
-                    break
-            if done:
+                    return True
+        return False
+
+    while tried < budget and handed < 4 * budget:  # each handover lowers the sorted times
+        done = False
+        # the slowest robot first; when none of its neighbours can take cells, the next slowest:
+        # a robot boxed in by slow neighbours gets cells away only after they have handed some on
+        for giver in sorted(times, key=lambda i: (-times[i], i)):
+            done = _hand_over_from(giver)
+            if done or tried >= budget:
                 break
         if not done:
             break

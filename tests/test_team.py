@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from covcli.divide import divide, region_moves
 from covcli.divide.darp import DarpParams
 from covcli.grid import MOVE_DX, MOVE_DY
-from covcli.maps import load_map
+from covcli.maps import MapModel, RasterObstacles, load_map
 from covcli.movemap import movement_map
 from covcli.plan import plan, region_mission_times
 from covcli.plan.metrics import mission_time
@@ -278,3 +278,29 @@ def test_handovers_that_cost_waits_are_taken_back(monkeypatch):
     driven, driven_cells = real(p, **model).makespan, real(plan(cells, planner="greedy"), **model).makespan
     assert driven < driven_cells
     assert d.metrics.connected and sum(r.cells for r in d.robots) == sum(r.cells for r in cells.robots)
+
+
+def test_a_slow_robot_boxed_in_by_a_slow_neighbour_hands_over_through_it():
+    """Robots 0, 1, 2 along a corridor; 0 is the slowest and its only neighbour, 1, is nearly as
+    slow, so no cell of 0's can go to 1 without making 1 the slower (the handovers stopped there,
+    at 10 s, until session 20). Robot 1 first hands cells on to quick robot 2, then 0 to 1."""
+    blocked = np.zeros((1, 30), bool)
+    model = MapModel(name="corridor", format="movingai", bounds=(0, 0, 30, 1),
+                     raster=RasterObstacles(blocked=blocked, resolution=1.0, origin=(0.0, 0.0)))  # fmt: skip
+    mm = movement_map(model, cell_size=1.0, robot_radius=0.25)
+    starts = [(0.5, 0.5, 0.0), (15.5, 0.5, 0.0), (29.5, 0.5, 0.0)]
+    seconds_per_cell = {0: 1.0, 1: 0.95, 2: 0.5}
+
+    def region_times(d, a, m, robots):
+        return {r: seconds_per_cell[r] * int((a == r).sum()) for r in robots}
+
+    first = divide(mm, starts)
+    assert [r.cells for r in first.robots] == [10, 10, 10]
+    d = balance_times(mm, lambda shares: first, region_times, 1.0, 90.0, "greedy", rounds=1)
+    a = np.array(d.assignment)
+    times = [seconds_per_cell[r.index] * int((a == r.index).sum()) for r in d.robots]
+    assert d.time_balance.handovers >= 2 and d.time_balance.mission_times == pytest.approx(times)
+    # the best connected split is 8 / 8 / 14 cells (8.0 s): robot 1's start, cell 15, must stay
+    # its own (the old rule: 10 / 10 / 10, 10.0 s)
+    assert max(times) <= 8.0 + 1e-9 and d.time_balance.makespan == pytest.approx(max(times))
+    assert [r.cells for r in d.robots] == [int((a == r.index).sum()) for r in d.robots]
