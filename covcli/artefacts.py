@@ -259,7 +259,9 @@ class TimeBalance(_Strict):
     rounds: list[TimeBalanceRound] = Field(min_length=1)
     kept: int = Field(ge=0, description="index of the round the handovers started from")
     handovers: int = Field(
-        0, ge=0, description="accepted handovers of cells from the slowest robot to a neighbour"
+        0,
+        ge=0,
+        description="accepted handovers of cells from a robot to a quicker neighbour (the slowest robot's while it has one)",
     )
     cells_moved: int = Field(0, ge=0)
     evaluations: int = Field(0, ge=0, description="candidate handovers planned")
@@ -273,7 +275,7 @@ class TimeBalance(_Strict):
     handovers_undone: int = Field(
         0,
         ge=0,
-        description="handovers taken back after the final check: with them the mission, waits included, was slower than the cell-balanced one, without them quicker",
+        description="handovers taken back after the final check: planned and driven in full, waits included, the state without them was quicker",
     )
 
 

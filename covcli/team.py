@@ -32,10 +32,12 @@ in two steps:
 Last, the result is planned and driven in full beside the cell-balanced division, waits that keep
 the robots apart included (:func:`balance_with_planner`'s trajectory model), and the quicker
 mission wins: the balancing estimates robot by robot, and a balanced division can need more
-waits. When the balanced one loses, the states before its last :data:`UNDO` handovers are driven
-too, the latest first, and the first that beats the cell-balanced division is kept
-(``handovers_undone`` says how many were taken back): often only the last handover brought the
-robots into each other's way.
+waits. The state where the slowest robot had no handover left (before the first handover of
+another robot) is driven too, and the quicker of the two kept: the handovers further down lower
+the estimates but can bring robots into each other's way. When the balanced one still loses, the
+states before its last :data:`UNDO` handovers are driven too, the latest first, and the first
+that beats the cell-balanced division is kept (``handovers_undone`` says how many were taken
+back): often only the last handover brought the robots into each other's way.
 
 The division that comes out carries the record (``time_balance``: every round, the handovers,
 the mission times, whether it fell back) and, when cells were handed over, a ``time-balance``
@@ -135,8 +137,8 @@ def balance_times(
             break
         current = nxt
     _, kept, base, times = best
-    assignment, times, handed, moved, tried, before = _hand_over(movemap, base, times, region_times, evaluations,
-                                                                 say, floor_cells)  # fmt: skip
+    assignment, times, handed, moved, tried, before, boxed = _hand_over(movemap, base, times, region_times,
+                                                                        evaluations, say, floor_cells)  # fmt: skip
 
     def after(assignment, times, handed, moved):
         """The division after ``handed`` handovers from the kept round's, and its record."""
@@ -156,8 +158,26 @@ def balance_times(
     division, record = after(assignment, times, handed, moved)
     # judged as the later stages will drive it, beside the cell-balanced division
     if final_makespan is not None and (handed or kept):
-        cell_balanced = final_makespan(first_division)
-        if final_makespan(division) > cell_balanced + 1e-9:
+        driven: dict = {}  # id -> (division, makespan): each division planned and driven once
+
+        def drive(d):
+            if id(d) not in driven:
+                driven[id(d)] = (d, final_makespan(d))
+            return driven[id(d)][1]
+
+        final = drive(division)
+        if boxed is not None:
+            # the state where the slowest robot had no handover left: the handovers after it lower
+            # the estimates, but they can bring robots into each other's way (waits)
+            d, rec = after(*boxed)
+            at_boxed = drive(d)
+            if at_boxed < final - 1e-9:
+                division, final = d, at_boxed
+                record = rec.model_copy(update={"handovers_undone": handed - boxed[2]})
+                say(f"time balance: planned and driven in full, the last {record.handovers_undone} handover(s) "
+                    "made the mission slower (waits); taken back")  # fmt: skip
+        cell_balanced = drive(first_division)
+        if final > cell_balanced + 1e-9:
             # the waits the estimates did not know of: the states before the last handovers, the
             # latest first (the last is the kept round's division itself, unless that is round 1's)
             undone = None
@@ -165,7 +185,7 @@ def balance_times(
                 if state[2] == 0 and kept == 0:
                     break
                 d, rec = after(*state)
-                if final_makespan(d) < cell_balanced - 1e-9:
+                if drive(d) < cell_balanced - 1e-9:
                     undone = (d, rec.model_copy(update={"handovers_undone": count}))
                     break
             if undone is not None:
@@ -387,8 +407,9 @@ def _connected(owner: np.ndarray, moves: np.ndarray, nx: int, robot: int, start:
 
 def _hand_over(movemap, division, times, region_times, budget, say, floor_cells):
     """Step 2 of the module docstring: (assignment, times, handovers, cells moved, evaluations,
-    the states before the last :data:`UNDO` accepted handovers, oldest first: (assignment,
-    times, handovers, cells moved) each)."""
+    the states before the last :data:`UNDO` accepted handovers, oldest first, and the state
+    before the first handover from a robot other than the slowest, or None: (assignment, times,
+    handovers, cells moved) each)."""
     from covcli.divide import division_moves, region_moves
 
     a = np.array(division.assignment, dtype=np.int64)
@@ -402,6 +423,10 @@ def _hand_over(movemap, division, times, region_times, budget, say, floor_cells)
     handed = moved = tried = 0
     before: deque = deque(maxlen=UNDO)
     planned: dict = {}  # (robot, its cells, their moves) -> seconds
+    boxed = None  # the state before the first handover that was not the slowest robot's
+
+    def slowest() -> int:
+        return max(times, key=lambda i: (times[i], -i))
 
     def _hand_over_from(giver: int) -> bool:
         """One handover from ``giver`` to a quicker neighbour, kept when every replanned robot is
@@ -455,11 +480,17 @@ def _hand_over(movemap, division, times, region_times, budget, say, floor_cells)
         # the slowest robot first; when none of its neighbours can take cells, the next slowest:
         # a robot boxed in by slow neighbours gets cells away only after they have handed some on
         for giver in sorted(times, key=lambda i: (-times[i], i)):
-            done = _hand_over_from(giver)
+            if boxed is None and giver != slowest():
+                state = (owner.reshape(ny, nx), dict(times), handed, moved)
+                done = _hand_over_from(giver)
+                if done:
+                    boxed = state
+            else:
+                done = _hand_over_from(giver)
             if done or tried >= budget:
                 break
         if not done:
             break
     if handed and not all(np.count_nonzero(owner == r) for r in starts):
         raise CovcliError("time balancing emptied a region")  # cannot happen: starts are never handed over
-    return owner.reshape(ny, nx), times, handed, moved, tried, list(before)
+    return owner.reshape(ny, nx), times, handed, moved, tried, list(before), boxed

@@ -280,27 +280,61 @@ def test_handovers_that_cost_waits_are_taken_back(monkeypatch):
     assert d.metrics.connected and sum(r.cells for r in d.robots) == sum(r.cells for r in cells.robots)
 
 
-def test_a_slow_robot_boxed_in_by_a_slow_neighbour_hands_over_through_it():
-    """Robots 0, 1, 2 along a corridor; 0 is the slowest and its only neighbour, 1, is nearly as
-    slow, so no cell of 0's can go to 1 without making 1 the slower (the handovers stopped there,
-    at 10 s, until session 20). Robot 1 first hands cells on to quick robot 2, then 0 to 1."""
+def _corridor(seconds_per_cell):
+    """A 1 x 30 corridor with robots 0, 1, 2 at its ends and middle (10 cells each), and region
+    times of ``seconds_per_cell[robot]`` x cells: (movemap, cell-balanced division, region_times)."""
     blocked = np.zeros((1, 30), bool)
     model = MapModel(name="corridor", format="movingai", bounds=(0, 0, 30, 1),
                      raster=RasterObstacles(blocked=blocked, resolution=1.0, origin=(0.0, 0.0)))  # fmt: skip
     mm = movement_map(model, cell_size=1.0, robot_radius=0.25)
-    starts = [(0.5, 0.5, 0.0), (15.5, 0.5, 0.0), (29.5, 0.5, 0.0)]
-    seconds_per_cell = {0: 1.0, 1: 0.95, 2: 0.5}
+    first = divide(mm, [(0.5, 0.5, 0.0), (15.5, 0.5, 0.0), (29.5, 0.5, 0.0)])
+    assert [r.cells for r in first.robots] == [10, 10, 10]
 
     def region_times(d, a, m, robots):
         return {r: seconds_per_cell[r] * int((a == r).sum()) for r in robots}
 
-    first = divide(mm, starts)
-    assert [r.cells for r in first.robots] == [10, 10, 10]
-    d = balance_times(mm, lambda shares: first, region_times, 1.0, 90.0, "greedy", rounds=1)
+    return mm, first, region_times
+
+
+def _cells(d):
     a = np.array(d.assignment)
-    times = [seconds_per_cell[r.index] * int((a == r.index).sum()) for r in d.robots]
+    return [int((a == r.index).sum()) for r in d.robots]
+
+
+def test_a_slow_robot_boxed_in_by_a_slow_neighbour_hands_over_through_it():
+    """Robots 0, 1, 2 along a corridor; 0 is the slowest and its only neighbour, 1, is nearly as
+    slow, so no cell of 0's can go to 1 without making 1 the slower (the handovers stopped there,
+    at 10 s, until session 20). Robot 1 first hands cells on to quick robot 2, then 0 to 1."""
+    seconds_per_cell = {0: 1.0, 1: 0.95, 2: 0.5}
+    mm, first, region_times = _corridor(seconds_per_cell)
+    d = balance_times(mm, lambda shares: first, region_times, 1.0, 90.0, "greedy", rounds=1)
+    times = [seconds_per_cell[r.index] * c for r, c in zip(d.robots, _cells(d))]
     assert d.time_balance.handovers >= 2 and d.time_balance.mission_times == pytest.approx(times)
     # the best connected split is 8 / 8 / 14 cells (8.0 s): robot 1's start, cell 15, must stay
     # its own (the old rule: 10 / 10 / 10, 10.0 s)
     assert max(times) <= 8.0 + 1e-9 and d.time_balance.makespan == pytest.approx(max(times))
-    assert [r.cells for r in d.robots] == [int((a == r.index).sum()) for r in d.robots]
+    assert [r.cells for r in d.robots] == _cells(d)
+
+
+def test_the_state_where_the_slowest_robot_was_boxed_in_is_driven_too():
+    """Robot 0 hands one cell to robot 1 (9 / 11 / 10 cells, 9.0 s) and then has no handover
+    left; the handovers after it, from robot 1 on, end at 7 / 9 / 14 (7.2 s estimated). When that
+    division drives slower (a stand-in trajectory stage: its robots meet and wait 100 s), the
+    boxed-in state is kept, and the record says how many handovers were taken back."""
+    seconds_per_cell = {0: 1.0, 1: 0.8, 2: 0.5}
+    mm, first, region_times = _corridor(seconds_per_cell)
+    plain = balance_times(mm, lambda shares: first, region_times, 1.0, 90.0, "greedy", rounds=1)
+    assert _cells(plain) == [7, 9, 14]
+
+    def driven(d):
+        cells = _cells(d)
+        return max(seconds_per_cell[i] * c for i, c in enumerate(cells)) + (
+            100.0 if cells == [7, 9, 14] else 0.0
+        )
+
+    d = balance_times(
+        mm, lambda shares: first, region_times, 1.0, 90.0, "greedy", rounds=1, final_makespan=driven
+    )
+    tb = d.time_balance
+    assert _cells(d) == [9, 11, 10] and tb.makespan == pytest.approx(9.0) and not tb.fell_back
+    assert tb.handovers == 1 and tb.handovers_undone == plain.time_balance.handovers - 1
