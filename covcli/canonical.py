@@ -62,8 +62,22 @@ def dumps_pretty(data: Any) -> str:
                 out.append(",\n" if n < len(items) - 1 else "\n")
             out.append(indent + "}")
         elif isinstance(value, (list, tuple)):
-            if all(type(v) is int for v in value):  # grid rows: the hot case, str(int) is JSON
+            kinds = set(map(type, value))  # types checked in C: the hot cases hold a million items
+            if kinds <= {int}:  # grid rows: str(int) is JSON
                 out.append("[" + ", ".join(map(str, value)) + "]")
+                return
+            if kinds <= {int, float}:  # a trajectory's times and coordinates: repr is JSON's text
+                for v in value:
+                    if type(v) is float and not math.isfinite(v):
+                        _check_float(v)
+                out.append("[" + ", ".join(map(repr, value)) + "]")
+                return
+            if kinds == {list} and set(map(type, itertools.chain.from_iterable(value))) <= {int}:
+                # cells [ix, iy] (paths, regions), one per line: json writes the rows as we would,
+                # and "], [" is found only between them
+                inner = indent + "  "
+                rows = json.dumps(value)[1:-1].replace("], [", "],\n" + inner + "[")
+                out.append("[\n" + inner + rows + "\n" + indent + "]")
                 return
             if all(isinstance(v, _SCALARS) for v in value):
                 out.append("[" + ", ".join(_scalar(v) for v in value) + "]")

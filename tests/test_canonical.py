@@ -108,3 +108,39 @@ def test_the_fast_paths_for_lists_of_integers_write_what_item_by_item_writes(dat
     """Grid rows and lists of cells take a quicker path (a million of them in a large plan);
     the text is the same, also with bools, floats and integers beyond 2**53 among them."""
     assert dumps_jcs(data) == _jcs_item_by_item(data)
+
+
+def _pretty_item_by_item(value, indent=""):
+    """The file layout written the slow, plain way (what dumps_pretty did before its fast paths):
+    a list of scalars on one line, json.dumps for each; anything else one item per line."""
+    if isinstance(value, dict):
+        if not value:
+            return "{}"
+        inner = indent + "  "
+        items = sorted(value.items())
+        body = ",\n".join(
+            f"{inner}{json.dumps(k, ensure_ascii=False)}: {_pretty_item_by_item(v, inner)}" for k, v in items
+        )
+        return "{\n" + body + "\n" + indent + "}"
+    if isinstance(value, list):
+        if all(isinstance(v, (str, int, float, bool, type(None))) for v in value):
+            return "[" + ", ".join(json.dumps(v, ensure_ascii=False) for v in value) + "]"
+        inner = indent + "  "
+        return "[\n" + ",\n".join(inner + _pretty_item_by_item(v, inner) for v in value) + "\n" + indent + "]"
+    return json.dumps(value, ensure_ascii=False)
+
+
+_numbers = st.one_of(st.integers(-(2**70), 2**70), st.booleans(), st.floats(allow_nan=False, allow_infinity=False),
+                     st.none(), st.just("a], [b"))  # fmt: skip
+
+
+@given(
+    st.lists(st.one_of(st.lists(_numbers, max_size=4), _numbers), max_size=8)
+    | st.lists(st.lists(st.integers(-5, 5), max_size=3), max_size=6)
+    | st.lists(st.floats(allow_nan=False, allow_infinity=False) | st.integers(-9, 9), max_size=6)
+)
+def test_the_fast_paths_of_the_file_layout_write_what_item_by_item_writes(data):
+    """Lists of integers, of numbers (a trajectory's times and coordinates) and of integer cells
+    (a path) take quicker paths in dumps_pretty (a million items in a large map's plan); the text
+    is the same, also with bools, None, strings and huge integers among them."""
+    assert dumps_pretty({"x": data}) == _pretty_item_by_item({"x": data}) + "\n"
