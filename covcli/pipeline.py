@@ -313,6 +313,8 @@ def artefact_check(kind: str, inputs: dict, params: dict, map_name: str | None =
 #: Version of the MCAP stage's output: 3 since its pose messages are fixed-width JSON rows
 #: (covcli.mcap_file), so files cached before are made again.
 MCAP_STAGE_VERSION = 3
+#: Version of the pictures' cache entries.
+PICTURE_VERSION = 2
 
 
 def mcap_check(trajectory_blob: bytes):
@@ -541,6 +543,7 @@ def run(
                                  lambda: plan_stage.plan(division, planner=pp["planner"], heuristics=pp["heuristics"],
                                                          weights=pp["weights"], **extra), "covcli.plan")  # fmt: skip
     report.artefacts["plan"] = plan
+    drawing = _draw_in_background(cache, {"division.png": division, "plan.png": plan}) if pictures else {}
 
     t_key, t_blob, traj = json_stage("trajectory", trajectory_stage.STAGE_VERSION, tp, {"plan": content_hash(plan)},
                                      lambda: trajectory_stage.trajectory(plan, tp["speed"], tp["dt"], tp["max_turn_rate"], tp["smooth"], tp["clearance"]),
@@ -586,11 +589,34 @@ def run(
 
         for name, artefact in (("division.png", division), ("plan.png", plan)):
             source = content_hash(artefact)
-            _, files[name], _ = stage(name, 2, {}, {"artefact": source}, lambda artefact=artefact: png_bytes(artefact),
+            drawn = drawing.get(name)
+            _, files[name], _ = stage(name, PICTURE_VERSION, {}, {"artefact": source},
+                                      lambda drawn=drawn, artefact=artefact: drawn.result() if drawn else png_bytes(artefact),
                                       ext="png", check=png_check(source))  # fmt: skip
     write_folder(out, files)
     report.outputs.update({name: out / name for name in files})
     return report
+
+
+def _draw_in_background(cache: _Cache, artefacts: dict) -> dict:
+    """{picture name: future of its PNG} for the pictures the cache does not hold, drawn in threads
+    while the trajectory and MCAP stages run (the drawing and the PNG's compression release the
+    GIL for much of their time; the arena at 0.2 m: 0.28 s of pictures, about 0.1 s left to wait)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from covcli.render import png_bytes
+
+    todo = {}
+    for name, artefact in artefacts.items():
+        key = stage_key(name, PICTURE_VERSION, {}, {"artefact": content_hash(artefact)})
+        if cache.folder is None or not cache.path(key, "png").is_file():
+            todo[name] = artefact
+    if not todo:
+        return {}
+    pool = ThreadPoolExecutor(len(todo), thread_name_prefix="covcli-picture")
+    drawn = {name: pool.submit(png_bytes, artefact) for name, artefact in todo.items()}
+    pool.shutdown(wait=False)  # the threads end with their pictures; nothing else is queued
+    return drawn
 
 
 def check_output_folder(out_dir: str | Path) -> Path:
