@@ -428,7 +428,7 @@ def _hand_over(movemap, division, times, region_times, budget, say, floor_cells)
     def slowest() -> int:
         return max(times, key=lambda i: (times[i], -i))
 
-    def _hand_over_from(giver: int) -> bool:
+    def hand_over_from(giver: int) -> bool:
         """One handover from ``giver`` to a quicker neighbour, kept when every replanned robot is
         then quicker than the slowest of them was: the sorted times fall (leximax), so the
         makespan never grows and the search ends."""
@@ -482,11 +482,11 @@ def _hand_over(movemap, division, times, region_times, budget, say, floor_cells)
         for giver in sorted(times, key=lambda i: (-times[i], i)):
             if boxed is None and giver != slowest():
                 state = (owner.reshape(ny, nx), dict(times), handed, moved)
-                done = _hand_over_from(giver)
+                done = hand_over_from(giver)
                 if done:
                     boxed = state
             else:
-                done = _hand_over_from(giver)
+                done = hand_over_from(giver)
             if done or tried >= budget:
                 break
         if not done:
