@@ -602,7 +602,9 @@ def _draw_in_background(cache: _Cache, artefacts: dict) -> dict:
     """{picture name: future of its PNG} for the pictures the cache does not hold, drawn in threads
     while the trajectory and MCAP stages run (the drawing and the PNG's compression release the
     GIL for much of their time: on the arena at 0.2 m the run waits 0.06 s for them at the end,
-    and the whole process is 0.09 s quicker, median of 10)."""
+    and the whole process is 0.09 s quicker, median of 10). The two threads' malloc arenas stay
+    resident afterwards (about 58 MiB; one thread keeps none but saves a third as much time),
+    which costs nothing here: the run ends with its pictures."""
     from concurrent.futures import ThreadPoolExecutor
 
     from covcli.render import png_bytes
