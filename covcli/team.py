@@ -452,18 +452,18 @@ def _hand_over(movemap, division, times, region_times, budget, say, floor_cells)
                 touched = {giver, taker} | {int(r) for r in unique(trial[trial_moves != moves]) if r >= 0}
                 if not all(_connected(trial, trial_moves, nx, r, starts[r]) for r in touched):
                     continue
-                new = {}
+                keys = {}
                 for r in touched:
                     cells = np.flatnonzero(trial == r)
-                    new[r] = planned.get((r, cells.tobytes(), trial_moves[cells].tobytes()))
+                    keys[r] = (r, cells.tobytes(), trial_moves[cells].tobytes())
+                new = {r: planned.get(key) for r, key in keys.items()}
                 unknown = sorted(r for r, t in new.items() if t is None)
                 if unknown:  # a region's time depends on its cells and moves only: plan each once
                     tried += 1
                     for r, t in region_times(
                         division, trial.reshape(ny, nx), trial_moves.reshape(ny, nx), unknown
                     ).items():
-                        cells = np.flatnonzero(trial == r)
-                        planned[(r, cells.tobytes(), trial_moves[cells].tobytes())] = new[r] = t
+                        planned[keys[r]] = new[r] = t
                 if max(new.values()) < max(times[r] for r in touched) - 1e-9:
                     before.append((owner.reshape(ny, nx), dict(times), handed, moved))
                     owner, moves = trial, trial_moves
