@@ -342,7 +342,9 @@ class Improvement(_Strict):
     """What the improved planner did to one robot's path (covcli.plan.improve)."""
 
     method: str
-    tried: int = Field(ge=0, description="greedy candidates improved")
+    tried: int = Field(
+        ge=0, description="orders improved: greedy candidates, then the sweeps (see construction)"
+    )
     from_candidate: int = Field(ge=0, description="index in 'candidates' of the one the kept path came from")
     passes: int = Field(ge=0)
     moves: int = Field(ge=0, description="2-opt and Or-opt moves applied to the kept path")
@@ -374,8 +376,16 @@ class Improvement(_Strict):
         for key in ("stopped", "rounds", "windows", "windows_kept"):
             if data.get(key) is None:
                 data.pop(key, None)  # plans without a time limit, rounds or windows keep their bytes
+        if data.get("construction") == "greedy":
+            data.pop("construction")  # (and those whose path came from a greedy candidate)
         return data
 
+    construction: str = Field(
+        default="greedy",
+        description="where the kept path's order of first visits came from: 'greedy' (candidate "
+        "from_candidate) or a boustrophedon sweep of the region's cells, 'rows' or 'columns' "
+        "(plan stage 9 on), improved by the same local search; written only when not greedy",
+    )
     skipped: str | None = None
     stopped: str | None = Field(
         default=None,

@@ -631,3 +631,56 @@ def test_expand_equals_joining_pair_by_pair(seed, with_dist):
     for order in orders:
         got = I._expand(order, cells, local, moves, n, dist)
         assert got.dtype == np.int64 and got.tolist() == _expand_loop(order, cells, local, moves, n, dist)
+
+
+def _plain_sweep(cells, n, start, by_rows):
+    """A boustrophedon written out: lines (rows or columns) from the start's nearer end of the
+    map, each line walked the other way from the one before, the first away from the start's
+    nearer end of its line; the start cell first."""
+    pos = {int(c): (int(c) // n, int(c) % n) if by_rows else (int(c) % n, int(c) // n) for c in cells}
+    majors = sorted({p[0] for p in pos.values()})
+    lo, hi = majors[0], majors[-1]
+    s_major, s_minor = pos[int(cells[start])]
+    lines = majors if s_major - lo <= hi - s_major else majors[::-1]
+    minors = [p[1] for p in pos.values()]
+    forward = s_minor - min(minors) <= max(minors) - s_minor
+    out = [start]
+    for r, line in enumerate(lines):
+        row = sorted(
+            (i for i, c in enumerate(cells) if pos[int(c)][0] == line), key=lambda i: pos[int(cells[i])][1]
+        )
+        if (r % 2 == 0) != forward:
+            row = row[::-1]
+        out += [i for i in row if i != start]
+    return out
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 10_000))
+def test_sweeps_are_boustrophedons_of_every_cell_from_the_start(seed):
+    region, moves, n, start = _region(seed)
+    cells = np.flatnonzero(region)
+    s = int(np.searchsorted(cells, start))
+    sweeps = dict(I._sweeps(cells, n, s))
+    assert sorted(sweeps) == ["columns", "rows"]
+    for name, order in sweeps.items():
+        assert order.tolist() == _plain_sweep(cells, n, s, name == "rows")
+
+
+def test_an_open_room_is_swept_in_long_straight_rows(monkeypatch):
+    # 20 x 12 free cells, the robot in a corner facing along the long side: the best path is a
+    # boustrophedon of 12 rows (cells - 1 moves, 22 turns). 2-opt and Or-opt from the greedy
+    # path end with 39 turns; from the sweep by rows they keep it.
+    n = 20
+    free = np.zeros((n, n), dtype=bool)
+    free[:12, :] = True
+    moves, region = _grid_moves(free).ravel(), free.ravel()
+    greedy = _greedy(region, moves, n, 0)
+    _, path, record = I.improve_paths([greedy], moves, n, region, 0.0)
+    _assert_covers_legally_never_worse(path, greedy, region, moves, n)
+    after = path_metrics(path, n, 1.0, 0.0)
+    assert after["length_m"] == pytest.approx(239.0) and after["turns"] == 22
+    assert record["construction"] == "rows"
+    monkeypatch.setattr(I, "SWEEPS", False)
+    _, path, record = I.improve_paths([greedy], moves, n, region, 0.0)
+    assert path_metrics(path, n, 1.0, 0.0)["turns"] > 22 and record["construction"] == "greedy"

@@ -35,8 +35,9 @@ from covcli.grid import MOVE_DX, MOVE_DY
 # 2: least-turning escapes; 3: lower bounds in metres in the team metrics; 4: STC sub-cells may
 # touch obstacles; 5: regions above 5,000 cells improved in windows; 6: the local search prices
 # turning (robot time), with don't-look bits; 7: regions of 5,000-120,000 cells improved as a whole
-# on distances on demand (no windows); 8: larger regions too, in one round (no windows at all)
-STAGE_VERSION = 8
+# on distances on demand (no windows); 8: larger regions too, in one round (no windows at all);
+# 9: boustrophedon sweeps improved beside the greedy candidates
+STAGE_VERSION = 9
 
 #: The planners: the report's greedy one, greedy + 2-opt/Or-opt improvement, spanning-tree coverage.
 PLANNERS = ("greedy", "improved", "stc")
@@ -107,8 +108,9 @@ def plan(
 ) -> PlanV1:
     """Plan one coverage path per robot of a division.
 
-    ``planner``: "improved" (the default: the report's greedy candidates, then 2-opt/Or-opt and an
-    iterated local search on the best of them, never longer or slower), "greedy" (the report's
+    ``planner``: "improved" (the default: the report's greedy candidates and two boustrophedon
+    sweeps of the region, then 2-opt/Or-opt and an iterated local search on the best of them,
+    never longer or slower than the greedy path), "greedy" (the report's
     method, section 4) or "stc" (the spanning-tree baseline).
 
     ``heuristics``/``weights`` narrow the greedy planner's candidates (default: all 55);
@@ -255,7 +257,7 @@ def _improve_all(
             extra["time_limit"] = float(time_limit)
         index, path, record = improve_paths([runs[i][0] for i in ranked], flat_moves, nx, region, robot.pose[2],
                                             division.grid.cell_size, speed, turn_rate, **extra)  # fmt: skip
-        record["from_candidate"] = ranked[index]
+        record["from_candidate"] = ranked[index]  # (a sweep: the report's choice, ranked[0])
         return robot.index, (ranked[index], path, record)
 
     def done(index, result) -> None:

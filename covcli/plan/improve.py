@@ -23,6 +23,14 @@ an open travelling-salesman path from the start cell under the region's shortest
    start, in rounds: :func:`_rounds`);
 3. :func:`_expand` - consecutive cells joined again by a shortest path (Dijkstra).
 
+The orders improved are the greedy candidates' and two constructions of covcli's own
+(:func:`_sweeps`): the region's cells row by row and column by column, each line the other way
+from the one before (a boustrophedon). On open floor the greedy planner sweeps diagonally or in
+short runs; the local search shortens such a path but cannot straighten it (on a 7,045-cell
+region of den520d: 9,959 m and 1,841 turns -> 7,309 m and 3,319 turns), while from a sweep it
+reaches long straight runs that are shorter and turn less (7,127 m and 1,197 turns there).
+Sweeps whose lines are broken into many pieces (mazes) are skipped (:data:`SWEEP_JUMPS`).
+
 Regions above :data:`ONE_ROUND_CELLS` cells get one round of that search (the later rounds of a
 236,000-cell region gain half a percent for as long again).
 
@@ -65,6 +73,16 @@ ROUND_STOP = 0.001
 #: KICK_WORK / cells), a count and not a time so that the same inputs give the same plan.
 KICKS = 200
 KICK_WORK = 200_000
+#: Boustrophedon constructions (_sweeps, by rows and by columns) improved beside the greedy
+#: candidates, on regions up to SWEEP_CELLS cells (above it a sweep would cost as long as the
+#: greedy path's own improvement, which is most of the plan's time on a 1024 x 1024 map); above
+#: MAX_CELLS only the one with fewer jumps (see SWEEP_JUMPS).
+SWEEPS = True
+SWEEP_CELLS = ONE_ROUND_CELLS
+#: ... and only a sweep whose lines are mostly joined: at most this share of its steps may jump
+#: (not one legal move apart). Open floors jump at 2-5 % of their steps, mazes at 20-27 %, where
+#: a sweep is a poor start and its far pairs make a large region's distances on demand slow.
+SWEEP_JUMPS = 0.1
 
 _DX = MOVE_DX.astype(np.int64)
 _DY = MOVE_DY.astype(np.int64)
@@ -895,9 +913,7 @@ def _expand(order, cells, local, moves, nx, dist=None):
     whole order at once; the others get a shortest path (:func:`_shortest_path`)."""
     order = np.asarray(order, dtype=np.int64)
     path = cells[order]
-    a = path[:-1]
-    k = moves_between(a, path[1:], nx)
-    direct = (k >= 0) & ((moves[a] >> np.maximum(k, 0)) & 1).astype(np.bool_)
+    direct = _single_moves(path, moves, nx)
     if dist is not None:
         direct &= dist[order[:-1], order[1:]] <= math.sqrt(2.0) + 1e-6
     pieces = [path[:1]]
@@ -917,9 +933,11 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
                   cell_size: float = 1.0, speed: float = 0.1, turn_rate: float = 90.0, kicks: int = KICKS,
                   time_limit: float | None = None):  # fmt: skip
     """(index, path, record): of the improvements of the given paths (greedy candidates over one
-    region from one start, the one the report's rule chose first), the quickest for the robot
-    (:func:`mission_time`) among those no longer than the first path - or the first path itself
-    when none is quicker: never longer, never slower, with or without turning time. ``moves`` are
+    region from one start, the one the report's rule chose first) and of the region's sweeps
+    (:func:`_sweeps`; ``record["construction"]`` says which won, ``index`` is then 0), the
+    quickest for the robot (:func:`mission_time`) among those no longer than the first path - or
+    the first path itself when none is quicker: never longer, never slower, with or without
+    turning time. ``moves`` are
     the flat allowed moves, ``region`` the flat mask of the robot's cells. Regions above
     :data:`MAX_CELLS` cells have the first path improved, on distances found as they are needed
     (:func:`_sparse_oracle`) and in rounds (:func:`_rounds`). ``kicks`` bounds the kicks of
@@ -947,7 +965,8 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
     base, base_time = measure(paths[0])
     record = {"method": "2-opt + or-opt (length + turning)", "tried": 0, "from_candidate": 0, "passes": 0, "moves": 0,
               "mission_time_before": base_time, "mission_time_after": base_time,
-              "action_cost_before": base["action_cost"], "action_cost_after": base["action_cost"], "kept": False}  # fmt: skip
+              "action_cost_before": base["action_cost"], "action_cost_after": base["action_cost"], "kept": False,
+              "construction": "greedy"}  # fmt: skip
     best = 0
     cells = np.flatnonzero(region).astype(np.int64)
     if len(cells) < 3:
@@ -969,44 +988,42 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
     xy, h0, tw = _turning(cells, int(nx), heading_deg, cell_size, speed, turn_rate)
     winner, winner_time, winner_order = paths[0], base_time, None
 
-    def consider(order, index, passes, applied) -> None:
+    def consider(order, index, passes, applied, rounds, construction) -> None:
         nonlocal winner, winner_time, winner_order
         new = _expand(order, cells, local, flat_moves, int(nx), None if large else dist)
         m, t = measure(new)
         # never longer than the first path (the mission time without turning time), and quicker
         # with the turning time
         if m["length_m"] <= base["length_m"] + 1e-9 and t < winner_time - 1e-9:
-            winner, winner_time, winner_order = new, t, order.copy()
+            if construction == "greedy":
+                winner_order = order.copy()  # (the kicks start from the best greedy order)
+            winner, winner_time = new, t
             record.update(from_candidate=index, passes=int(passes), moves=int(applied), kept=True,
-                          action_cost_after=m["action_cost"], mission_time_after=t)  # fmt: skip
+                          action_cost_after=m["action_cost"], mission_time_after=t,
+                          construction=construction)  # fmt: skip
+            if rounds is not None:  # (a sweep's rounds, when it wins)
+                record["rounds"] = int(rounds)
+
+    def search_from(order):
+        """The local search on one order (in place): (passes, moves, rounds or None)."""
+        record["tried"] += 1
+        if large:
+            return _rounds(order, dist, oracle, table, search, near, xy, h0, tw, out_of_time,
+                           1 if len(cells) > ONE_ROUND_CELLS else None,
+                           None if deadline is None else TIMED_PASSES)  # fmt: skip
+        passes, applied = _improve_order(order, dist, oracle, table, search, near, MAX_PASSES, xy, h0, tw,
+                                         np.ones(len(cells), np.bool_), False)  # fmt: skip
+        return passes, applied, None
 
     for index, path in enumerate(paths):
         if index > 0 and out_of_time():
             break
         first = list(dict.fromkeys(int(v) for v in path))  # the order of first visits
         order = local[np.array(first, dtype=np.int64)]
-        if large:
-            passes, applied, rounds = _rounds(order, dist, oracle, table, search, near, xy, h0, tw, out_of_time,
-                                              1 if len(cells) > ONE_ROUND_CELLS else None,
-                                              None if deadline is None else TIMED_PASSES)  # fmt: skip
-            record["rounds"] = rounds
-        else:
-            passes, applied = _improve_order(
-                order,
-                dist,
-                oracle,
-                table,
-                search,
-                near,
-                MAX_PASSES,
-                xy,
-                h0,
-                tw,
-                np.ones(len(cells), np.bool_),
-                False,
-            )
-        record["tried"] += 1
-        consider(order, index, passes, applied)
+        passes, applied, rounds = search_from(order)
+        if rounds is not None:
+            record["rounds"] = int(rounds)
+        consider(order, index, passes, applied, None, "greedy")
     if winner_order is not None:
         # iterated local search from the kept order: a random segment swap, local search again;
         # the kicked order is kept when it is shorter (then judged by the robot's time as above)
@@ -1024,10 +1041,21 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
             cost = _cost(trial, dist, oracle, table, search, xy, h0, tw)
             if cost < best_cost - 1e-6:
                 best, best_cost = trial, cost
-                consider(
-                    trial, record["from_candidate"], record["passes"] + passes, record["moves"] + applied
-                )
+                consider(trial, record["from_candidate"], record["passes"] + passes, record["moves"] + applied,
+                         None, "greedy")  # fmt: skip
         record["kicks"] = kicks
+    if SWEEPS and len(cells) <= SWEEP_CELLS:
+        # after the greedy candidates and their kicks, so that a sweep is kept only when it beats
+        # them: a plan is never slower than without the sweeps
+        sweeps = [(_jumps(cells[order], flat_moves, int(nx)), name, order)
+                  for name, order in _sweeps(cells, int(nx), int(local[paths[0][0]]))]  # fmt: skip
+        sweeps = [s for s in sweeps if s[0] <= SWEEP_JUMPS * len(cells)]
+        if large:  # (each costs as long as the greedy path's improvement there): the less broken one
+            sweeps = sorted(sweeps, key=lambda s: s[0])[:1]
+        for _broken, name, order in sweeps:
+            if out_of_time():
+                break
+            consider(order, 0, *search_from(order), name)
     return int(record["from_candidate"]), winner, record
 
 
@@ -1069,6 +1097,37 @@ def _heap_distances(cells, local, moves, nx, dx, dy, length):
         for t in range(n_seen):
             best[seen[t]] = np.inf
     return dist
+
+
+def _sweeps(cells, nx: int, start: int) -> list[tuple[str, np.ndarray]]:
+    """Boustrophedon orders of the region's cells (local indices), the start cell first: row by
+    row, each row the other way from the one before, from the end of the region nearer the
+    start (and the same by columns). Constructions for the local search beside the greedy paths: on open floor
+    the greedy planner sweeps diagonally or in short runs, and 2-opt and Or-opt cannot turn that
+    into long straight sweeps, which are shorter and turn less."""
+    ys, xs = np.divmod(cells, nx)
+    out = []
+    for name, major, minor in (("rows", ys, xs), ("columns", xs, ys)):
+        near_low = major[start] - major.min() <= major.max() - major[start]
+        rank = major - major.min() if near_low else major.max() - major
+        # the first sweep heads away from the start's side of its row
+        first_up = minor[start] - minor.min() <= minor.max() - minor[start]
+        along = np.where((rank % 2 == 0) == first_up, minor, -minor)
+        order = np.lexsort((along, rank))
+        order = np.concatenate([[start], order[order != start]]).astype(np.int64)
+        out.append((name, order))
+    return out
+
+
+def _single_moves(path, moves, nx: int) -> np.ndarray:
+    """Per step of a sequence of flat cells: is it one legal move?"""
+    k = moves_between(path[:-1], path[1:], nx)
+    return (k >= 0) & ((moves[path[:-1]] >> np.maximum(k, 0)) & 1).astype(np.bool_)
+
+
+def _jumps(path, moves, nx: int) -> int:
+    """Steps of a sequence of flat cells that are not one legal move."""
+    return int(np.count_nonzero(~_single_moves(path, moves, nx)))
 
 
 def _kicked(trial, a: int, b: int, c: int, cells: int) -> np.ndarray:
