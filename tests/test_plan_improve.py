@@ -667,10 +667,14 @@ def test_sweeps_are_boustrophedons_of_every_cell_from_the_start(seed):
         assert order.tolist() == _plain_sweep(cells, n, s, name == "rows")
 
 
-def test_an_open_room_is_swept_in_long_straight_rows(monkeypatch):
+@pytest.mark.parametrize("large", [False, True])
+def test_an_open_room_is_swept_in_long_straight_rows(large, monkeypatch):
     # 20 x 12 free cells, the robot in a corner facing along the long side: the best path is a
     # boustrophedon of 12 rows (cells - 1 moves, 22 turns). 2-opt and Or-opt from the greedy
-    # path end with 39 turns; from the sweep by rows they keep it.
+    # path end with 39 turns; from the sweep by rows they keep it. ``large``: the same on
+    # distances on demand, where only the less broken sweep runs (rows and columns: no jump).
+    if large:
+        monkeypatch.setattr(I, "MAX_CELLS", 100)
     n = 20
     free = np.zeros((n, n), dtype=bool)
     free[:12, :] = True
@@ -680,7 +684,7 @@ def test_an_open_room_is_swept_in_long_straight_rows(monkeypatch):
     _assert_covers_legally_never_worse(path, greedy, region, moves, n)
     after = path_metrics(path, n, 1.0, 0.0)
     assert after["length_m"] == pytest.approx(239.0) and after["turns"] == 22
-    assert record["construction"] == "rows"
+    assert record["construction"] == "rows" and ("rounds" in record) == large
     monkeypatch.setattr(I, "SWEEPS", False)
     _, path, record = I.improve_paths([greedy], moves, n, region, 0.0)
     assert path_metrics(path, n, 1.0, 0.0)["turns"] > 22 and record["construction"] == "greedy"
