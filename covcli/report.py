@@ -81,12 +81,13 @@ def metrics_of(artefact: Envelope, with_candidates: bool = False) -> dict:
 
 def _improvement(robot) -> dict:
     """The improved planner's columns: the robot's mission time for greedy's path and for the kept
-    one (seconds, at the plan's speed and turn rate), and whether the improvement was kept."""
+    one (seconds, at the plan's speed and turn rate), whether the improvement was kept, and what
+    its order started from (a greedy candidate, or a sweep of the region by rows or columns)."""
     imp = robot.improvement
     if imp is None:
         return {}
     return {"greedy_time_s": round(imp.mission_time_before, 3), "time_s": round(imp.mission_time_after, 3),
-            "improved": imp.kept}  # fmt: skip
+            "improved": imp.kept, "from": imp.construction}  # fmt: skip
 
 
 def _format(value) -> str:

@@ -688,3 +688,24 @@ def test_an_open_room_is_swept_in_long_straight_rows(large, monkeypatch):
     monkeypatch.setattr(I, "SWEEPS", False)
     _, path, record = I.improve_paths([greedy], moves, n, region, 0.0)
     assert path_metrics(path, n, 1.0, 0.0)["turns"] > 22 and record["construction"] == "greedy"
+
+
+def test_a_sweep_that_won_is_written_read_back_and_reported():
+    from covcli.report import metrics_of
+
+    mm = movement_map(load_map(ARENA), cell_size=0.5)
+    d = divide(mm, [tuple(p) for p in mm.start_sets["good"]])
+    improved = plan(d, planner="improved")
+    assert all(r.improvement.construction in ("greedy", "rows", "columns") for r in improved.robots)
+    robots = list(improved.robots)
+    robots[0] = robots[0].model_copy(
+        update={"improvement": robots[0].improvement.model_copy(update={"construction": "rows"})}
+    )
+    text = to_text(improved.model_copy(update={"robots": robots}))
+    assert '"construction": "rows"' in text
+    assert text.count('"construction"') == sum(r.improvement.construction != "greedy" for r in robots)
+    again = parse_artefact(text, "plan")
+    assert [r.improvement.construction for r in again.robots] == [r.improvement.construction for r in robots]
+    assert [row["from"] for row in metrics_of(again)["per_robot"]] == [
+        r.improvement.construction for r in robots
+    ]
