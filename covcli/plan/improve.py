@@ -937,11 +937,11 @@ def improve_paths(paths, moves: np.ndarray, nx: int, region: np.ndarray, heading
     (:func:`_sweeps`; ``record["construction"]`` says which won, ``index`` is then 0), the
     quickest for the robot (:func:`mission_time`) among those no longer than the first path - or
     the first path itself when none is quicker: never longer, never slower, with or without
-    turning time. ``moves`` are
-    the flat allowed moves, ``region`` the flat mask of the robot's cells. Regions above
-    :data:`MAX_CELLS` cells have the first path improved, on distances found as they are needed
-    (:func:`_sparse_oracle`) and in rounds (:func:`_rounds`). ``kicks`` bounds the kicks of
-    the iterated local search (fewer on large regions, see :data:`KICK_WORK`; 0 for a quick estimate).
+    turning time. ``moves`` are the flat allowed moves, ``region`` the flat mask of the robot's
+    cells. Regions above :data:`MAX_CELLS` cells have the first path improved (and one sweep), on
+    distances found as they are needed (:func:`_sparse_oracle`) and in rounds (:func:`_rounds`).
+    ``kicks`` bounds the kicks of the iterated local search from the best greedy order (fewer on
+    large regions, see :data:`KICK_WORK`; 0 for a quick estimate).
     ``time_limit`` (seconds, optional) ends the improvement once that much time has passed, after
     the first candidate's local search at the least (anytime: the best path so far is kept, and
     the record says ``stopped``); without it the same inputs always give the same path."""
@@ -1102,9 +1102,9 @@ def _heap_distances(cells, local, moves, nx, dx, dy, length):
 def _sweeps(cells, nx: int, start: int) -> list[tuple[str, np.ndarray]]:
     """Boustrophedon orders of the region's cells (local indices), the start cell first: row by
     row, each row the other way from the one before, from the end of the region nearer the
-    start (and the same by columns). Constructions for the local search beside the greedy paths: on open floor
-    the greedy planner sweeps diagonally or in short runs, and 2-opt and Or-opt cannot turn that
-    into long straight sweeps, which are shorter and turn less."""
+    start (and the same by columns). Constructions for the local search beside the greedy
+    paths: on open floor the greedy planner sweeps diagonally or in short runs, and 2-opt and
+    Or-opt cannot turn that into long straight sweeps, which are shorter and turn less."""
     ys, xs = np.divmod(cells, nx)
     out = []
     for name, major, minor in (("rows", ys, xs), ("columns", xs, ys)):
