@@ -425,9 +425,6 @@ def _hand_over(movemap, division, times, region_times, budget, say, floor_cells)
     planned: dict = {}  # (robot, its cells, their moves) -> seconds
     boxed = None  # the state before the first handover that was not the slowest robot's
 
-    def slowest() -> int:
-        return max(times, key=lambda i: (times[i], -i))
-
     def hand_over_from(giver: int) -> bool:
         """One handover from ``giver`` to a quicker neighbour, kept when every replanned robot is
         then quicker than the slowest of them was: the sorted times fall (leximax), so the
@@ -479,8 +476,8 @@ def _hand_over(movemap, division, times, region_times, budget, say, floor_cells)
         done = False
         # the slowest robot first; when none of its neighbours can take cells, the next slowest:
         # a robot boxed in by slow neighbours gets cells away only after they have handed some on
-        for giver in sorted(times, key=lambda i: (-times[i], i)):
-            if boxed is None and giver != slowest():
+        for rank, giver in enumerate(sorted(times, key=lambda i: (-times[i], i))):
+            if boxed is None and rank > 0:
                 state = (owner.reshape(ny, nx), dict(times), handed, moved)
                 done = hand_over_from(giver)
                 if done:
