@@ -15,9 +15,8 @@ the arena at 0.5 m takes far less than that when the kernels simply run as Pytho
   call from then on goes to its compiled (and disk-cached) version;
 - a kernel calling another calls it the way it runs itself: compiled code calls the compiled one
   directly, an interpreted kernel the Python function (the switch happens between top-level
-  calls only); a Python list handed to a compiled kernel becomes numba's typed List on the way
-  in (a copy: items a kernel replaces stay in the copy, so a caller must not read such a list
-  back; covcli's two callers, the region growers, do not).
+  calls only). Kernels take arrays and numbers, never Python lists: numba's typed lists
+  cannot be cached, and compiling their methods cost a process 0.7 s.
 
 The switch depends on the work counted, never on the clock, so a given input always takes the
 same path. The two paths compute the same results (tests/test_jit.py runs whole stages both ways
@@ -116,9 +115,6 @@ class Kernel:
                 return self.py_func(*args)
             finally:
                 state.inside -= 1
-        if any(type(a) is list for a in args):  # a Python list of arrays: numba wants its typed List
-            typed = _load_numba().typed.List
-            args = tuple(typed(a) if type(a) is list else a for a in args)
         return self.compiled(*args)
 
     def __repr__(self) -> str:

@@ -4,6 +4,7 @@ generated maps, and the hard cases of issue 12 (robots side by side, sealed robo
 
 from __future__ import annotations
 
+import hashlib
 import heapq
 import itertools
 import math
@@ -14,7 +15,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from covcli.divide import divide, kernels, unfair_warning
+from covcli.divide import divide, kernels, portfolio, unfair_warning
 from covcli.divide.balance import (
     STEP,
     _creates_crossing,
@@ -1251,3 +1252,37 @@ def test_anneal_makes_a_maze_dock_fair(shared_maps):
     names = [step.name for step in m.steps]
     assert names[-2:] == ["anneal", "balance"]
     assert divide(mm, starts, params=DarpParams(repair=False)).metrics.steps[-1].name == "darp"
+
+
+def test_a_starting_division_is_balanced_once(monkeypatch):
+    """In a maze, the Voronoi divisions of the restarts' perturbed move lengths are mostly one
+    division (one path between two places, whatever the lengths); each is balanced once (a maze
+    of 512 x 512 cells with 4 robots spent 8 of its 20 s on seven balances of one division)."""
+    mm = raster(two_wide_maze(12, 0))
+    free = np.argwhere(np.array(mm.free))
+    starts_seen, balanced = [], []
+    real_starts, real_balance = portfolio.Finisher._starts, portfolio.balance
+
+    def digest(a):
+        return hashlib.sha1(np.ascontiguousarray(a, dtype=np.int64).tobytes()).hexdigest()
+
+    def listed(self, candidate, params):
+        for item in real_starts(self, candidate, params):
+            joined = join_strays(item[1], self.p.moves, self.p.nx, self.p.starts)
+            if joined is not None:
+                starts_seen.append(digest(joined))
+            yield item
+
+    def recorded(assignment, *args, **kwargs):
+        balanced.append(digest(assignment))
+        return real_balance(assignment, *args, **kwargs)
+
+    monkeypatch.setattr(portfolio.Finisher, "_starts", listed)
+    monkeypatch.setattr(portfolio, "balance", recorded)
+    rng = np.random.default_rng(3)
+    rng.choice(len(free), 4, replace=False)  # (the first draw of these starts is fair at once)
+    picks = free[rng.choice(len(free), 4, replace=False)]
+    poses = [(float(x) + 0.5, float(y) + 0.5, 0.0) for y, x in picks]
+    divide(mm, poses, ignore_unreachable=True)
+    assert len(starts_seen) == 11 and len(set(starts_seen)) == 4, "the case no longer repeats a start"
+    assert len(balanced) == len(set(balanced)) == 4

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from covcli._heap import heap_pop, heap_push
 from covcli._jit import kernel
 from covcli.divide.balance import _creates_crossing, join_strays
 from covcli.divide.kernels import _CROSS
@@ -25,55 +26,25 @@ _DY = MOVE_DY.astype(np.int64)
 
 @kernel
 def _push(keys, cells, sizes, r, key, cell):
-    """Add (key, cell) to robot r's binary heap, growing its arrays when full."""
-    hk = keys[r]
-    hc = cells[r]
-    i = sizes[r]
-    if i == hk.shape[0]:
-        nk = np.empty(2 * i + 16)
-        nc = np.empty(2 * i + 16, dtype=np.int64)
-        nk[:i] = hk[:i]
-        nc[:i] = hc[:i]
-        keys[r] = nk
-        cells[r] = nc
-        hk = nk
-        hc = nc
-    hk[i] = key
-    hc[i] = cell
-    while i > 0:
-        p = (i - 1) >> 1
-        if hk[p] < hk[i] or (hk[p] == hk[i] and hc[p] <= hc[i]):
-            break
-        hk[i], hk[p] = hk[p], hk[i]
-        hc[i], hc[p] = hc[p], hc[i]
-        i = p
-    sizes[r] += 1
+    """Add (key, cell) to robot r's binary heap (row r of ``keys`` and ``cells``, ``sizes[r]``
+    long); returns the two arrays, twice as wide when the row was full. Plain arrays, not a list
+    of arrays: numba's typed lists cannot be cached and cost every process 0.7 s to compile."""
+    width = keys.shape[1]
+    if sizes[r] == width:
+        wider_keys = np.empty((keys.shape[0], 2 * width))
+        wider_cells = np.empty((keys.shape[0], 2 * width), dtype=np.int64)
+        wider_keys[:, :width] = keys
+        wider_cells[:, :width] = cells
+        keys, cells = wider_keys, wider_cells
+    sizes[r] = heap_push(keys[r], cells[r], sizes[r], key, cell)
+    return keys, cells
 
 
 @kernel
 def _pop(keys, cells, sizes, r):
-    hk = keys[r]
-    hc = cells[r]
-    cell = hc[0]
-    n = sizes[r] - 1
-    sizes[r] = n
-    hk[0] = hk[n]
-    hc[0] = hc[n]
-    i = 0
-    while True:
-        left = 2 * i + 1
-        if left >= n:
-            break
-        c = left
-        if left + 1 < n and (
-            hk[left + 1] < hk[left] or (hk[left + 1] == hk[left] and hc[left + 1] < hc[left])
-        ):
-            c = left + 1
-        if hk[i] < hk[c] or (hk[i] == hk[c] and hc[i] <= hc[c]):
-            break
-        hk[i], hk[c] = hk[c], hk[i]
-        hc[i], hc[c] = hc[c], hc[i]
-        i = c
+    """Remove the smallest (key, cell) of robot r's heap; returns the cell."""
+    _key, cell, size = heap_pop(keys[r], cells[r], sizes[r])
+    sizes[r] = size
     return cell
 
 
@@ -93,7 +64,7 @@ def _grow(moves, nx, dx, dy, cross, usable, starts, targets, key, keys, cells, s
             if (m >> k) & 1:
                 t = (s // nx + dy[k]) * nx + (s % nx + dx[k])
                 if usable[t] and assign[t] < 0:
-                    _push(keys, cells, sizes, r, key[r, t], t)
+                    keys, cells = _push(keys, cells, sizes, r, key[r, t], t)
     while True:
         # the robot furthest below its target that can still grow (ties: the lower index)
         r = -1
@@ -114,7 +85,7 @@ def _grow(moves, nx, dx, dy, cross, usable, starts, targets, key, keys, cells, s
             if (m >> k) & 1:
                 t = (x // nx + dy[k]) * nx + (x % nx + dx[k])
                 if usable[t] and assign[t] < 0:
-                    _push(keys, cells, sizes, r, key[r, t], t)
+                    keys, cells = _push(keys, cells, sizes, r, key[r, t], t)
     return assign
 
 
@@ -134,10 +105,8 @@ def balanced_growth(usable, moves, nx, starts, targets, e0) -> np.ndarray | None
         key = (finite - others) + 1e-3 * finite
     else:
         key = finite.copy()
-    keys, cells = [], []
-    for _ in range(n_robots):
-        keys.append(np.empty(16))
-        cells.append(np.empty(16, dtype=np.int64))
+    keys = np.empty((n_robots, 16))
+    cells = np.empty((n_robots, 16), dtype=np.int64)
     sizes = np.zeros(n_robots, dtype=np.int64)
     a = _grow(moves, nx, _DX, _DY, _CROSS, usable, starts, np.asarray(targets, dtype=float),
               np.ascontiguousarray(key), keys, cells, sizes)  # fmt: skip

@@ -293,7 +293,7 @@ def _grow_from(assign, moves, nx, dx, dy, cross, usable, targets, key, keys, cel
             if (m >> k) & 1:
                 t = (v // nx + dy[k]) * nx + (v % nx + dx[k])
                 if usable[t] and assign[t] < 0:
-                    _push(keys, cells, sizes, r, key[r, t], t)
+                    keys, cells = _push(keys, cells, sizes, r, key[r, t], t)
     while True:
         r = -1
         best = np.inf
@@ -313,7 +313,7 @@ def _grow_from(assign, moves, nx, dx, dy, cross, usable, targets, key, keys, cel
             if (m >> k) & 1:
                 t = (x // nx + dy[k]) * nx + (x % nx + dx[k])
                 if usable[t] and assign[t] < 0:
-                    _push(keys, cells, sizes, r, key[r, t], t)
+                    keys, cells = _push(keys, cells, sizes, r, key[r, t], t)
     return assign
 
 
@@ -351,10 +351,8 @@ def lane_division(usable, moves, nx, starts, targets, centred=False) -> np.ndarr
     for r in range(n_robots):
         d = kernels.bfs_hops(moves, nx, _DX, _DY, np.array([ends[r]], dtype=np.int64), usable)
         key[r] = np.where(np.isfinite(d), d, 1e12)
-    keys, cells = [], []
-    for _ in range(n_robots):
-        keys.append(np.empty(16))
-        cells.append(np.empty(16, dtype=np.int64))
+    keys = np.empty((n_robots, 16))
+    cells = np.empty((n_robots, 16), dtype=np.int64)
     sizes = np.zeros(n_robots, dtype=np.int64)
     a = _grow_from(assign, moves, nx, _DX, _DY, kernels._CROSS, usable, np.asarray(targets, dtype=float), key,
                    keys, cells, sizes)  # fmt: skip

@@ -15,7 +15,8 @@ Table 3.2 by itself. When it stalls instead, :class:`Finisher` takes over:
    also lanes to centred territories), the power division on smooth distances (power.py),
    balanced region growing (growth.py) and the geodesic Voronoi division of the evaluation
    matrices (iteration 1 of the offset update), the nearest to fair first; then the Voronoi
-   division with the move lengths perturbed by other seeds (``restarts`` of them); all within a
+   division with the move lengths perturbed by other seeds (``restarts`` of them; a starting
+   division equal to one balanced before is skipped); all within a
    total work bound (``FINISH_WORK``), except that small problems (``SMALL_PROBLEM``) always try
    every listed start and the lanes to centres have a bound of their own. The fairest result is
    kept (ties: the first);
@@ -37,6 +38,7 @@ starting division that won. ``--no-repair`` switches all of this off: the report
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass
 
@@ -128,6 +130,7 @@ class Finisher:
         cells = max(int(np.count_nonzero(p.free)), 1)
         work_left = FINISH_WORK * cells
         small = cells * p.n_robots <= SMALL_PROBLEM
+        tried = set()  # digests of the starting divisions balanced so far
         for name, start, e0, listed in self._starts(candidate, params):
             always = (small and listed) or name == CENTRED
             if work_left <= 0 and not always:
@@ -135,6 +138,10 @@ class Finisher:
             a = join_strays(start, p.moves, p.nx, p.starts)
             if a is None:
                 continue
+            digest = hashlib.blake2b(a.tobytes(), digest_size=16).digest()
+            if digest in tried:  # balanced already (a maze's Voronoi division rarely moves with the seed)
+                continue
+            tried.add(digest)
             result = balance(a, p.moves, p.nx, p.starts, p.targets, e0, aim,
                              max_work=MAX_WORK if always else min(MAX_WORK, work_left / cells))  # fmt: skip
             if name != CENTRED:  # (its own budget: it never crowds out the starts it came after)
