@@ -1286,3 +1286,29 @@ def test_a_starting_division_is_balanced_once(monkeypatch):
     divide(mm, poses, ignore_unreachable=True)
     assert len(starts_seen) == 11 and len(set(starts_seen)) == 4, "the case no longer repeats a start"
     assert len(balanced) == len(set(balanced)) == 4
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.integers(1, 5), st.lists(st.tuples(st.booleans(), st.integers(0, 4), st.integers(0, 6)), max_size=300)
+)
+def test_growth_heaps_pop_like_heapq(n_robots, ops):
+    """The region growers' heaps (one row of two arrays per robot, widened when a row fills) pop
+    (key, cell) pairs in heapq's order, robot by robot."""
+    from covcli.divide.growth import _pop, _push
+
+    keys = np.empty((n_robots, 2))
+    cells = np.empty((n_robots, 2), dtype=np.int64)
+    sizes = np.zeros(n_robots, dtype=np.int64)
+    plain = [[] for _ in range(n_robots)]
+    for i, (push, robot, key) in enumerate(ops):
+        r = robot % n_robots
+        if push or not plain[r]:
+            keys, cells = _push(keys, cells, sizes, r, float(key), i)
+            heapq.heappush(plain[r], (float(key), i))
+        else:
+            assert _pop(keys, cells, sizes, r) == heapq.heappop(plain[r])[1]
+        assert list(sizes) == [len(h) for h in plain]
+    for r in range(n_robots):
+        while plain[r]:
+            assert _pop(keys, cells, sizes, r) == heapq.heappop(plain[r])[1]
