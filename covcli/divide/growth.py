@@ -24,6 +24,15 @@ _DX = MOVE_DX.astype(np.int64)
 _DY = MOVE_DY.astype(np.int64)
 
 
+def empty_heaps(n_robots: int):
+    """(keys, cells, sizes): one empty heap per robot for :func:`_push` and :func:`_pop`."""
+    return (
+        np.empty((n_robots, 16)),
+        np.empty((n_robots, 16), dtype=np.int64),
+        np.zeros(n_robots, dtype=np.int64),
+    )
+
+
 @kernel
 def _push(keys, cells, sizes, r, key, cell):
     """Add (key, cell) to robot r's binary heap (row r of ``keys`` and ``cells``, ``sizes[r]``
@@ -105,9 +114,7 @@ def balanced_growth(usable, moves, nx, starts, targets, e0) -> np.ndarray | None
         key = (finite - others) + 1e-3 * finite
     else:
         key = finite.copy()
-    keys = np.empty((n_robots, 16))
-    cells = np.empty((n_robots, 16), dtype=np.int64)
-    sizes = np.zeros(n_robots, dtype=np.int64)
+    keys, cells, sizes = empty_heaps(n_robots)
     a = _grow(moves, nx, _DX, _DY, _CROSS, usable, starts, np.asarray(targets, dtype=float),
               np.ascontiguousarray(key), keys, cells, sizes)  # fmt: skip
     return join_strays(a, moves, nx, starts, usable)

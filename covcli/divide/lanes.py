@@ -31,7 +31,7 @@ from covcli._heap import heap_pop, heap_push
 from covcli._jit import kernel
 from covcli.divide import kernels
 from covcli.divide.balance import _creates_crossing, join_strays
-from covcli.divide.growth import _pop, _push
+from covcli.divide.growth import _pop, _push, empty_heaps
 from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, OPPOSITE
 
 _DX = MOVE_DX.astype(np.int64)
@@ -351,9 +351,7 @@ def lane_division(usable, moves, nx, starts, targets, centred=False) -> np.ndarr
     for r in range(n_robots):
         d = kernels.bfs_hops(moves, nx, _DX, _DY, np.array([ends[r]], dtype=np.int64), usable)
         key[r] = np.where(np.isfinite(d), d, 1e12)
-    keys = np.empty((n_robots, 16))
-    cells = np.empty((n_robots, 16), dtype=np.int64)
-    sizes = np.zeros(n_robots, dtype=np.int64)
+    keys, cells, sizes = empty_heaps(n_robots)
     a = _grow_from(assign, moves, nx, _DX, _DY, kernels._CROSS, usable, np.asarray(targets, dtype=float), key,
                    keys, cells, sizes)  # fmt: skip
     return join_strays(a, moves, nx, starts, usable)
