@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 from covcli.divide import divide, kernels, portfolio, unfair_warning
 from covcli.divide.balance import (
     STEP,
+    _build_tree,
     _creates_crossing,
     _keeps_region_joined,
     balance,
@@ -202,6 +203,68 @@ def test_region_adjacency_counts_the_moves_between_regions(case, n_robots, seed)
                 if a[t] != a[v]:
                     want[a[v], a[t]] += 1
     assert np.array_equal(region_adjacency(a, moves, nx, DX, DY, n_robots), want)
+
+
+def ref_region_tree(a, moves, nx, src, start, key):
+    """The balance's search tree, written out: breadth-first depths from the start inside the
+    region (diagonals under the crossing rule); then each cell's parent is, of its neighbours one
+    step nearer the start, the one with the largest key (ties: the lowest cell)."""
+    moves2d = moves.reshape(-1, nx)
+
+    def joined(v):  # the region's cells one legal move from v
+        y, x = divmod(v, nx)
+        for k in range(8):
+            if (int(moves[v]) >> k) & 1:
+                t = (y + int(MOVE_DY[k])) * nx + x + int(MOVE_DX[k])
+                if a[t] == src and not (DIAGONAL[k] and ref_crossing(a, moves2d, nx, v, k)):
+                    yield t
+
+    depth, order, queue = {start: 0}, [start], deque([start])
+    while queue:
+        v = queue.popleft()
+        for t in joined(v):
+            if t not in depth:
+                depth[t] = depth[v] + 1
+                order.append(t)
+                queue.append(t)
+    parent = {start: -1}
+    for v in order[1:]:
+        nearer = [u for u in joined(v) if depth.get(u) == depth[v] - 1]
+        parent[v] = max(nearer, key=lambda u: (key[u], -u))
+    return order, parent
+
+
+@settings(max_examples=60, deadline=None)
+@given(small_maps, st.integers(2, 4), st.integers(0, 2**31))
+def test_region_tree_matches_plain_search(case, n_robots, seed):
+    # the kernel finds each parent in its one search pass; the reference looks back from each cell
+    mm = random_map(*case)
+    moves = np.array(mm.moves, np.uint8).ravel()
+    free = np.array(mm.free, bool).ravel()
+    nx = mm.grid.nx
+    rng = np.random.default_rng(seed)
+    a = np.where(free, rng.integers(0, n_robots, free.size), -1).astype(np.int64)
+    key = rng.integers(0, 3, free.size).astype(float)  # few values: many ties between parents
+    n = free.size
+    for start in np.flatnonzero(a == 0)[:3]:
+        depth, parent, nchild = np.full(n, -1), np.full(n, -7), np.full(n, -7)
+        order, head, sib = np.zeros(n, np.int64), np.full(n, -7), np.full(n, -7)
+        touch = np.zeros(n, bool)
+        count = _build_tree(a, moves, nx, DX, DY, DIAGONAL, 0, 1, int(start), key, depth, parent, nchild, order,
+                            head, sib, touch)  # fmt: skip
+        want_order, want_parent = ref_region_tree(a, moves, nx, 0, int(start), key)
+        assert order[:count].tolist() == want_order
+        assert {int(v): int(parent[v]) for v in order[:count]} == want_parent
+        beside_1 = {v for v in want_order for k in range(8) if (int(moves[v]) >> k) & 1
+                    and a[v + int(MOVE_DY[k]) * nx + int(MOVE_DX[k])] == 1}  # fmt: skip
+        assert set(np.flatnonzero(touch).tolist()) == beside_1  # (and False off the tree)
+        for v in want_order:  # the children lists hold exactly the cells whose parent v is
+            children, c = [], head[v]
+            while c >= 0:
+                children.append(int(c))
+                c = sib[c]
+            assert sorted(children) == sorted(u for u, p in want_parent.items() if p == v)
+            assert nchild[v] == len(children)
 
 
 @settings(max_examples=40, deadline=None)

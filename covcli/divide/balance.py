@@ -134,52 +134,54 @@ def _shape_key(assign, moves, nx, dx, dy, x, src, dst, base):
 
 @kernel
 def _build_tree(
-    assign, moves, nx, dx, dy, diagonal, src, start, key, depth, parent, nchild, order, head, sib
+    assign, moves, nx, dx, dy, diagonal, src, dst, start, key, depth, parent, nchild, order, head, sib, touch
 ):
     """Breadth-first tree of region ``src`` from ``start`` under the crossing rule.
 
     Fills ``order`` with the cells reached (parents before children) and returns their number;
     ``depth`` is set for them (the caller resets it to -1 afterwards), ``parent`` is the
     neighbour one step nearer the start with the largest ``key`` (the one deepest inside src),
-    ``nchild`` the number of children, ``head``/``sib`` the children as linked lists."""
-    count = 0
+    ``nchild`` the number of children, ``head``/``sib`` the children as linked lists, and
+    ``touch`` is True at those with a legal move into region ``dst`` (the caller resets it too;
+    it is False elsewhere)."""
+    # one pass: a cell is discovered from its first neighbour one step nearer the start, and each
+    # later such neighbour (same search layer) may take over as its parent (every edge looked at
+    # once; legal moves and the crossing rule are symmetric, so the parent is the same as when
+    # each cell looks back at its neighbours)
     depth[start] = 0
+    parent[start] = -1
+    nchild[start] = 0
     order[0] = start
     count = 1
     qh = 0
     while qh < count:
         v = order[qh]
         qh += 1
+        dv = depth[v]
         m = moves[v]
         for k in range(8):
             if (m >> k) & 1:
                 t = v + dy[k] * nx + dx[k]
-                if depth[t] >= 0 or assign[t] != src:
+                at = assign[t]
+                if at != src:
+                    if at == dst:
+                        touch[v] = True
+                    continue
+                dt = depth[t]
+                if dt >= 0 and dt != dv + 1:
                     continue
                 if diagonal[k] and kernels.crossing_blocked(assign, moves, nx, dx, dy, v, k):
                     continue
-                depth[t] = depth[v] + 1
-                order[count] = t
-                count += 1
-    parent[start] = -1
-    nchild[start] = 0
-    for i in range(1, count):
-        v = order[i]
-        nchild[v] = 0
-        best = -1
-        best_key = -np.inf
-        m = moves[v]
-        for k in range(8):
-            if (m >> k) & 1:
-                u = v + dy[k] * nx + dx[k]
-                if assign[u] != src or depth[u] != depth[v] - 1:
-                    continue
-                if diagonal[k] and kernels.crossing_blocked(assign, moves, nx, dx, dy, v, k):
-                    continue
-                if key[u] > best_key or (key[u] == best_key and u < best):
-                    best_key = key[u]
-                    best = u
-        parent[v] = best
+                if dt < 0:
+                    depth[t] = dv + 1
+                    parent[t] = v
+                    nchild[t] = 0
+                    order[count] = t
+                    count += 1
+                else:
+                    p = parent[t]
+                    if key[v] > key[p] or (key[v] == key[p] and v < p):
+                        parent[t] = v
     for i in range(count):
         head[order[i]] = -1
     for i in range(count - 1, 0, -1):  # children lists, in search order
@@ -307,20 +309,21 @@ def _peel_simple(
 
 @kernel
 def _peel_tree(assign, moves, nx, dx, dy, diagonal, cross, src, dst, start, wanted, limit, key, is_start,
-               depth, parent, nchild, order, in_sub, pos, heap_k, heap_v, head, sib, tsize):  # fmt: skip
+               depth, parent, nchild, order, touch, pos, heap_k, heap_v, head, sib, tsize):  # fmt: skip
     """One round of tree peeling: leaves of src's tree that touch dst, most dst-like first, and
     when none is left a whole subtree that touches dst, as near what is owed as can be (no more
     than ``limit``). Returns (cells moved, cells in the tree). Subtree sizes and the cells that
-    touch dst are kept up to date as cells leave, so each choice costs the border, not the tree."""
+    touch dst are kept up to date as cells leave, so each choice costs the border, not the tree
+    (``touch``: found by the tree's search, and marked beside each cell that leaves)."""
     moved = 0
-    count = _build_tree(assign, moves, nx, dx, dy, diagonal, src, start, key, depth, parent, nchild, order,
-                        head, sib)  # fmt: skip
+    count = _build_tree(assign, moves, nx, dx, dy, diagonal, src, dst, start, key, depth, parent, nchild, order,
+                        head, sib, touch)  # fmt: skip
     for i in range(count):
         pos[order[i]] = i
     size = 0
     for i in range(1, count):
         v = order[i]
-        if nchild[v] == 0 and not is_start[v] and _touches(assign, moves, nx, dx, dy, v, dst):
+        if nchild[v] == 0 and not is_start[v] and touch[v]:
             size = heap_push(
                 heap_k, heap_v, size, _shape_key(assign, moves, nx, dx, dy, v, src, dst, key[v]), v
             )
@@ -343,7 +346,7 @@ def _peel_tree(assign, moves, nx, dx, dy, diagonal, cross, src, dst, start, want
                 cand = np.empty(9 * count + 16, dtype=np.int64)
                 for i in range(1, count):
                     v = order[i]
-                    if assign[v] == src and _touches(assign, moves, nx, dx, dy, v, dst):
+                    if assign[v] == src and touch[v]:
                         cand[n_cand] = v
                         n_cand += 1
             sub = _best_subtree(assign, moves, nx, dx, dy, cross, src, dst, wanted - moved, limit - moved, key,
@@ -382,15 +385,19 @@ def _peel_tree(assign, moves, nx, dx, dy, diagonal, cross, src, dst, start, want
                 heap_k, heap_v, size, _shape_key(assign, moves, nx, dx, dy, p, src, dst, key[p]), p
             )
         m = moves[x]
-        for k in range(8):  # leaves beside x now touch dst
+        # the cells beside x now touch dst (legal moves are symmetric), and the leaves among them go on the heap
+        for k in range(8):
             if (m >> k) & 1:
                 t = x + dy[k] * nx + dx[k]
+                if assign[t] == src and depth[t] >= 0:
+                    touch[t] = True
                 if assign[t] == src and nchild[t] == 0 and not is_start[t] and depth[t] > 0:
                     size = heap_push(
                         heap_k, heap_v, size, _shape_key(assign, moves, nx, dx, dy, t, src, dst, key[t]), t
                     )
     for i in range(count):
         depth[order[i]] = -1
+        touch[order[i]] = False
     return moved, count
 
 
@@ -484,18 +491,30 @@ def _move_subtree(assign, moves, nx, dx, dy, cross, src, dst, root, head, sib):
 
 
 @kernel
+def _can_give(assign, moves, nx, dx, dy, src, dst, is_start):
+    """Does some cell of src other than a start touch dst? Both peelings move only such cells, so
+    without one a transfer moves nothing (a region that meets another only at its start cell)."""
+    for v in range(assign.shape[0]):
+        if assign[v] == src and not is_start[v] and _touches(assign, moves, nx, dx, dy, v, dst):
+            return True
+    return False
+
+
+@kernel
 def _transfer(assign, moves, nx, dx, dy, diagonal, cross, step, src, dst, start, wanted, limit, key, is_start,
-              depth, parent, nchild, order, in_sub, pos, heap_k, heap_v, radius, head, sib, tsize):  # fmt: skip
+              depth, parent, nchild, order, touch, pos, heap_k, heap_v, radius, head, sib, tsize):  # fmt: skip
     """Move about ``wanted`` cells (at most ``limit``) of region src to its neighbour dst, keeping
     both connected (see the module docstring): tree peeling, then local peeling, in turns while
     either moves cells. ``key`` orders the cells (smallest first: the most dst-like). Returns the
-    number moved. Work arrays are left as they were found (depth -1, in_sub False)."""
+    number moved. Work arrays are left as they were found (depth -1, touch False)."""
+    if not _can_give(assign, moves, nx, dx, dy, src, dst, is_start):
+        return 0  # (a scan of the map costs far less than the tree of a large region)
     moved = 0
     for _round in range(ROUNDS):
         if moved >= wanted:
             break
         got, count = _peel_tree(assign, moves, nx, dx, dy, diagonal, cross, src, dst, start, wanted - moved,
-                                limit - moved, key, is_start, depth, parent, nchild, order, in_sub, pos, heap_k,
+                                limit - moved, key, is_start, depth, parent, nchild, order, touch, pos, heap_k,
                                 heap_v, head, sib, tsize)  # fmt: skip
         moved += got
         if moved >= wanted:
@@ -729,7 +748,7 @@ class _Workspace:
         self.parent = np.full(n, -1, dtype=np.int64)
         self.nchild = np.zeros(n, dtype=np.int64)
         self.order = np.empty(n, dtype=np.int64)
-        self.in_sub = np.zeros(n, dtype=np.bool_)
+        self.touch = np.zeros(n, dtype=np.bool_)
         self.pos = np.zeros(n, dtype=np.int64)
         self.head = np.full(n, -1, dtype=np.int64)
         self.sib = np.full(n, -1, dtype=np.int64)
@@ -880,7 +899,7 @@ def _send(a, moves, nx, chain, want, limit, starts, e0, is_start, ws):
         key = e0[dst] - e0[src] + 1e-3 * e0[dst]
         got = _transfer(a, moves, nx, _DX, _DY, _DIAGONAL, kernels._CROSS, STEP, src, dst, int(starts[src]),
                         amount, max(amount, limit), key, is_start, ws.depth, ws.parent, ws.nchild, ws.order,
-                        ws.in_sub, ws.pos, ws.heap_k, ws.heap_v, RADIUS, ws.head, ws.sib, ws.tsize)  # fmt: skip
+                        ws.touch, ws.pos, ws.heap_k, ws.heap_v, RADIUS, ws.head, ws.sib, ws.tsize)  # fmt: skip
         if got == 0:
             return (src, dst)
         amount = got
