@@ -246,7 +246,7 @@ def test_a_dock_of_sixteen_leaves_an_open_room(monkeypatch, shared_maps):
     monkeypatch.setattr(D, "start_safe_moves", lambda moves, *args: moves)
     # the division covcli found before it had the lanes to centres and the re-split (without the
     # dock rule, that start's division happens to send robots 2 and 3 straight up)
-    monkeypatch.setattr(portfolio, "_side_by_side", lambda *args: False)
+    monkeypatch.setattr(portfolio, "side_by_side", lambda *args: False)
     monkeypatch.setattr(portfolio, "RESPLIT_PASSES", 0)
     before = plan(divide(mm, starts, ignore_unreachable=True), planner="greedy")
     with pytest.raises(CovcliError, match="robots 2 and 3 .* no waits resolve it"):

@@ -25,7 +25,15 @@ from covcli.divide.balance import (
     join_strays,
     region_adjacency,
 )
-from covcli.divide.bound import _cut_pockets, _label, _narrow_part, spread_bound
+from covcli.divide.bound import (
+    _cut_pockets,
+    _first_drops,
+    _label,
+    _narrow_part,
+    _neck_value,
+    _ways_out,
+    spread_bound,
+)
 from covcli.divide.darp import DarpParams, _Problem
 from covcli.divide.growth import balanced_growth
 from covcli.divide.lanes import lane_division
@@ -426,6 +434,48 @@ def check_bound_exhaustively(seed, ny, nx, density, n_robots, side_by_side):
         assert b.spread <= best + 1e-9, (b.spread, best, b.reasons)
         if b.spread > _whole_cells_spread(targets) + 1e-9:
             assert b.reasons
+
+
+docked_maps = st.tuples(st.integers(0, 2**31), st.integers(8, 24), st.integers(8, 24), st.floats(0.15, 0.4))
+
+
+@settings(max_examples=60, deadline=None)
+@given(docked_maps, st.integers(3, 8), st.booleans())
+def test_first_drops_of_the_ways_out_find_the_best_distance(case, n_robots, equal):
+    # the search doubles and bisects the distance; the reference tries every distance (on these
+    # maps most docks are boxed in somewhere: a bound above one cell in 5 of 6, often far out)
+    mm = random_map(*case)
+    usable, moves = largest_component(mm)
+    cells = np.flatnonzero(usable)
+    if cells.size < 3 * n_robots:
+        return
+    nx = mm.grid.nx
+    rng = np.random.default_rng(case[0] % 991)
+    order = plain_bfs_order(usable, moves, nx, int(rng.choice(cells)))  # robots side by side
+    starts = np.array(sorted(order[:n_robots]), dtype=np.int64)
+    total = int(usable.sum())
+    targets = np.full(n_robots, total / n_robots) if equal else rng.dirichlet(np.ones(n_robots)) * total
+    is_start = np.zeros(usable.size, bool)
+    is_start[starts] = True
+    dist = kernels.bfs_hops(moves, nx, DX, DY, starts, usable)
+    reach = usable & np.isfinite(dist)
+    within = np.cumsum(np.bincount(dist[reach].astype(np.int64)))
+    low = sorted(targets)
+    steps, opp = np.arange(8, dtype=np.int64), OPPOSITE.astype(np.int64)
+    want = -math.inf
+    for d in range(2, len(within)):
+        out = _ways_out(
+            moves, nx, DX, DY, steps, opp, reach & (dist <= d), is_start, starts, reach & (dist == d)
+        )
+        if out < n_robots:
+            inside = int(within[d - 1])
+            want = max(want, _neck_value(inside, out, d, low, n_robots, total, equal, int(inside < total)))
+    got = _first_drops(moves, nx, DX, DY, steps, opp, reach, dist, within, is_start, starts,
+                       tuple(range(n_robots)), low, n_robots, total, equal, (-math.inf, None))[0]  # fmt: skip
+    if want > 1.0 + 1e-9:  # (the search looks only for bounds above one cell)
+        assert got == pytest.approx(want)
+    else:
+        assert got == -math.inf
 
 
 def _whole_cells_spread(targets) -> float:

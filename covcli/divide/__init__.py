@@ -39,8 +39,9 @@ from covcli.grid import DIAGONAL, MOVE_DX, MOVE_DY, OPPOSITE, GridGeometry
 # 12: the time balance leaves turning out of the times when the trajectory has no turn rate,
 # and takes back its last handovers when they cost waits; 13: handovers from the next slowest
 # robot when the slowest has none (leximax), each region planned once; 14: a starting division
-# equal to one balanced before is skipped (the same regions; fewer steps listed)
-STAGE_VERSION = 14
+# equal to one balanced before is skipped (the same regions; fewer steps listed); 15: a docked
+# team's bound also where its ways out first drop (higher bounds on some docks)
+STAGE_VERSION = 15
 
 __all__ = [
     "divide",

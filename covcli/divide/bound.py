@@ -35,8 +35,13 @@ robot's start cell. Six facts follow, and each gives a bound that no division ca
    pass no other start (Menger; a maximum flow, covcli.divide.lanes's kernel with every legal
    move), and each of them holds at least D cells within the ball on its way out: a dock in a
    room whose doors are c cells wide lets c robots out, the others share what is left of the
-   room, and the robots that got out (with the robots outside the group) everything beyond. The groups are the whole team and robots that start near each other (three robots in a
-   room of the arena with two doors: one of them keeps part of the room).
+   room, and the robots that got out (with the robots outside the group) everything beyond.
+   The groups are the whole team and robots that start near each other (three robots in a room
+   of the arena with two doors: one of them keeps part of the room). D is tried where the ring
+   of cells D moves out is narrow and, for a dock (every start beside another), also where the
+   number of ways out drops: it never grows with D, so doubling D and then bisecting finds it
+   (a dock among obstacles whose robots' own ways fill the gaps: 6 ways out for 8 robots from
+   14 moves out, where no ring is narrow).
 5. **Robots fenced in by starts with one way out.** When the only free neighbour of several
    robots' start cells is the same cell, all but one of them keep just their start cell.
 
@@ -640,6 +645,19 @@ NECK_TRIES = 8
 NECK_GROUP_TRIES = 4
 #: Groups of robots starting near each other: each robot with its nearest 1 .. NECK_GROUP - 1 others.
 NECK_GROUP = 8
+#: The whole team's search for where its ways out drop (_first_drops) runs while robots x cells
+#: of the balls' bounding boxes it has tried stay below this many per robot (balls of a few
+#: thousand cells). A dock boxed in among obstacles shows within it (random-512-30 %, a dock of
+#: 8: 6 ways out at 14 moves, 268 cells); a flow over a whole large map would cost seconds.
+DROP_WORK = 12_000
+
+
+def side_by_side(starts, nx: int) -> bool:
+    """Does every start cell touch another one (a dock, or a chain of robots)?"""
+    ys, xs = np.divmod(np.asarray(starts, dtype=np.int64), nx)
+    near = (np.abs(ys[:, None] - ys[None, :]) <= 1) & (np.abs(xs[:, None] - xs[None, :]) <= 1)
+    np.fill_diagonal(near, False)
+    return len(starts) > 1 and bool(near.any(axis=1).all())
 
 
 def _start_groups(starts, nx: int, n_cells: int) -> list[tuple[int, ...]]:
@@ -663,7 +681,8 @@ def _start_groups(starts, nx: int, n_cells: int) -> list[tuple[int, ...]]:
 def _bottleneck_bound(usable, moves, nx, dx, dy, starts, targets, total, equal, is_start):
     """(spread bound, (D, cells within D, robots that can get further, the group's robots)) of
     fact 4 in the module docstring, for the whole team and for groups of robots that start near
-    each other, at the distances D whose ring of cells is narrow.
+    each other, at the distances D whose ring of cells is narrow, and for a docked team also
+    where its ways out drop (:func:`_first_drops`).
 
     Within D moves of the group's starts, a robot of the group whose region reaches further holds
     at least D cells there (one at each distance 0 .. D - 1 on its way out), and the other robots'
@@ -676,6 +695,7 @@ def _bottleneck_bound(usable, moves, nx, dx, dy, starts, targets, total, equal, 
     opposite = OPPOSITE.astype(np.int64)
     work = 0
     biggest = max(targets)
+    docked = side_by_side(starts, nx)
     for group in _start_groups(starts, nx, total):
         if work > NECK_WORK:
             break
@@ -725,6 +745,75 @@ def _bottleneck_bound(usable, moves, nx, dx, dy, starts, targets, total, equal, 
                 value = _neck_value(inside, out, d, low_targets, n, total, equal, least)
                 if value > best[0] + 1e-9:
                     best = (value, (d, inside, out, group))
+        if size == n and docked:
+            # a dock's way out may be blocked further out than any narrow ring, behind cells the
+            # robots' own ways fill (a dock among obstacles): search for where the ways out drop
+            # (robots spread over the map seldom share a bottleneck: they are not searched)
+            best = _first_drops(moves, nx, dx, dy, all_moves, opposite, reach, dist, within, is_start, sources,
+                                group, low_targets, n, total, equal, best)  # fmt: skip
+    return best
+
+
+def _first_drops(moves, nx, dx, dy, steps, opposite, reach, dist, within, is_start, sources, group, low_targets,
+                 n, total, equal, best):  # fmt: skip
+    """Fact 4 for the whole team at the distances D where the number of ways out first falls below
+    each count. The ways out never grow with D (a way to the cells D + 1 moves from the starts
+    passes those D moves away), so each such D is found by doubling D, then bisecting; only
+    distances whose bound could beat ``best`` are searched (the robots that stay share more cells
+    as D grows), within DROP_WORK per robot. Returns ``best`` as :func:`_bottleneck_bound` keeps it."""
+    size = len(group)
+    far = np.arange(2, len(within))  # the distances D
+    inside_at = within[far - 1]
+    least_at = (inside_at < total).astype(np.int64)  # someone owns the cells beyond the ball
+    cache: dict[int, int] = {}
+    work = 0
+
+    def ways(d: int) -> int:
+        # the flow costs the ball's bounding box (a maze's ball is long and thin)
+        nonlocal work
+        if d not in cache:
+            ball = reach & (dist <= d)
+            box = _ball_box(ball, nx)
+            work += size * (box[1] - box[0]) * (box[3] - box[2])
+            cache[d] = _ways_out(
+                moves, nx, dx, dy, steps, opposite, ball, is_start, sources, reach & (dist == d), box
+            )
+        return cache[d]
+
+    m = size - 1
+    while m >= 0 and len(far):
+        # the farthest D at which m ways out would still bound more than the best so far
+        could = (
+            _neck_value(inside_at, m, far, low_targets, n, total, equal, least_at) > max(best[0], 1.0) + 1e-9
+        )
+        if not could.any():
+            m -= 1  # (fewer ways out bound more)
+            continue
+        last = int(far[np.flatnonzero(could)[-1]])
+        lo, hi = 2, 2
+        while True:  # double D until at most m ways are left (or no bound could come of it)
+            if work > DROP_WORK * size:
+                return best
+            if ways(hi) <= m or hi == last:
+                break
+            lo, hi = hi + 1, min(2 * hi, last)
+        if ways(hi) > m:
+            m -= 1  # m ways out do not bound anything: fewer might, further out
+            continue
+        while lo < hi:  # then bisect: ways(hi) <= m < ways(lo - 1)
+            mid = (lo + hi) // 2
+            if work > DROP_WORK * size:
+                return best
+            if ways(mid) <= m:
+                hi = mid
+            else:
+                lo = mid + 1
+        out = ways(hi)
+        inside = int(within[hi - 1])
+        value = _neck_value(inside, out, hi, low_targets, n, total, equal, int(inside < total))
+        if value > best[0] + 1e-9:
+            best = (value, (hi, inside, out, group))
+        m = out - 1
     return best
 
 
@@ -825,42 +914,54 @@ def _narrow_value(moves, nx, dx, dy, usable, starts, is_start, part, cut, c, tar
     return value, (size, [int(v) for v in np.flatnonzero(cut)], [(r, w) for w, r in ways[:c]])
 
 
-def _neck_value(
-    inside: int, out: int, d: int, low_targets: list[float], n: int, total: int, equal: bool, least: int
-) -> float:
+def _neck_value(inside, out: int, d, low_targets: list[float], n: int, total: int, equal: bool, least):
     """Fact 4's bound when ``inside`` cells lie within d - 1 moves of a group's starts (the other
     robots' starts aside) and at least ``least``, at most ``out`` of its robots get further: the
-    least over how many do. ``low_targets``: the group's targets, smallest first."""
+    least over how many do. ``low_targets``: the group's targets, smallest first. ``inside``,
+    ``d`` and ``least`` may be numpy arrays (one bound per distance; numpy's floor and ceil
+    round as math's do); numbers take math's quicker path."""
+    numbers = (
+        not isinstance(inside, np.ndarray)
+        and not isinstance(d, np.ndarray)
+        and not isinstance(least, np.ndarray)
+    )
+    if numbers:
+        floor, ceil, larger, smaller = math.floor, math.ceil, max, min
+        value = math.inf
+    else:
+        floor, ceil, larger, smaller = np.floor, np.ceil, np.maximum, np.minimum
+        inside, d, least = np.asarray(inside, dtype=float), np.asarray(d, dtype=float), np.asarray(least)
+        value = np.full(np.broadcast(inside, d, least).shape, np.inf)
     size = len(low_targets)
-    value = math.inf
-    for leaving in range(least, min(out, size - 1) + 1):
+    for leaving in range(0, min(out, size - 1) + 1):
         stay = size - leaving
         room = inside - leaving * d  # each robot that leaves holds d cells of the ball
         # the robots that stay share at most `room` cells, the n - stay others the rest at least
         if equal:
-            q = math.floor(room / stay + 1e-9)  # the smallest staying region holds at most q
-            v = math.ceil((total - q) / (n - 1) - 1e-9) - q
+            q = floor(room / stay + 1e-9)  # the smallest staying region holds at most q
+            v = ceil((total - q) / (n - 1) - 1e-9) - q
             if stay < n:
-                v = max(v, math.ceil((total - room) / (n - stay) - 1e-9) - q)
+                v = larger(v, ceil((total - room) / (n - stay) - 1e-9) - q)
         else:
             short = (sum(low_targets[:stay]) - room) / stay  # their mean shortfall, at least
             v = short * n / (n - 1)
             if stay < n:
-                v = max(v, short * n / (n - stay))
-        value = min(value, v)
+                v = larger(v, short * n / (n - stay))
+        if numbers:
+            value = smaller(value, v) if leaving >= least else value
+        else:
+            value = np.where(leaving >= least, smaller(value, v), value)
     return value
 
 
-def _ways_out(moves, nx, dx, dy, steps, opposite, ball, is_start, sources, goal) -> int:
+def _ways_out(moves, nx, dx, dy, steps, opposite, ball, is_start, sources, goal, box=None) -> int:
     """The number of vertex-disjoint paths from the sources to the goal cells inside the ball
-    (lanes.py's flow), run on the ball's bounding box with a margin of one cell, so that a small
-    ball on a large map costs its own size."""
+    (lanes.py's flow), run on the ball's bounding box with a margin of one cell (``box``, from
+    :func:`_ball_box` when not given), so that a small ball on a large map costs its own size."""
     from covcli.divide.lanes import _lanes
 
     ny = ball.size // nx
-    ys, xs = np.divmod(np.flatnonzero(ball), nx)
-    y0, y1 = max(int(ys.min()) - 1, 0), min(int(ys.max()) + 2, ny)
-    x0, x1 = max(int(xs.min()) - 1, 0), min(int(xs.max()) + 2, nx)
+    y0, y1, x0, x1 = _ball_box(ball, nx) if box is None else box
     width = x1 - x0
 
     def crop(a):
@@ -871,6 +972,18 @@ def _ways_out(moves, nx, dx, dy, steps, opposite, ball, is_start, sources, goal)
         crop(moves), width, dx, dy, steps, opposite, crop(ball), crop(is_start), local, crop(goal)
     )
     return int(out)
+
+
+def _ball_box(ball, nx: int) -> tuple[int, int, int, int]:
+    """(y0, y1, x0, x1): the rows and columns of the ball's cells, and one more on each side."""
+    ny = ball.size // nx
+    ys, xs = np.divmod(np.flatnonzero(ball), nx)
+    return (
+        max(int(ys.min()) - 1, 0),
+        min(int(ys.max()) + 2, ny),
+        max(int(xs.min()) - 1, 0),
+        min(int(xs.max()) + 2, nx),
+    )
 
 
 def _robots_in_part(usable, moves, nx, dx, dy, starts, v, without, member) -> list[int]:

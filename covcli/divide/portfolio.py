@@ -47,6 +47,7 @@ import numpy as np
 from covcli.divide import kernels
 from covcli.divide.anneal import anneal
 from covcli.divide.balance import MAX_WORK, balance, join_strays
+from covcli.divide.bound import side_by_side
 from covcli.divide.growth import balanced_growth
 from covcli.divide.lanes import lane_division
 from covcli.divide.metrics import size_spread
@@ -244,7 +245,7 @@ class Finisher:
         laned = lane_division(p.free, p.moves, p.nx, p.starts, p.targets)
         if laned is not None:
             others.append(("lanes", laned, self.e0))
-        if _side_by_side(p.starts, p.nx):
+        if side_by_side(p.starts, p.nx):
             centred = lane_division(p.free, p.moves, p.nx, p.starts, p.targets, centred=True)
             if centred is not None and (laned is None or not np.array_equal(centred, laned)):
                 others.append((CENTRED, centred, self.e0))
@@ -309,11 +310,3 @@ class Finisher:
 def _ending_in(strategy: str, step: str) -> str:
     """The strategy with one "+ <step> + balance" at its end (a repeated pass is named once)."""
     return f"{strategy.removesuffix(f' + {step} + balance')} + {step} + balance"
-
-
-def _side_by_side(starts, nx: int) -> bool:
-    """Does every start cell touch another one (a dock, or a chain of robots)?"""
-    ys, xs = np.divmod(np.asarray(starts, dtype=np.int64), nx)
-    near = (np.abs(ys[:, None] - ys[None, :]) <= 1) & (np.abs(xs[:, None] - xs[None, :]) <= 1)
-    np.fill_diagonal(near, False)
-    return len(starts) > 1 and bool(near.any(axis=1).all())
