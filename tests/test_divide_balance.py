@@ -194,14 +194,19 @@ def test_local_test_never_lets_a_region_fall_apart(case, seed):
             a[x] = 0  # keep the region connected for the next cells
 
 
+def random_regions(case, n_robots, rng):
+    """(flat moves, flat free mask, nx, a random robot for every free cell) of a generated map:
+    regions in pieces, for kernels that must cope with any assignment."""
+    mm = random_map(*case)
+    free = np.array(mm.free, bool).ravel()
+    a = np.where(free, rng.integers(0, n_robots, free.size), -1).astype(np.int64)
+    return np.array(mm.moves, np.uint8).ravel(), free, mm.grid.nx, a
+
+
 @settings(max_examples=40, deadline=None)
 @given(small_maps, st.integers(2, 5), st.integers(0, 2**31))
 def test_region_adjacency_counts_the_moves_between_regions(case, n_robots, seed):
-    mm = random_map(*case)
-    moves = np.array(mm.moves, np.uint8).ravel()
-    free = np.array(mm.free, bool).ravel()
-    nx = mm.grid.nx
-    a = np.where(free, np.random.default_rng(seed).integers(0, n_robots, free.size), -1).astype(np.int64)
+    moves, free, nx, a = random_regions(case, n_robots, np.random.default_rng(seed))
     want = np.zeros((n_robots, n_robots), int)
     for v in np.flatnonzero(free):
         y, x = divmod(int(v), nx)
@@ -246,12 +251,8 @@ def ref_region_tree(a, moves, nx, src, start, key):
 @given(small_maps, st.integers(2, 4), st.integers(0, 2**31))
 def test_region_tree_matches_plain_search(case, n_robots, seed):
     # the kernel finds each parent in its one search pass; the reference looks back from each cell
-    mm = random_map(*case)
-    moves = np.array(mm.moves, np.uint8).ravel()
-    free = np.array(mm.free, bool).ravel()
-    nx = mm.grid.nx
     rng = np.random.default_rng(seed)
-    a = np.where(free, rng.integers(0, n_robots, free.size), -1).astype(np.int64)
+    moves, free, nx, a = random_regions(case, n_robots, rng)
     key = rng.integers(0, 3, free.size).astype(float)  # few values: many ties between parents
     n = free.size
     for start in np.flatnonzero(a == 0)[:3]:
