@@ -391,10 +391,14 @@ def _peel_tree(assign, moves, nx, dx, dy, diagonal, cross, src, dst, start, want
                 t = x + dy[k] * nx + dx[k]
                 if assign[t] == src and depth[t] >= 0:
                     touch[t] = True
-                if assign[t] == src and nchild[t] == 0 and not is_start[t] and depth[t] > 0:
-                    size = heap_push(
-                        heap_k, heap_v, size, _shape_key(assign, moves, nx, dx, dy, t, src, dst, key[t]), t
-                    )
+                    if nchild[t] == 0 and not is_start[t] and depth[t] > 0:
+                        size = heap_push(
+                            heap_k,
+                            heap_v,
+                            size,
+                            _shape_key(assign, moves, nx, dx, dy, t, src, dst, key[t]),
+                            t,
+                        )
     for i in range(count):
         depth[order[i]] = -1
         touch[order[i]] = False
